@@ -4,9 +4,10 @@ Units are SI, angles in radians, and values are in the sensor's own axes exactly
 them. ``t`` is the gateway clock in seconds at which the frame's first byte arrived (``None`` when the
 input carried no times). Frames are immutable, so a frame can be logged, compared and replayed safely.
 
-The three navigation frames (``ImuFrame``, ``GpsFrame``, ``HeadingFrame``) also have a numpy structured
-dtype for the batch path (``to_array``); everything else a device says (identification, command replies,
-satellite status, ...) is a ``MessageFrame`` whose ``fields`` follow the device's message table.
+The navigation frames (``ImuFrame``, ``GpsFrame``, ``HeadingFrame``, ``SolutionFrame``) also have a
+numpy structured dtype for the batch path (``to_array``); everything else a device says (identification,
+command replies, satellite status, ...) is a ``MessageFrame`` whose ``fields`` follow the device's message
+table.
 """
 
 from __future__ import annotations
@@ -155,7 +156,33 @@ class MessageFrame:
     fields: Mapping[str, Any] = field(default_factory=dict)
 
 
-Frame = ImuFrame | ImuDeltaFrame | AttitudeFrame | GpsFrame | HeadingFrame | MessageFrame
+@dataclass(frozen=True, slots=True)
+class SolutionFrame:
+    """A navigation solution (fused, or simulation truth): the flow's output (DESIGN.md).
+
+    WGS-84 ``lat``/``lon`` (rad) and ``height`` (m above the ellipsoid); ``vel_enu`` (m/s); attitude of the
+    body (x forward, y left, z up) as ``roll`` (rad, right side down positive), ``pitch`` (rad, nose up)
+    and ``heading`` (rad, clockwise from true north). ``device`` names the producer (``navhil`` or
+    ``truth``), ``kind`` the method (``kf``, ``ukf``, ... or ``truth``); ``aiding`` what corrected it at
+    this epoch (``gps``, ``compass``, ``predicted``, ``none``); ``pos_std_enu`` the filter's 1-sigma
+    position uncertainty (m) where it has one.
+    """
+
+    device: str
+    kind: str
+    t: float | None
+    lat: float
+    lon: float
+    height: float
+    vel_enu: Vec3
+    roll: float
+    pitch: float
+    heading: float
+    aiding: str = "none"
+    pos_std_enu: Vec3 | None = None
+
+
+Frame = ImuFrame | ImuDeltaFrame | AttitudeFrame | GpsFrame | HeadingFrame | MessageFrame | SolutionFrame
 
 
 def with_time(frame: Frame, t: float | None) -> Frame:
@@ -193,6 +220,10 @@ GPS_DTYPE = np.dtype(
      ("vfom", "f8"), ("hdop", "f8"), ("sats", "i4"), ("mode", "i4")]
 )
 HEADING_DTYPE = np.dtype([("t", "f8"), ("heading", "f8"), ("true", "?")])
+SOLUTION_DTYPE = np.dtype(
+    [("t", "f8"), ("lat", "f8"), ("lon", "f8"), ("height", "f8"), ("vel_enu", "f8", 3), ("roll", "f8"),
+     ("pitch", "f8"), ("heading", "f8"), ("pos_std_enu", "f8", 3)]
+)
 
 
 def _num(v: float | None) -> float:
@@ -218,6 +249,11 @@ def to_array(frames: Iterable[Frame], kind: type) -> np.ndarray:
         arr = np.zeros(len(sel), HEADING_DTYPE)
         for i, f in enumerate(sel):
             arr[i] = (_num(f.t), f.heading, f.true)
+    elif kind is SolutionFrame:
+        arr = np.zeros(len(sel), SOLUTION_DTYPE)
+        for i, f in enumerate(sel):
+            std = f.pos_std_enu if f.pos_std_enu is not None else (np.nan,) * 3
+            arr[i] = (_num(f.t), f.lat, f.lon, f.height, f.vel_enu, f.roll, f.pitch, f.heading, std)
     else:
         raise TypeError(f"no array layout for {kind.__name__}")
     return arr
