@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
@@ -11,14 +12,15 @@ from tools.errors import UserError
 
 EXIT_USAGE = 2
 
+# Subcommand NAME lives in tools/NAME_cmd.py (dashes as underscores) with add_parser(sub) and its run.
+COMMANDS = ("decode", "demo", "recover")
+
 
 def build_parser() -> argparse.ArgumentParser:
-    from tools import decode_cmd, demo_cmd
-
     p = argparse.ArgumentParser(prog="navhil", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in (decode_cmd, demo_cmd):
-        mod.add_parser(sub)
+    for name in COMMANDS:
+        importlib.import_module(f"tools.{name.replace('-', '_')}_cmd").add_parser(sub)
     return p
 
 
