@@ -8,15 +8,18 @@ the writer and the reader showed 10 ms stalls (ecosystem.md 3.3).
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import time
 import tty
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 SPIN = 0.0015  # sleep until this close to a deadline, then spin: removes most wake-up lateness
 SLICE = 0.0003  # line time per write slice (s): a pty hands a slice over at once, a UART byte by byte
+
+Slice = tuple[float, bytes, float | None]  # (write at, bytes, wire start of the chunk on its first slice)
 
 
 @dataclass
@@ -57,19 +60,40 @@ def wait_until(deadline: float) -> None:
             time.sleep(left - SPIN)
 
 
-def write_paced(fd: int, times: Sequence[float], chunks: Sequence[bytes], baud: int, t0: float,
-                speed: float = 1.0) -> None:
-    """Write ``chunks[k]`` starting at ``t0 + times[k] / speed`` (monotonic s), each spread over its
-    line time at ``baud``. A chunk still on the line when the next is due delays it, as on a wire."""
+def line_slices(chunks: Iterable[tuple[float, bytes]], baud: int) -> Iterator[Slice]:
+    """Split ``(start, bytes)`` chunks into the writes that reproduce a UART at ``baud`` (8N1).
+
+    Yields ``(due, slice, wire_start)``: write ``slice`` at ``due`` (same clock as the chunk times, s), the
+    time its last byte would have left a real line, so a reader stamping "read time minus line time" sees
+    the chunk's first byte when the wire would have carried it. ``wire_start`` is when the chunk's first
+    byte goes on the line (on its first slice; None on the others): the chunk's own time, or later when
+    the previous chunk is still on the line, as on a wire.
+    """
     byte_time = 10.0 / baud
     per_slice = max(1, int(SLICE / byte_time))
-    line_free = t0
-    for t, data in zip(times, chunks, strict=True):
-        start = max(t0 + t / speed, line_free)
+    line_free = -math.inf
+    for t, data in chunks:
+        start = max(t, line_free)
         for k in range(0, len(data), per_slice):
-            wait_until(start + k * byte_time)
-            os.write(fd, data[k:k + per_slice])
+            piece = data[k:k + per_slice]
+            yield start + (k + len(piece)) * byte_time, piece, start if k == 0 else None
         line_free = start + len(data) * byte_time
+
+
+def write_paced(fd: int, times: Sequence[float], chunks: Sequence[bytes], baud: int, t0: float,
+                speed: float = 1.0) -> list[float]:
+    """Write ``chunks[k]`` starting at ``t0 + times[k] / speed`` (monotonic s), each spread over its
+    line time at ``baud``. A chunk still on the line when the next is due delays it, as on a wire.
+    Returns when each chunk's first byte went on the line (monotonic s, as planned plus the lateness
+    of its first write)."""
+    sent: list[float] = []
+    due_times = (t0 + t / speed for t in times)
+    for due, piece, wire_start in line_slices(zip(due_times, chunks, strict=True), baud):
+        wait_until(due)
+        if wire_start is not None:
+            sent.append(wire_start + time.monotonic() - due)
+        os.write(fd, piece)
+    return sent
 
 
 def start_paced_writer(fd: int, times: Sequence[float], chunks: Sequence[bytes], baud: int, t0: float,
