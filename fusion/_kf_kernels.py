@@ -1,0 +1,177 @@
+"""Numba kernels of the 15-state error-state Kalman filter (private; ``fusion.kf`` is the API).
+
+State order (the paper's eq. 4): dL, dlambda (rad), dh (m), dVe, dVn, dVu (m/s), psi_e, psi_n, psi_u (rad),
+accelerometer biases (m/s^2) and gyro drifts (rad/s) in body axes. Errors are INS minus true;
+C_computed = (I - [psi x]) C_true. Plain numpy twin: ``_twin_kernels``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fusion import _ins_kernels as ins
+
+N = 15
+
+
+@njit(cache=True)
+def skew(v: np.ndarray) -> np.ndarray:
+    s = np.zeros((3, 3))
+    s[0, 1] = -v[2]
+    s[0, 2] = v[1]
+    s[1, 0] = v[2]
+    s[1, 2] = -v[0]
+    s[2, 0] = -v[1]
+    s[2, 1] = v[0]
+    return s
+
+
+@njit(cache=True)
+def error_dynamics(nav: np.ndarray, f_n: np.ndarray, tau_a: float, tau_g: float) -> np.ndarray:
+    """F of eqs. (1)-(3) with the Gauss-Markov biases of eq. (5): d(error)/dt = F error.
+
+    Eq. (1) psi' = d(w_ie) + d(w_en) - (w_ie + w_en) x psi - C_b^n drift; eq. (2) dV' = f x psi
+    - (2 d(w_ie) + d(w_en)) x V - (2 w_ie + w_en) x dV + C_b^n bias, plus the vertical gravity gradient
+    2 g / R dh; eq. (3) position (with the height terms and the sec-tan term written out).
+    """
+    lat, h, ve, vn = nav[0], nav[2], nav[3], nav[4]
+    rm, rn = ins.radii(lat)
+    rmh, rnh = rm + h, rn + h
+    sl, cl = math.sin(lat), math.cos(lat)
+    tl = sl / cl
+    w_ie, w_en = ins.nav_rate(lat, h, ve, vn)
+    c_bn = ins.quat_dcm(nav[6:10])
+    # d(w_ie) and d(w_en) as matrices on (dL, dlambda, dh) and on dV.
+    m_ie = np.zeros((3, 3))
+    m_ie[1, 0] = -ins.OMEGA_E * sl
+    m_ie[2, 0] = ins.OMEGA_E * cl
+    m_en_p = np.zeros((3, 3))
+    m_en_p[0, 2] = vn / rmh**2
+    m_en_p[1, 2] = -ve / rnh**2
+    m_en_p[2, 0] = ve / (cl * cl * rnh)
+    m_en_p[2, 2] = -ve * tl / rnh**2
+    m_en_v = np.zeros((3, 3))
+    m_en_v[0, 1] = -1.0 / rmh
+    m_en_v[1, 0] = 1.0 / rnh
+    m_en_v[2, 0] = tl / rnh
+    f = np.zeros((N, N))
+    # position
+    f[0, 4] = 1.0 / rmh
+    f[0, 2] = -vn / rmh**2
+    f[1, 3] = 1.0 / (rnh * cl)
+    f[1, 0] = ve * tl / (rnh * cl)
+    f[1, 2] = -ve / (rnh**2 * cl)
+    f[2, 5] = 1.0
+    # velocity
+    v_x = skew(nav[3:6])
+    f[3:6, 0:3] = v_x @ (2.0 * m_ie + m_en_p)
+    f[3:6, 3:6] = v_x @ m_en_v - skew(2.0 * w_ie + w_en)
+    f[3:6, 6:9] = skew(f_n)
+    f[3:6, 9:12] = c_bn
+    f[5, 2] += 2.0 * ins.gravity(lat, h) / math.sqrt(rm * rn)
+    # attitude
+    f[6:9, 0:3] = m_ie + m_en_p
+    f[6:9, 3:6] = m_en_v
+    f[6:9, 6:9] = -skew(w_ie + w_en)
+    f[6:9, 12:15] = -c_bn
+    # biases
+    for i in range(9, 12):
+        f[i, i] = -1.0 / tau_a
+    for i in range(12, 15):
+        f[i, i] = -1.0 / tau_g
+    return f
+
+
+@njit(cache=True)
+def predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, dt: float, qc: np.ndarray) -> None:
+    """Time update over dt (s), in place: Phi = I + F dt + (F dt)^2 / 2 (second order), Q_k by the
+    trapezoid (Phi Qc Phi^T + Qc) dt / 2 with Qc = G Q G^T diagonal (``qc``), P symmetrised."""
+    fdt = f * dt
+    phi = np.eye(N) + fdt + 0.5 * (fdt @ fdt)
+    x[:] = phi @ x
+    pq = phi * qc  # Phi diag(qc)
+    q = 0.5 * dt * (pq @ phi.T)
+    for i in range(N):
+        q[i, i] += 0.5 * dt * qc[i]
+    p[:, :] = phi @ p @ phi.T + q
+    p[:, :] = 0.5 * (p + p.T)
+
+
+@njit(cache=True)
+def propagate(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray, prev: np.ndarray,
+              mount: np.ndarray, qc: np.ndarray, tau_a: float, tau_g: float) -> tuple[np.ndarray, float]:
+    """One epoch of INS and filter: mechanize the samples, then the time update at the epoch's start
+    state (the error model's coefficients vary slowly against 50 ms). Returns (mean f^n, dt)."""
+    f_lin = nav.copy()
+    f_n, dt = ins.propagate(nav, samples, prev, mount)
+    predict(x, p, error_dynamics(f_lin, f_n, tau_a, tau_g), dt, qc)
+    return f_n, dt
+
+
+@njit(cache=True)
+def update(x: np.ndarray, p: np.ndarray, y: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float) -> float:
+    """Measurement update with innovation ``y`` = z - H x, in place unless the innovation's chi-square
+    y^T S^-1 y exceeds ``gate``. Joseph form keeps P symmetric positive definite. Returns the chi-square."""
+    s = h @ p @ h.T + r
+    s_inv = np.linalg.inv(s)
+    chi2 = y @ s_inv @ y
+    if chi2 > gate:
+        return chi2
+    k = p @ h.T @ s_inv
+    x += k @ y
+    a = np.eye(N) - k @ h
+    p[:, :] = a @ p @ a.T + k @ r @ k.T
+    p[:, :] = 0.5 * (p + p.T)
+    return chi2
+
+
+@njit(cache=True)
+def heading_row(nav: np.ndarray) -> tuple[float, np.ndarray]:
+    """INS heading (rad, clockwise from north) and d(heading)/d(error state) (15)."""
+    c = ins.quat_dcm(nav[6:10])
+    xe, xn, xu = c[0, 0], c[1, 0], c[2, 0]
+    hh = xe * xe + xn * xn
+    row = np.zeros(N)
+    row[6] = -xu * xe / hh
+    row[7] = -xu * xn / hh
+    row[8] = 1.0
+    return math.atan2(xe, xn), row
+
+
+@njit(cache=True)
+def wrap(a: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def gps_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, fix: np.ndarray, sigma: np.ndarray,
+               gate: float) -> float:
+    """GPS position + velocity (eq. 7): ``fix`` = lat, lon (rad), h (m), ve, vn, vu (m/s); ``sigma`` their
+    1-sigma noise in metres and m/s (east, north, up; positions turned into radians here)."""
+    rm, rn = ins.radii(nav[0])
+    r = np.zeros((6, 6))
+    r[0, 0] = (sigma[1] / (rm + nav[2])) ** 2
+    r[1, 1] = (sigma[0] / ((rn + nav[2]) * math.cos(nav[0]))) ** 2
+    r[2, 2] = sigma[2] ** 2
+    for i in range(3, 6):
+        r[i, i] = sigma[i] ** 2
+    h = np.zeros((6, N))
+    for i in range(6):
+        h[i, i] = 1.0
+    y = nav[0:6] - fix - h @ x
+    return update(x, p, y, h, r, gate)
+
+
+@njit(cache=True)
+def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float, sigma: float,
+                   gate: float) -> float:
+    """Compass heading (true, rad): innovation INS - compass wrapped to [-pi, pi), then H x."""
+    hdg, row = heading_row(nav)
+    h = row.reshape(1, N)
+    y = np.array([wrap(hdg - heading) - row @ x])
+    r = np.array([[sigma * sigma]])
+    return update(x, p, y, h, r, gate)

@@ -1,0 +1,338 @@
+"""The Navigator: frames in (as a live logger delivers them), 20 Hz solutions out (DESIGN.md).
+
+``Navigator(method, config).step(frame)`` takes ImuFrame (100 Hz), GpsFrame (1 Hz; mode "none" / "init"
+or no position = no fix) and HeadingFrame (10 Hz) in time order and returns the SolutionFrames that became
+due. ``run(method, frames, config)`` is the batch path: the same ``step`` over a whole recording, the
+solutions as a ``SOLUTION_DTYPE`` array.
+
+Pipeline per method (``MethodParts``, built by a factory from the registry ``METHODS``):
+
+1. IMU stage: IMU samples -> (possibly later) samples; identity for ``kf`` / ``ukf``, a de-noiser for the
+   EITF methods (which delay the IMU by 0.31 s). The INS runs at the stage's output time.
+2. Alignment (``fusion.align``) at a GPS fix, static or moving, then INS + KF1 (+ KF2 / A-INS windows):
+   aiding measurements wait in a queue until the INS time reaches theirs and are applied at the epoch
+   that ends at or after them (GPS position brought forward by its velocity to the epoch's time).
+3. Output: the INS solution, unless the method's ``corrector`` (the hybrid of issue #7) returns a
+   corrected position from the ``EpochView`` it is shown each epoch.
+
+KF2 / A-INS windows: while GPS is up a window restarts every ``window`` s (at a GPS update); when no fix
+was accepted for ``gps_timeout`` s an outage window starts (its ``start`` is the last fix's time) and
+runs until GPS returns. KF1 in an outage is aided by the compass alone (the paper's KF method).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.frames import GPS_MODES, SOLUTION_DTYPE, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from fusion import earth
+from fusion.align import AlignConfig, Aligner, Alignment
+from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude
+from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
+
+Array = NDArray[np.float64]
+NO_FIX = ("none", "init")
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """Navigator settings. ``imu_rate`` (Hz) and ``epoch_samples`` (INS epoch = 5 samples: 20 Hz);
+    ``mount``: C_s^b, sensor -> body; ``declination`` (rad, east positive) for magnetic compass headings;
+    ``window``: KF2 / A-INS window (s); ``gps_timeout``: no accepted fix for this long = outage (s);
+    ``gps_latency``: fix time = frame time minus this (s); filter and alignment settings."""
+
+    imu_rate: float = 100.0
+    epoch_samples: int = 5
+    mount: tuple[tuple[float, ...], ...] = tuple(map(tuple, IMU440_TO_BODY))
+    declination: float = 0.0
+    window: float = 45.0
+    gps_timeout: float = 1.5
+    gps_latency: float = 0.0
+    imu: ImuNoise = field(default_factory=ImuNoise)
+    aiding: AidingNoise = field(default_factory=AidingNoise)
+    align: AlignConfig = field(default_factory=AlignConfig)
+
+
+class ImuStage(Protocol):
+    """Turns IMU samples into samples for the INS, possibly later (a de-noiser)."""
+
+    def push(self, t: float, accel: tuple[float, float, float], gyro: tuple[float, float, float]
+             ) -> Iterable[tuple[float, Array, Array]]: ...
+
+    def flush(self) -> Iterable[tuple[float, Array, Array]]: ...
+
+
+@dataclass
+class EpochView:
+    """What a corrector sees at the end of each epoch: time ``t`` (s), the INS (after KF1's feedback),
+    KF1, the KF2 / A-INS ``window`` (``window.ains.nav``, ``window.delta_p_c``, ``window.start``),
+    ``gps_up`` and ``outage`` (an outage window is running), ``gps_used`` (KF1 took a fix this epoch),
+    ``last_gps`` (time of the last accepted fix, s) and the epoch's IMU ``samples`` (sensor axes,
+    ``EpochBuffer`` layout)."""
+
+    t: float
+    ins: Strapdown
+    kf1: Kf
+    window: CompassWindow
+    gps_up: bool
+    outage: bool
+    gps_used: bool
+    last_gps: float
+    samples: Array
+
+
+class Corrector(Protocol):
+    """Replaces the output position: returns (lat, lon, height) or None to report the INS."""
+
+    def __call__(self, view: EpochView) -> tuple[float, float, float] | None: ...
+
+
+@dataclass
+class MethodParts:
+    """A method: its filter class (``Kf`` interface), IMU stage and corrector (None: none)."""
+
+    filter: type[Kf]
+    imu_stage: ImuStage | None = None
+    corrector: Corrector | None = None
+
+
+def _ukf_parts(config: NavConfig) -> MethodParts:
+    from fusion.ukf import Ukf  # the UKF module imports this one's neighbours; import when asked
+
+    return MethodParts(Ukf)
+
+
+METHODS: dict[str, Callable[[NavConfig], MethodParts]] = {
+    "kf": lambda config: MethodParts(Kf),
+    "ukf": _ukf_parts,
+}
+
+
+def register(name: str, factory: Callable[[NavConfig], MethodParts]) -> None:
+    """Add a method (e.g. ``lssvm-narx-kf``) by name."""
+    METHODS[name] = factory
+
+
+class Navigator:
+    """The fusion flow for one method (``METHODS`` name)."""
+
+    def __init__(self, method: str = "kf", config: NavConfig = NavConfig()) -> None:
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r} (known: {', '.join(sorted(METHODS))})")
+        self.method = method
+        self.config = config
+        self.parts = METHODS[method](config)
+        self._mount = np.array(config.mount, dtype=np.float64)
+        self._aligner = Aligner(config.align, self._mount, config.declination)
+        self._aid: deque[tuple[float, int, object]] = deque()  # (t, kind, payload) in time order
+        self._rows: list[tuple] = []
+        self.alignment: Alignment | None = None
+        self.ins: Strapdown | None = None
+        self.kf1: Kf | None = None
+        self.window = CompassWindow()
+        self.last_gps = -math.inf
+        self.outage = False
+        self._buffer = EpochBuffer(config.imu_rate, config.epoch_samples)
+        self._last_compass = -math.inf
+
+    # --- input ---------------------------------------------------------------------------------------
+
+    def step(self, frame: Frame) -> list[SolutionFrame]:
+        """Take one frame; returns the solutions that became due (usually none or one)."""
+        self._feed(frame)
+        return self._take()
+
+    def finish(self) -> list[SolutionFrame]:
+        """End of data: run what the IMU stage still holds; returns the last solutions."""
+        self._flush()
+        return self._take()
+
+    def _take(self) -> list[SolutionFrame]:
+        if not self._rows:
+            return []
+        out = [SolutionFrame("navhil", self.method, r[0], r[1], r[2], r[3], (r[4], r[5], r[6]), r[7], r[8],
+                             r[9], r[13], (r[10], r[11], r[12])) for r in self._rows]
+        self._rows.clear()
+        return out
+
+    def _feed(self, frame: Frame) -> None:
+        if type(frame) is ImuFrame:
+            stage = self.parts.imu_stage
+            if stage is None:
+                self._imu(frame.t, frame.accel, frame.gyro)
+            else:
+                for t, a, g in stage.push(frame.t, frame.accel, frame.gyro):
+                    self._imu(t, a, g)
+        elif type(frame) is GpsFrame:
+            if frame.mode in NO_FIX or frame.lat is None or frame.vel_enu is None:
+                return
+            aid = self.config.aiding
+            sig_h = frame.hfom if aid.use_fom and frame.hfom else aid.gps_position
+            sig_v = frame.vfom if aid.use_fom and frame.vfom else aid.gps_position
+            sv = aid.gps_velocity
+            fix = np.array([frame.lat, frame.lon, frame.height, *frame.vel_enu])
+            self._aid.append((frame.t - self.config.gps_latency, 0,
+                              (fix, np.array([sig_h, sig_h, sig_v, sv, sv, sv]))))
+        elif type(frame) is HeadingFrame:
+            true = frame.heading if frame.true else frame.heading + self.config.declination
+            self._aid.append((frame.t, 1, (true, frame.heading, frame.true)))
+
+    def _flush(self) -> None:
+        if self.parts.imu_stage is not None:
+            for t, a, g in self.parts.imu_stage.flush():
+                self._imu(t, a, g)
+
+    # --- INS time -------------------------------------------------------------------------------------
+
+    def _imu(self, t: float, accel: object, gyro: object) -> None:
+        if self.ins is None:
+            self._align(t, accel, gyro)
+            return
+        samples = self._buffer.add(t, accel, gyro)
+        if samples is not None:
+            self._epoch(self._buffer.t_last, samples)
+
+    def _align(self, t: float, accel: object, gyro: object) -> None:
+        self._aligner.add_imu(t, accel, gyro)
+        while self._aid and self._aid[0][0] <= t:
+            ta, kind, payload = self._aid.popleft()
+            if kind == 1:
+                self._aligner.add_heading(ta, payload[1], payload[2])
+                continue
+            fix = _forward(payload[0], t - ta)
+            result = self._aligner.align(fix[0], fix[1], fix[2], fix[3:6])
+            if result is not None:
+                self._start(t, accel, gyro, result)
+                return
+
+    def _start(self, t: float, accel: object, gyro: object, a: Alignment) -> None:
+        cfg = self.config
+        self.alignment = a
+        self._buffer.add(t, accel, gyro)
+        self.ins = Strapdown(a.nav, self._buffer.first, self._mount)
+        p0 = initial_covariance(a.nav[0], a.nav[2], a.pos_std, a.vel_std, a.att_std, cfg.imu)
+        if a.gyro_bias_std is not None:
+            p0[12:15, 12:15] = np.eye(3) * a.gyro_bias_std**2
+        self.kf1 = self.parts.filter(p0, cfg.imu, cfg.aiding)
+        self.last_gps = t
+        self.window.restart(self.ins, self.kf1, t)
+
+    def _epoch(self, t: float, samples: Array) -> None:
+        cfg = self.config
+        ins, kf1, window = self.ins, self.kf1, self.window
+        kf1.propagate(ins, samples)
+        if window.active:
+            window.propagate(samples)
+        aiding = "none"
+        gps_used = False
+        while self._aid and self._aid[0][0] <= t:
+            ta, kind, payload = self._aid.popleft()
+            if kind == 0:
+                if kf1.update_gps(ins.nav, _forward(payload[0], t - ta), payload[1]):
+                    ins.correct(kf1.x)
+                    kf1.reset()
+                    gps_used = True
+                    aiding = "gps"
+                    self.last_gps = t
+            elif t - self._last_compass >= cfg.aiding.compass_interval - 1e-6:
+                self._last_compass = t
+                if kf1.update_heading(ins.nav, payload[0]):
+                    ins.correct(kf1.x)
+                    kf1.reset()
+                    if aiding == "none":
+                        aiding = "compass"
+                if window.active:
+                    window.update_heading(payload[0])
+        if gps_used:
+            if self.outage or t - window.start >= cfg.window - 1e-6:
+                self.outage = False
+                window.restart(ins, kf1, t)
+        elif not self.outage and t - self.last_gps > cfg.gps_timeout:
+            self.outage = True
+            window.restart(ins, kf1, self.last_gps)
+        nav = ins.nav
+        corrector = self.parts.corrector
+        lat, lon, h = nav[0], nav[1], nav[2]
+        if corrector is not None:
+            view = EpochView(t, ins, kf1, window, t - self.last_gps <= cfg.gps_timeout, self.outage, gps_used,
+                             self.last_gps, samples)
+            fixed = corrector(view)
+            if fixed is not None:
+                lat, lon, h = fixed
+                aiding = "predicted"
+        roll, pitch, heading = attitude(nav)
+        rm, rn = earth.radii(lat)
+        p = kf1.p
+        self._rows.append((t, lat, lon, h, nav[3], nav[4], nav[5], roll, pitch, heading,
+                           math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat), math.sqrt(p[0, 0]) * (rm + h),
+                           math.sqrt(p[2, 2]), aiding))
+
+
+def _forward(fix: Array, dt: float) -> Array:
+    """A fix (lat, lon, h, ve, vn, vu) moved ``dt`` s along its own velocity."""
+    if dt == 0.0:
+        return fix
+    rm, rn = earth.radii(fix[0])
+    out = fix.copy()
+    out[0] += fix[4] * dt / (rm + fix[2])
+    out[1] += fix[3] * dt / ((rn + fix[2]) * math.cos(fix[0]))
+    out[2] += fix[5] * dt
+    return out
+
+
+def run(method: str, frames: Iterable[Frame], config: NavConfig = NavConfig()) -> np.ndarray:
+    """The batch path: ``Navigator.step`` over every frame, then ``finish``; solutions as SOLUTION_DTYPE."""
+    nav = Navigator(method, config)
+    rows = []
+    for frame in frames:
+        nav._feed(frame)  # step without building SolutionFrames: the rows are the same
+        if nav._rows:
+            rows.extend(nav._rows)
+            nav._rows.clear()
+    nav._flush()
+    rows.extend(nav._rows)
+    out = np.zeros(len(rows), SOLUTION_DTYPE)
+    if rows:
+        a = np.array([r[:13] for r in rows], dtype=np.float64)
+        out["t"], out["lat"], out["lon"], out["height"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+        out["vel_enu"] = a[:, 4:7]
+        out["roll"], out["pitch"], out["heading"] = a[:, 7], a[:, 8], a[:, 9]
+        out["pos_std_enu"] = a[:, 10:13]
+    return out
+
+
+def frames_from_arrays(imu: np.ndarray, gps: np.ndarray | None = None, heading: np.ndarray | None = None,
+                       device: str = "sim") -> Iterator[Frame]:
+    """Frames of batch arrays (``drivers.frames`` IMU_DTYPE, GPS_DTYPE, HEADING_DTYPE), merged in time
+    order as a logger would deliver them (at equal times aiding first). NaN GPS rows are no-fix frames."""
+    events: list[tuple[float, int, int]] = []
+    for kind, arr in ((2, imu), (0, gps), (1, heading)):
+        if arr is not None:
+            events.extend((float(t), kind, i) for i, t in enumerate(arr["t"]))
+    events.sort()
+    accel, gyro = imu["accel"].tolist(), imu["gyro"].tolist()
+    for t, kind, i in events:
+        if kind == 2:
+            yield ImuFrame(device, "S1", t, tuple(accel[i]), tuple(gyro[i]), seq=int(imu["seq"][i]))
+        elif kind == 0:
+            r = gps[i]
+            if np.isnan(r["lat"]):
+                yield GpsFrame(device, "fix", t, mode="none")
+            else:
+                yield GpsFrame(device, "fix", t, float(r["lat"]), float(r["lon"]), float(r["height"]),
+                               tuple(map(float, r["vel_enu"])), hfom=_num(r["hfom"]), vfom=_num(r["vfom"]),
+                               mode=GPS_MODES[int(r["mode"])])
+        else:
+            true = bool(heading["true"][i])
+            yield HeadingFrame(device, "HDT" if true else "HDM", t, float(heading["heading"][i]), true)
+
+
+def _num(v: float) -> float | None:
+    return None if np.isnan(v) else float(v)
