@@ -43,8 +43,8 @@ class Drive:
     WGS-84 rad / m, ENU m/s, body x forward y left z up). ``imu``, ``gps``, ``compass``: the sensor
     values the devices report. ``streams``: per device (registry name) the writes ``(t_first_byte,
     bytes)``. ``devices``: per device ``{"baud", "settings"}`` as a capture's metadata holds them.
-    ``metadata``: what was simulated or imported and how (JSON-ready). ``trajectory``: the full truth of a
-    simulated drive (None for an import).
+    ``metadata``: what was simulated or imported and how (JSON-ready). ``utc0``: UTC (POSIX s) at t = 0.
+    ``trajectory``: the full truth of a simulated drive (None for an import).
     """
 
     truth: np.ndarray
@@ -54,7 +54,12 @@ class Drive:
     streams: dict[str, Schedule]
     devices: dict[str, dict[str, Any]]
     metadata: dict[str, Any]
+    utc0: float
     trajectory: Truth | None = None
+
+    def rig(self) -> dict[str, SimDevice]:
+        """Fresh devices at the rig's configuration over this drive's sensor values (for ``live``)."""
+        return rig_devices(self.imu, self.gps, self.compass, self.utc0)
 
 
 def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None) -> Drive:
@@ -86,7 +91,7 @@ def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: Compass
              metadata: dict[str, Any], trajectory: Truth | None = None) -> Drive:
     """A drive from its sensor values: the devices at the rig's configuration stream them; ``utc0`` is the
     UTC (POSIX s) at t = 0. Raises ValueError if a device could not keep up with its line."""
-    devices: list[SimDevice] = [Imu440(imu), Superstar2(gps, utc0), Kvh(compass)]
+    devices = list(rig_devices(imu, gps, compass, utc0).values())
     end = max(imu.t[-1], gps.t[-1], compass.t[-1]) + 1.0
     streams = {d.name: d.output(0.0, end) for d in devices}
     slow = [d.name for d in devices if d.dropped]
@@ -94,7 +99,14 @@ def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: Compass
         raise ValueError(f"{', '.join(slow)}: the line cannot carry the output at its baud")
     use = {d.name: line_use(streams[d.name], d.baud) for d in devices}
     info = {d.name: {"baud": d.baud, "settings": d.settings} for d in devices}
-    return Drive(truth, imu, gps, compass, streams, info, {**metadata, "line": use}, trajectory)
+    return Drive(truth, imu, gps, compass, streams, info, {**metadata, "line": use}, utc0, trajectory)
+
+
+def rig_devices(imu: ImuSamples, gps: GpsFixes, compass: CompassReadings,
+                utc0: float) -> dict[str, SimDevice]:
+    """The three devices at the rig's configuration, by registry name."""
+    devices: list[SimDevice] = [Imu440(imu), Superstar2(gps, utc0), Kvh(compass)]
+    return {d.name: d for d in devices}
 
 
 def line_use(schedule: Schedule, baud: int) -> dict[str, float]:

@@ -1,0 +1,107 @@
+"""The simulated devices live over pty pairs, as the logger sees hardware: ping, configure, and read the
+stream with the drivers' port reader and decoders."""
+
+
+import numpy as np
+import pytest
+
+from drivers import imu440, kvh, ports, superstar2
+from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, MessageFrame
+from firmware_sim import live
+from firmware_sim.segments import scenario_from_dict
+from firmware_sim.streams import drive
+from hil.vserial import PtyPair
+
+SCENARIO = scenario_from_dict({
+    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
+    "segments": [{"kind": "standstill", "duration": 50}, {"kind": "accelerate", "speed": 10.0},
+                 {"kind": "cruise", "duration": 20}]})
+DRIVE = drive(SCENARIO, seed=4)
+
+
+class Host:
+    """The logger's side of one port: reads on the simulation clock, decodes, collects frames."""
+
+    def __init__(self, path, baud, decoder, rig):
+        self.port = ports.open_serial(path, baud, timeout=0.02)
+        self.reader = ports.TimedReader(self.port, baud, clock=rig.sim_time)
+        self.speed = rig.speed
+        self.decoder = decoder
+
+    def read_for(self, seconds, until=None):
+        """Frames that arrive in the next ``seconds`` (wall s), stopping early once ``until(frame)``."""
+        got = []
+        for data, t in self.reader.chunks(self.reader.clock() + seconds * self.speed):
+            new = self.decoder.feed(data, t)
+            got += new
+            if until is not None and any(until(f) for f in new):
+                break
+        return got
+
+    def send(self, data):
+        self.port.write(data)
+
+
+@pytest.fixture
+def rig_on_pty(request):
+    name, speed = request.param
+    with PtyPair() as pty:
+        rig = live.start({name: DRIVE.rig()[name]}, {name: pty.master}, speed=speed)
+        try:
+            yield pty, rig
+        finally:
+            rig.stop()
+
+
+@pytest.mark.parametrize("rig_on_pty", [("imu440", 1.0)], indirect=True)
+def test_imu_ping_configure_stream(rig_on_pty):
+    pty, rig = rig_on_pty
+    h = Host(pty.path, 115200, imu440.Decoder(115200), rig)
+    before = [f for f in h.read_for(0.5) if isinstance(f, ImuFrame)]
+    assert len(before) >= 40
+    h.send(b"UUPK")
+    got = h.read_for(1.0, until=lambda f: f.kind == "PK")
+    assert any(f.kind == "PK" for f in got)
+    # protocols.md's worked example: divider 10, continuous S1
+    h.send(bytes.fromhex("5555534609020001000A00035331CAAC"))
+    got = h.read_for(1.0, until=lambda f: f.kind == "SF")
+    assert MessageFrame("imu440", "SF", got[-1].t, {"ids": (1, 3)}) == got[-1]
+    after = [f for f in h.read_for(1.05) if isinstance(f, ImuFrame)]
+    assert 9 <= len(after) <= 11
+    np.testing.assert_allclose(np.diff([f.t for f in after]), 0.1, atol=0.02)
+    assert h.decoder.stats.checksum_errors == 0
+    # every S1 is its sample (counter = sample index until the rate change), on time
+    for f in before:
+        np.testing.assert_allclose(f.accel, DRIVE.imu.accel[f.seq], atol=1e-9)
+    late = np.array([f.t - DRIVE.imu.t[f.seq] for f in before])
+    assert np.median(np.abs(late)) < 0.01
+
+
+@pytest.mark.parametrize("rig_on_pty", [("superstar2", 8.0)], indirect=True)
+def test_gps_request_and_rate_change(rig_on_pty):
+    pty, rig = rig_on_pty
+    h = Host(pty.path, 19200, superstar2.Decoder(19200), rig)
+    first = [f for f in h.read_for(0.3) if isinstance(f, GpsFrame)]
+    assert len(first) >= 1
+    h.send(superstar2.packet(0x94, b"\x02"))  # #20 every 2 s
+    got = h.read_for(1.0, until=lambda f: f.kind == "ss2-126")
+    assert got[-1].fields["data"][:2] == bytes([20, 0])
+    fixes = [f for f in h.read_for(1.0) if isinstance(f, GpsFrame)]
+    assert len(fixes) >= 3 and set(np.diff([f.utc for f in fixes])) == {2.0}
+    assert h.decoder.stats.checksum_errors == 0
+
+
+@pytest.mark.parametrize("rig_on_pty", [("kvh", 2.4)], indirect=True)
+def test_compass_rate_command(rig_on_pty):
+    pty, rig = rig_on_pty
+    h = Host(pty.path, 4800, kvh.Decoder(4800, replies=True), rig)
+    ten_hz = [f for f in h.read_for(0.5) if isinstance(f, HeadingFrame)]
+    assert len(ten_hz) >= 7
+    h.send(b"=r,60\r")
+    got = h.read_for(1.0, until=lambda f: f.kind == ">")
+    assert got[-1].kind == ">"
+    one_hz = [f for f in h.read_for(1.7) if isinstance(f, HeadingFrame)]
+    assert 3 <= len(one_hz) <= 5
+    np.testing.assert_allclose(np.diff([f.t for f in one_hz]), 1.0, atol=0.05)
+    k = np.round(np.array([f.t for f in one_hz]) * 10).astype(int)
+    np.testing.assert_allclose([f.heading for f in one_hz], DRIVE.compass.heading[k], atol=1e-3)
