@@ -42,10 +42,13 @@ from scipy.linalg import cho_factor, cho_solve, eigh, solve
 from fusion import _lssvm_kernels as _k
 
 FOLDS = 5
-R_GRID = np.logspace(-2.0, 4.0, 13)  # regularisation constant r of eq. (23), half-decade steps
-BANDWIDTH_FACTORS = np.logspace(-1.0, 1.0, 9)  # s / sqrt(d) for d standardised features
+R_GRID = np.logspace(-2.0, 6.0, 17)  # regularisation constant r of eq. (23), half-decade steps
+BANDWIDTH_FACTORS = np.logspace(-1.0, 1.5, 11)  # s / sqrt(d) for d standardised features, quarter decades
 # Two standardised rows lie sqrt(2 d) apart on average, so s = sqrt(d) puts the grid's middle where the
-# kernel neither sees every pair as identical (s >> sqrt(d)) nor as unrelated (s << sqrt(d)).
+# kernel neither sees every pair as identical (s >> sqrt(d)) nor as unrelated (s << sqrt(d)). The grid
+# reaches further up than down: with large s and r the LSSVM tends to a smooth, nearly polynomial model,
+# which NARX data with strong linear lag dynamics pick (on such data a grid ending at 10 sqrt(d), 1e4 had
+# the pick on its edge).
 
 
 @dataclass(frozen=True)

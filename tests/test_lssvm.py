@@ -118,7 +118,7 @@ def test_cross_validation_picks_the_generating_parameters() -> None:
 def test_default_grid_scales_with_feature_width() -> None:
     x, y = random_problem(5, n=30, d=12)
     model = LSSVM(r=1.0).fit(x, y)
-    np.testing.assert_allclose(model.bandwidth_grid_, np.sqrt(12) * np.logspace(-1, 1, 9))
+    np.testing.assert_allclose(model.bandwidth_grid_, np.sqrt(12) * np.logspace(-1, 1.5, 11))
     np.testing.assert_array_equal(model.r_grid_, [1.0])
     assert model.bandwidth_[0] in model.bandwidth_grid_
 
