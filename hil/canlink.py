@@ -26,6 +26,7 @@ from typing import Any
 
 import can
 
+from hil.replay import open_bus
 from hil.vserial import PtyPair
 
 OK = b"\r"
@@ -175,8 +176,9 @@ class SlcanHub:
         return kw
 
     def bus(self, i: int, bitrate: int | None = 500000) -> can.BusABC:
-        """Open end ``i`` with python-can's slcan interface in this process."""
-        return can.Bus(**self.bus_kwargs(i, bitrate))
+        """Open end ``i`` with python-can's slcan interface in this process, once the hub has opened
+        the channel."""
+        return open_bus(self.bus_kwargs(i, bitrate))
 
     def close(self) -> None:
         if self._proc.is_alive():

@@ -30,6 +30,7 @@ from typing import Any
 
 import can
 import numpy as np
+from can.interfaces.slcan import slcanBus
 
 from drivers import ports
 from hil.vserial import SPIN, line_slices
@@ -186,8 +187,14 @@ def work_in_child(conn: mpc.Connection, open_ports: Callable[[list[Any]], Any],
 
 
 def open_bus(spec: BusSpec) -> can.BusABC:
-    """A python-can bus from a ``drivers.ports.open_can`` spec or ``can.Bus`` keyword arguments."""
-    return ports.open_can(spec) if isinstance(spec, str) else can.Bus(**spec)
+    """A python-can bus from a ``drivers.ports.open_can`` spec or ``can.Bus`` keyword arguments. An slcan
+    adapter is asked its version first: python-can does not wait for the answer to its open command, so
+    a frame sent at once could meet a channel the adapter has not opened yet."""
+    bus = ports.open_can(spec) if isinstance(spec, str) else can.Bus(**spec)
+    if isinstance(bus, slcanBus) and bus.get_version(OPEN_TIMEOUT) == (None, None):
+        bus.shutdown()
+        raise ReplayError(f"the slcan adapter at {bus.channel_info} does not answer")
+    return bus
 
 
 class Replay:

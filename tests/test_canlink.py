@@ -1,0 +1,165 @@
+"""The slcan adapter hub: python-can's slcan bus at each pty end, frames relayed both ways between
+processes, adapter commands answered as an adapter does; SocketCAN vcan where the kernel has it."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+
+import can
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.frames import ImuFrame
+from drivers.j1939 import imu_messages
+from hil.canlink import ERROR, OK, SlcanHub, _Channel, has_socketcan, reply, vcan_kwargs
+from hil.replay import open_bus
+
+
+def _same(a: can.Message, b: can.Message) -> bool:
+    return a.equals(b, timestamp_delta=None, check_channel=False, check_direction=False)
+
+
+def _traffic() -> list[can.Message]:
+    out = []
+    for k in range(20):
+        out += imu_messages(ImuFrame("imu440", "S1", None, (0.1 * k, -0.2, 9.8), (0.01 * k, 0.0, -0.03)))
+    out += [can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b""),
+            can.Message(arbitration_id=0x100, is_extended_id=False, is_remote_frame=True, dlc=4),
+            can.Message(arbitration_id=0x1FFFFFFF, is_extended_id=True, is_remote_frame=True, dlc=0),
+            can.Message(arbitration_id=0x321, is_extended_id=False, is_fd=True, data=bytes(range(12)))]
+    return out
+
+
+def _echo(kwargs: dict, n: int, conn: mp.connection.Connection) -> None:
+    """Another process: receive ``n`` frames on one end and send each back."""
+    bus = open_bus(kwargs)
+    try:
+        conn.send("ready")
+        for _ in range(n):
+            msg = bus.recv(5.0)
+            if msg is None:
+                break
+            bus.send(msg)
+    finally:
+        bus.shutdown()
+
+
+def test_round_trip_both_directions_between_processes() -> None:
+    sent = _traffic()
+    ctx = mp.get_context("fork")
+    with SlcanHub(3) as hub:
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_echo, args=(hub.bus_kwargs(1), len(sent), child), daemon=True)
+        proc.start()
+        assert parent.poll(10)
+        bus = hub.bus(0)
+        listener = open_bus({**hub.bus_kwargs(2), "listen_only": True})
+        try:
+            back, heard = [], []
+            for m in sent:
+                bus.send(m)
+                back.append(bus.recv(2.0))
+            heard = [listener.recv(2.0) for _ in range(2 * len(sent))]
+            listener.send(sent[0])  # listen-only: the adapter refuses it, nobody hears it
+            assert bus.recv(0.2) is None
+        finally:
+            bus.shutdown()
+            listener.shutdown()
+            proc.join(5)
+    assert all(b is not None and _same(b, m) for b, m in zip(back, sent, strict=True))
+    # the third end heard each frame twice: once out, once back
+    assert all(h is not None and _same(h, sent[k // 2]) for k, h in enumerate(heard))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, 0x1FFFFFFF), st.binary(max_size=8)), min_size=1,
+                max_size=5))
+def test_any_classic_frame_crosses_unchanged(frames: list[tuple[bool, int, bytes]]) -> None:
+    msgs = [can.Message(arbitration_id=i if ext else i & 0x7FF, is_extended_id=ext, data=d)
+            for ext, i, d in frames]
+    with SlcanHub(2) as hub:
+        a, b = hub.bus(0), hub.bus(1)
+        try:
+            for m in msgs:
+                a.send(m)
+            got = [b.recv(2.0) for _ in msgs]
+        finally:
+            a.shutdown()
+            b.shutdown()
+    assert all(g is not None and _same(g, m) for g, m in zip(got, msgs, strict=True))
+
+
+def test_version_and_serial_number_as_python_can_reads_them() -> None:
+    with SlcanHub(2) as hub:
+        bus = hub.bus(0)
+        try:
+            assert bus.get_version(2.0) == (10, 13)
+            assert bus.get_serial_number(2.0) == "A1B2"
+        finally:
+            bus.shutdown()
+
+
+@pytest.mark.parametrize(("state", "line", "answer", "relayed"), [
+    ("closed", b"O", OK, False),
+    ("open", b"O", ERROR, False),  # already open
+    ("closed", b"L", OK, False),
+    ("open", b"C", OK, False),
+    ("closed", b"S6", OK, False),
+    ("open", b"S6", ERROR, False),  # bit rate only while closed
+    ("closed", b"S9", ERROR, False),
+    ("closed", b"s031C", OK, False),
+    ("closed", b"F", ERROR, False),
+    ("open", b"F", b"F00\r", False),
+    ("closed", b"V", b"V1013\r", False),
+    ("open", b"t1232AABB", b"z\r", True),
+    ("open", b"T18F02A808" + b"00" * 8, b"Z\r", True),
+    ("open", b"r1230", b"z\r", True),
+    ("closed", b"t1232AABB", ERROR, False),  # channel not open
+    ("listen", b"t1232AABB", ERROR, False),
+    ("open", b"t1233AABB", ERROR, False),  # length code says 3 bytes, 2 came
+    ("open", b"t8002AABB", ERROR, False),  # 11-bit id above 0x7FF
+    ("open", b"t1239" + b"00" * 9, ERROR, False),  # classic CAN carries at most 8
+    ("open", b"d1239" + b"00" * 12, b"z\r", True),  # FD: code 9 is 12 bytes
+    ("open", b"Q", ERROR, False),
+])
+def test_adapter_answers(state: str, line: bytes, answer: bytes, relayed: bool) -> None:
+    ch = _Channel(-1, mode=state)
+    got, frame = reply(ch, line)
+    assert got == answer
+    assert (frame == line) if relayed else frame is None
+
+
+def test_open_and_close_change_the_channel() -> None:
+    ch = _Channel(-1)
+    reply(ch, b"O")
+    assert ch.mode == "open"
+    reply(ch, b"C")
+    assert ch.mode == "closed"
+    reply(ch, b"Z1")
+    assert ch.timestamps
+
+
+def test_hub_needs_two_ends() -> None:
+    with pytest.raises(ValueError, match="two"):
+        SlcanHub(1)
+
+
+WHY_NOT = has_socketcan()[1]
+NO_VCAN = WHY_NOT or ("" if os.path.exists("/sys/class/net/vcan0") else
+                      "no vcan0 (ip link add dev vcan0 type vcan; ip link set up vcan0)")
+
+
+@pytest.mark.skipif(bool(NO_VCAN), reason=NO_VCAN)
+def test_socketcan_vcan_round_trip() -> None:
+    a, b = can.Bus(**vcan_kwargs()), can.Bus(**vcan_kwargs())
+    try:
+        for m in _traffic()[:10]:
+            a.send(m)
+            got = b.recv(1.0)
+            assert got is not None and _same(got, m)
+    finally:
+        a.shutdown()
+        b.shutdown()
+
