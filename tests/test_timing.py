@@ -41,7 +41,8 @@ def test_lost_duplicated_altered_counted() -> None:
     t, _ = got[50]
     got[50] = (t, imu440.packet("S1", bytes(24)))  # a valid packet that was never sent: altered
     d = _report(IMU, got)
-    assert (d["sent"], d["lost"], d["duplicated"], d["altered"]) == (100, 4 + 1, 2, 1)  # altered, not lost too
+    # the packet at the place of the altered one is not lost as well
+    assert (d["sent"], d["lost"], d["duplicated"], d["altered"]) == (100, 4 + 1, 2, 1)
     assert d["received"] == 100 - 4 + 2 - 1
     assert d["error_us"]["max"] == 0.0
 
