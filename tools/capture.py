@@ -24,6 +24,7 @@ from typing import IO, Any
 
 import can
 import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
@@ -166,6 +167,20 @@ class CaptureWriter:
         origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)), "lon0_deg": repr(math.degrees(lon0)),
                   "h0_m": repr(h0)}
         self._proto(f"{prefix}/pose", _solution_pose(s, t_ns, self._origin_llh), t_ns, origin)
+
+    def transform(self, s: SolutionFrame) -> None:
+        """``/truth/tf`` or ``/nav/tf``: a ``foxglove.FrameTransform`` from ``enu`` (origin: the first
+        solution, as for the poses) to the body frame ``truth`` / ``nav``, for the 3-D panel."""
+        prefix = "truth" if s.device == "truth" else "nav"
+        t_ns = self._ns(s.t)
+        if self._origin_llh is None:
+            self._origin_llh = (s.lat, s.lon, s.height)
+        pose = _solution_pose(s, t_ns, self._origin_llh).pose
+        msg = FrameTransform(parent_frame_id="enu", child_frame_id=prefix)
+        _stamp(msg, t_ns)
+        msg.translation.CopyFrom(pose.position)
+        msg.rotation.CopyFrom(pose.orientation)
+        self._proto(f"/{prefix}/tf", msg, t_ns, {"method": s.kind})
 
     def log(self, t: float, level: str, text: str, name: str = "navhil") -> None:
         """One line of ``/diagnostics`` (``level``: debug, info, warning, error)."""
@@ -407,6 +422,15 @@ class Capture:
                 out[channels[rec.channel_id].topic] = (name, n + 1)
         return out
 
+    def times(self, topics: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+        """Log times (s, capture clock, ascending) of the messages of each topic, read without
+        decoding them: rates and gaps."""
+        names = list(self.topics()) if topics is None else list(topics)
+        out: dict[str, list[int]] = {t: [] for t in names}
+        for channel, m in self._messages(names):
+            out[channel.topic].append(m.log_time)
+        return {t: (np.asarray(v, dtype=np.int64) - self.origin_ns) / 1e9 for t, v in out.items()}
+
     def raw(self, device: str) -> Iterator[tuple[float, bytes]]:
         """The bytes of each read from ``device``, with the arrival time of its first byte."""
         for _, m in self._messages([raw_topic(device)]):
@@ -471,7 +495,8 @@ class Capture:
     def decoded(self, topic: str) -> Iterator[tuple[float, Any]]:
         """(t, protobuf message or JSON dict) of a decoded channel, for inspection and export."""
         classes = {"navhil.Imu": Imu, "navhil.Heading": Heading, "foxglove.LocationFix": LocationFix,
-                   "foxglove.PoseInFrame": PoseInFrame, "foxglove.Log": Log}
+                   "foxglove.PoseInFrame": PoseInFrame, "foxglove.Log": Log,
+                   "foxglove.FrameTransform": FrameTransform}
         schema = self.topics().get(topic, ("", 0))[0]
         for _, m in self._messages([topic]):
             try:

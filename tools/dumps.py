@@ -1,0 +1,360 @@
+"""The inputs ``navhil convert`` reads: what a file is, which device a raw dump came from, and the times of
+a dump that carries none.
+
+Formats: an MCAP capture (the logger's raw channels, with times); a CAN log python-can reads (candump
+``.log``, ``.asc``, ``.blf``); a ``timestamp,hex`` text dump (one read a line: seconds, then its bytes);
+and a raw byte dump of one device (no times). A raw dump's device is named (``--device NAME=FILE``) or
+guessed: each registry decoder reads the first 64 KiB, and the one with frames and no checksum errors
+(most frames first) wins.
+
+Times of a raw dump (``Retimer``), from the device's own time tags and its baud (8N1, 10 bits a byte):
+IMU-440 by its S1/S2 packet counter at the streaming rate (100 Hz at the rig's settings), Superstar II by
+the UTC of its fixes, KVH (no time tags) by the byte offset at the baud. Frames without a tag sit after
+the previous one by their byte distance at the baud. A message cannot start before the one before it
+has gone down the line, so a time earlier than that is raised to it (counted as ``clamped``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from drivers import registry
+from drivers.frames import Frame, GpsFrame, ImuDeltaFrame, ImuFrame, with_time
+from tools.capture import MAGIC
+from tools.errors import UserError
+
+HEAD = 64 * 1024  # bytes a device guess reads
+CHUNK = 1 << 16
+OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
+CAN_SUFFIXES = (".log", ".asc", ".blf")
+IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (divider 1)
+COUNTER_MODULUS = 1 << 16
+POSIX_SINCE = 1e9  # s: timestamps at least this large are POSIX times (after 2001), smaller ones relative
+_TIMED_LINE = re.compile(rb"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*,\s*([0-9A-Fa-f]*)\s*$")
+_HEADER = re.compile(rb"^\s*(#.*|timestamp\s*,\s*hex\s*|)$", re.IGNORECASE)
+
+
+class InputError(UserError):
+    """An input that cannot be converted as asked (one line, naming the file)."""
+
+
+@dataclass
+class Source:
+    """One input of a conversion. ``kind``: ``capture``, ``can``, ``timed`` or ``raw``; ``device`` the
+    registry name of a dump's decoder; ``chosen`` how it was chosen (``named``, or the guess's scores)."""
+
+    path: Path
+    kind: str
+    device: str | None = None
+    chosen: str = ""
+    size: int = 0
+
+
+def head(path: Path, n: int = HEAD) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(n)
+    except OSError as e:
+        raise InputError(f"cannot read {path}: {e.strerror}") from None
+
+
+def guess_device(data: bytes) -> tuple[str | None, dict[str, dict[str, int]]]:
+    """The registry device whose decoder reads ``data`` with frames and no checksum errors (most frames
+    wins; None when none does), and every decoder's statistics."""
+    scores = {}
+    for name, dev in registry.DEVICES.items():
+        dec = dev.decoder(OFFSET_BAUD)
+        dec.feed(data, 0.0)
+        dec.finish()
+        scores[name] = dec.stats.as_dict()
+    fits = [n for n, s in scores.items() if s["frames"] and not s["checksum_errors"]]
+    best = max(fits, key=lambda n: scores[n]["frames"], default=None)
+    return best, scores
+
+
+def _is_timed_text(data: bytes) -> bool:
+    lines = [ln for ln in data.splitlines()[:50] if not _HEADER.match(ln)]
+    if data and len(data) == HEAD:
+        lines = lines[:-1]  # may be cut in the middle
+    return bool(lines) and all(_TIMED_LINE.match(ln) for ln in lines)
+
+
+def classify(path: Path, device: str | None = None) -> Source:
+    """What ``path`` is, and (for a dump) which decoder reads it. ``device`` names it (``--device``)."""
+    try:
+        size = path.stat().st_size
+    except OSError as e:
+        raise InputError(f"cannot read {path}: {e.strerror}") from None
+    data = head(path)
+    if device is not None:
+        registry.get(device)  # an unknown name is one clear line
+    if data.startswith(MAGIC):
+        if device is not None:
+            raise InputError(f"{path} is an MCAP capture: --device names the decoder of a dump")
+        return Source(path, "capture", size=size)
+    if path.suffix.lower() in CAN_SUFFIXES:
+        return Source(path, "can", "can", "suffix", size)
+    if _is_timed_text(data):
+        kind = "timed"
+        sample = b"".join(bytes.fromhex(m.group(2).decode()) for ln in data.splitlines()[:2000]
+                          if (m := _TIMED_LINE.match(ln)))
+    elif path.suffix.lower() == ".mcap":
+        raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
+    else:
+        kind, sample = "raw", data
+    if device is not None:
+        return Source(path, kind, device, "named", size)
+    best, scores = guess_device(sample)
+    if best is None:
+        tried = ", ".join(f"{n} {s['frames']} frames" for n, s in scores.items())
+        raise InputError(f"{path}: unknown format: not an MCAP capture, a CAN log "
+                         f"({', '.join(CAN_SUFFIXES)}), a timestamp,hex dump, or a dump any decoder reads "
+                         f"({tried})")
+    s = scores[best]
+    return Source(path, kind, best, f"guessed from content: {s['frames']} frames, no checksum errors", size)
+
+
+def read_timed(path: Path) -> Iterator[tuple[float, bytes]]:
+    """(t, bytes) of each line of a ``timestamp,hex`` dump; a line that is neither is one clear error."""
+    try:
+        with open(path, "rb") as f:
+            for n, line in enumerate(f, 1):
+                m = _TIMED_LINE.match(line)
+                if m is None:
+                    if _HEADER.match(line):
+                        continue
+                    raise InputError(f"{path}:{n}: not a 'timestamp,hex' line")
+                if len(m.group(2)) % 2:
+                    raise InputError(f"{path}:{n}: odd number of hex digits")
+                yield float(m.group(1)), bytes.fromhex(m.group(2).decode())
+    except OSError as e:
+        raise InputError(f"cannot read {path}: {e.strerror}") from None
+
+
+def read_can(path: Path) -> Iterator[can.Message]:
+    """The messages of a CAN log, as python-can reads it (its ``timestamp`` in s, POSIX or relative)."""
+    try:
+        reader = can.LogReader(str(path))
+    except Exception as e:  # python-can raises what its reader raises: say which file, in one line
+        raise InputError(f"{path}: python-can cannot read it as a CAN log ({e})") from None
+    n = 0
+    try:
+        for msg in reader:
+            n += 1
+            yield msg
+    except Exception as e:  # a log cut short or damaged: python-can's own error, with where it broke
+        raise InputError(f"{path}: CAN log unreadable after {n} messages ({e})") from None
+    finally:
+        reader.stop()
+
+
+def first_time(source: Source) -> float | None:
+    """The first time a timed input (text dump, CAN log) carries, without reading it all."""
+    it: Iterator[Any] = read_timed(source.path) if source.kind == "timed" else read_can(source.path)
+    for item in it:
+        return float(item[0] if source.kind == "timed" else item.timestamp)
+    return None
+
+
+def first_utc(path: Path, device: str, baud: int) -> float | None:
+    """POSIX time (s) at which the first byte of a GPS dump arrived, from its first fix's UTC and
+    the bytes before it at the baud (None when no fix in the dump has a date)."""
+    dec = registry.get(device).decoder(OFFSET_BAUD)
+    with open(path, "rb") as f:
+        offset = 0
+        while chunk := f.read(CHUNK):
+            for fr in dec.feed(chunk, float(offset)):
+                if isinstance(fr, GpsFrame) and fr.utc is not None:
+                    return fr.utc - fr.t * 10.0 / baud
+            offset += len(chunk)
+    return None
+
+
+@dataclass
+class Placement:
+    """How a raw dump's times were made, for the capture's metadata."""
+
+    method: str
+    frames: int = 0
+    tagged: int = 0
+    clamped: int = 0
+    counter_resets: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"method": self.method, "frames": self.frames, "tagged": self.tagged, "clamped": self.clamped,
+                "counter_resets": self.counter_resets, "notes": self.notes}
+
+
+class Retimer:
+    """Split one device's raw dump into messages (one per frame, starting at its first byte; bytes no
+    frame claims stay with the frame before them) and give each a time on the capture clock (s).
+
+    ``t_start``: the time of the dump's first byte where no absolute time tag places it;
+    ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``imu_rate`` (Hz): the
+    IMU-440's packet counter rate.
+    """
+
+    def __init__(self, device: str, baud: int, t_start: float = 0.0, utc_origin: float | None = None,
+                 imu_rate: float = IMU_RATE) -> None:
+        self.device = device
+        self.byte_time = 10.0 / baud
+        self.t_start = t_start
+        self.utc_origin = utc_origin
+        self.imu_rate = imu_rate
+        self._decoder = registry.get(device).decoder(OFFSET_BAUD)
+        if device == "imu440":
+            method = (f"S1/S2 packet counter at {imu_rate:g} Hz (the rig's divider 1), unwrapped at 65536; "
+                      "the dump's first byte at t = 0; untagged frames by byte offset at the baud")
+        elif device == "superstar2" and utc_origin is not None:
+            method = ("receiver UTC of each fix (the epoch: its bytes leave the receiver a little later); "
+                      "untagged messages by byte offset at the baud")
+        else:
+            method = (f"byte offset * 10 / {baud} baud from the dump's first byte (the device sends no time "
+                      "tags; a line that was idle between messages makes these times too early)")
+        self.placement = Placement(method)
+        self._by_baud_only = not (device == "imu440" or (device == "superstar2" and utc_origin is not None))
+        self._buf = bytearray()
+        self._base = 0  # dump offset of self._buf[0]
+        self._fed = 0
+        self._pending: list[tuple[int, Frame]] = []  # frames before the first time tag
+        self._cur: tuple[int, float, list[Frame]] | None = None  # the message being collected
+        self._last: tuple[int, float] | None = None  # (offset, t) of the last placed frame
+        self._seg: tuple[float, int] | None = None  # IMU counter segment: (t of its first packet, count)
+        self._count = 0  # IMU counter, unwrapped
+        self._seq: int | None = None
+        self._last_utc: float | None = None
+
+    def feed(self, data: bytes) -> list[tuple[float, bytes, list[Frame]]]:
+        """Add the next bytes of the dump; return the messages completed: (t, bytes, frames in it)."""
+        frames = self._decoder.feed(data, float(self._fed))
+        self._fed += len(data)
+        self._buf += data
+        return self._place(frames)
+
+    def finish(self) -> list[tuple[float, bytes, list[Frame]]]:
+        """End of the dump: the rest of the messages."""
+        out = self._place(self._decoder.finish())
+        if self._pending:  # no tag at all: by the baud from the start
+            self.placement.method = f"{self.placement.method}; no time tag found: every frame by byte offset"
+            self._last = (0, self.t_start)
+            pending, self._pending = self._pending, []
+            for o, f in pending:
+                out += self._boundary(o, self._baud_from_last(o), f)
+        if self._cur is not None:
+            o, t, frames = self._cur
+            out.append((t, bytes(self._buf[o - self._base:]), frames))
+            self._cur = None
+        elif self._buf:  # not one frame in it: the bytes are still kept, from the start
+            out.append((self.t_start, bytes(self._buf), []))
+        self._buf.clear()
+        return out
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        return self._decoder.stats.as_dict()
+
+    # -- placing ----------------------------------------------------------------------------------------
+    def _place(self, frames: list[Frame]) -> list[tuple[float, bytes, list[Frame]]]:
+        out: list[tuple[float, bytes, list[Frame]]] = []
+        for f in frames:
+            o = round(f.t)  # the byte offset (OFFSET_BAUD)
+            self.placement.frames += 1
+            tag = self._tag(o, f)
+            if tag is None and self._last is None and not self._by_baud_only:
+                self._pending.append((o, f))
+                continue
+            if tag is not None:
+                self.placement.tagged += 1
+                if self._pending:  # the untagged frames before the first tag, back from it at the baud
+                    pending, self._pending = self._pending, []
+                    for po, pf in pending:
+                        out += self._boundary(po, tag - (o - po) * self.byte_time, pf)
+                t = tag
+            elif self._by_baud_only:
+                t = self.t_start + o * self.byte_time
+            else:
+                t = self._baud_from_last(o)
+            out += self._boundary(o, t, f)
+        return out
+
+    def _baud_from_last(self, o: int) -> float:
+        lo, lt = self._last  # type: ignore[misc]
+        return lt + (o - lo) * self.byte_time
+
+    def _tag(self, o: int, f: Frame) -> float | None:
+        """The frame's time from its own time tag (s, capture clock), or None."""
+        if self.device == "imu440" and isinstance(f, ImuFrame | ImuDeltaFrame) and f.seq is not None:
+            if self._seq is None or ((f.seq - self._seq) % COUNTER_MODULUS) >= COUNTER_MODULUS // 2:
+                if self._seq is not None:  # went backwards: the unit restarted; a new counter segment
+                    self.placement.counter_resets += 1
+                t0 = self.t_start + o * self.byte_time if self._last is None else self._baud_from_last(o)
+                self._seg, self._count = (t0, 0), 0
+            else:
+                self._count += (f.seq - self._seq) % COUNTER_MODULUS
+            self._seq = f.seq
+            t_seg, _ = self._seg  # type: ignore[misc]
+            return t_seg + self._count / self.imu_rate
+        if self.device == "superstar2" and self.utc_origin is not None and isinstance(f, GpsFrame):
+            utc = f.utc
+            if utc is None and f.tod is not None and self._last_utc is not None:
+                # time of day only (GGA): on the day of the last dated fix, nearest to it
+                last = self._last_utc
+                day = math.floor(last / 86400.0) * 86400.0
+                utc = min((day + k * 86400.0 + f.tod for k in (-1, 0, 1)), key=lambda u: abs(u - last))
+            if utc is not None:
+                self._last_utc = utc
+                return utc - self.utc_origin
+        return None
+
+    def _boundary(self, o: int, t: float, f: Frame) -> list[tuple[float, bytes, list[Frame]]]:
+        """A frame starts a message at dump offset ``o``: the message before it is complete."""
+        out = []
+        if self._cur is None:
+            if o > self._base:  # bytes before the first frame: their own message, at the baud before it
+                out.append((t - (o - self._base) * self.byte_time, bytes(self._buf[:o - self._base]), []))
+        else:
+            co, ct, cframes = self._cur
+            if o == co:
+                cframes.append(with_time(f, ct))
+                return out
+            earliest = ct + (o - co) * self.byte_time  # the previous message was still on the line
+            if t < earliest - 1e-9:
+                self.placement.clamped += 1
+                t = earliest
+            out.append((ct, bytes(self._buf[co - self._base:o - self._base]), cframes))
+        del self._buf[:o - self._base]
+        self._base = o
+        self._cur = (o, t, [with_time(f, t)])
+        self._last = (o, t)
+        return out
+
+
+def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
+    """The bytes of a file in pieces, advancing ``progress`` (a tqdm bar) by each."""
+    try:
+        with open(path, "rb") as f:
+            while chunk := f.read(CHUNK):
+                if progress is not None:
+                    progress.update(len(chunk))
+                yield chunk
+    except OSError as e:
+        raise InputError(f"cannot read {path}: {e.strerror}") from None
+
+
+def split_device_args(items: Iterable[str]) -> dict[str, str]:
+    """``NAME=VALUE`` options (``--device``, ``--baud``) to {NAME: VALUE}."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise InputError(f"expected NAME=VALUE, got {item!r}")
+        out[name] = value
+    return out
