@@ -36,6 +36,7 @@ from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
 from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
+from fusion.ukf import Ukf
 
 Array = NDArray[np.float64]
 NO_FIX = ("none", "init")
@@ -103,15 +104,9 @@ class MethodParts:
     corrector: Corrector | None = None
 
 
-def _ukf_parts(config: NavConfig) -> MethodParts:
-    from fusion.ukf import Ukf  # the UKF module imports this one's neighbours; import when asked
-
-    return MethodParts(Ukf)
-
-
 METHODS: dict[str, Callable[[NavConfig], MethodParts]] = {
     "kf": lambda config: MethodParts(Kf),
-    "ukf": _ukf_parts,
+    "ukf": lambda config: MethodParts(Ukf),
 }
 
 

@@ -1,0 +1,106 @@
+"""Evaluation core of ``navhil evaluate`` (issue #4): simulated GPS outages and horizontal errors.
+
+Outages are ``length`` s windows given by their start, in seconds from the first frame's time. Inside each
+the GPS frames are replaced by no-fix frames (what a receiver sends when it has lost the sky; outages the
+recording already has stay as they are); every method then runs over the same frames, and its horizontal
+error against the truth (interpolated to the solution times) gives a max and an RMS per outage, plus the
+mean of those over the outages (the paper's tables 1-3).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drivers.frames import Frame, GpsFrame
+from fusion import earth
+from fusion.navigator import NO_FIX, NavConfig, run
+
+Array = NDArray[np.float64]
+
+
+def remove_gps(frames: Iterable[Frame], windows: Sequence[tuple[float, float]]) -> Iterator[Frame]:
+    """The frames with every GPS fix inside a window [start, end) (absolute times, s) made a no-fix frame."""
+    for f in frames:
+        if type(f) is GpsFrame and any(a <= f.t < b for a, b in windows):
+            yield GpsFrame(f.device, f.kind, f.t, mode="none", utc=f.utc, tod=f.tod, week=f.week, tow=f.tow)
+        else:
+            yield f
+
+
+def gps_fix_times(frames: Iterable[Frame]) -> Array:
+    """Times (s) of the GPS frames that carry a fix."""
+    return np.array([f.t for f in frames
+                     if type(f) is GpsFrame and f.mode not in NO_FIX and f.lat is not None])
+
+
+def auto_outages(duration: float, gps_valid_times: Array, length: float = 45.0, n: int = 8,
+                 lead: float | None = None, earliest: float = 120.0, max_gap: float = 1.5) -> list[float]:
+    """Up to ``n`` outage starts (s from the start) spread over a recording of ``duration`` s.
+
+    Each outage has ``lead`` s of GPS before it (default two KF2 windows plus 5 s of slack: two full 45 s
+    windows for the learning methods), no fix gap over ``max_gap`` s in that lead, starts no earlier than
+    ``earliest`` s and ends within the recording; the lead of one does not overlap the outage before.
+    """
+    lead = 2.0 * length + 5.0 if lead is None else lead
+    fixes = np.sort(np.asarray(gps_valid_times, dtype=float))
+    if len(fixes) < 2:
+        return []
+    # a 1 s grid of admissible starts: the fix before s - lead exists and no gap is too long since then
+    gap_end = fixes[1:][np.diff(fixes) > max_gap]  # fix after each long gap
+    grid = np.arange(math.ceil(max(earliest, fixes[0] + lead)), math.floor(duration - length) + 1.0)
+    last_gap = np.searchsorted(gap_end, grid, side="right") - 1
+    since = np.where(last_gap >= 0, gap_end[np.maximum(last_gap, 0)], fixes[0])
+    ok = (grid - since >= lead) & (grid <= fixes[-1])
+    cand = grid[ok]
+    if len(cand) == 0:
+        return []
+    spacing = (cand[-1] - cand[0]) / (n - 1) if n > 1 else 0.0
+    starts: list[float] = []
+    for i in range(n):
+        floor = cand[0] + i * spacing
+        if starts:
+            floor = max(floor, starts[-1] + length + lead)
+        j = np.searchsorted(cand, floor - 1e-9)
+        if j == len(cand):
+            break
+        starts.append(float(cand[j]))
+    return starts
+
+
+def horizontal_error(solution: np.ndarray, truth: np.ndarray) -> Array:
+    """Horizontal distance (m) of each solution (SOLUTION_DTYPE) from the truth interpolated to its time."""
+    lat = np.interp(solution["t"], truth["t"], truth["lat"])
+    lon = np.interp(solution["t"], truth["t"], truth["lon"])
+    h = np.interp(solution["t"], truth["t"], truth["height"])
+    rm, rn = earth.radii(lat)
+    return np.hypot((solution["lat"] - lat) * (rm + h), (solution["lon"] - lon) * (rn + h) * np.cos(lat))
+
+
+def evaluate(frames: Sequence[Frame], truth: np.ndarray, outages: Sequence[float],
+             methods: Sequence[str] = ("kf",), length: float = 45.0, config: NavConfig | None = None
+             ) -> dict[str, Any]:
+    """Run ``methods`` over ``frames`` with GPS removed in each outage (starts in s from the first frame);
+    returns {"outages": [{"start", "length", "methods": {m: {"max", "rms"}}}], "mean": {m: {"max", "rms"}}}
+    (s and m), the layout of ``navhil evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock."""
+    t0 = next(f.t for f in frames if f.t is not None)
+    windows = [(t0 + s, t0 + s + length) for s in outages]
+    cut = list(remove_gps(frames, windows))
+    rows: list[dict[str, Any]] = [{"start": float(s), "length": float(length), "methods": {}}
+                                  for s in outages]
+    mean: dict[str, dict[str, float]] = {}
+    for m in methods:
+        sol = run(m, cut, config or NavConfig())
+        err = horizontal_error(sol, truth)
+        for row, (a, b) in zip(rows, windows, strict=True):
+            e = err[(sol["t"] >= a) & (sol["t"] <= b)]
+            row["methods"][m] = ({"max": float(e.max()), "rms": float(np.sqrt(np.mean(e**2)))} if len(e)
+                                 else {"max": math.nan, "rms": math.nan})
+        mean[m] = {k: float(np.mean([r["methods"][m][k] for r in rows])) if rows else math.nan
+                   for k in ("max", "rms")}
+    return {"outages": rows, "mean": mean}
+
