@@ -1,0 +1,131 @@
+"""``navhil log``: the onboard logger. Sets up the rig's devices, records every byte each port delivers and
+the decoded frames into one capture (MCAP), fuses them live, and sends the solution on CAN.
+
+    navhil log --imu PORT --gps PORT --compass PORT [--can BUS] [--can-out BUS] -o drive.mcap
+               [--config FILE.toml] [--duration S] [--method kf|none] [--no-setup]
+
+Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
+at 10 Hz), its baud searched when the configured one gets no answer. A status line goes to stderr once
+a second. SIGINT or SIGTERM finishes the file (``drive.mcap.part`` renamed to ``drive.mcap``); a port
+that goes away is reopened when it returns; a full disk stops the logger with one line, the ``.part``
+file complete up to the last flush (``navhil recover``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from drivers import registry
+from tools import __version__, log_config
+from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
+from tools.errors import UserError
+from tools.recorder import PortSpec, Session, fusion_available, make_navigator, record
+
+METHODS = ("kf", "none")
+RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
+    for name, (device, _) in log_config.SENSORS.items():
+        p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
+        p.add_argument(f"--{name}-baud", type=int, metavar="BAUD",
+                       help=f"its line rate (default {registry.get(device).baud})")
+    p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
+    p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
+    p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
+    p.add_argument("--config", type=Path, help="TOML configuration (see tools/log_config.py)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: at SIGINT)")
+    p.add_argument("--method", choices=METHODS,
+                   help="live fusion method (default kf when fusion.navigator is present, else none)")
+    p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    p.set_defaults(run=run)
+
+
+def _pick(arg: Any, cfg: dict[str, Any], key: str, default: Any = None) -> Any:
+    return arg if arg is not None else cfg.get(key, default)
+
+
+def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session, str]:
+    """The session the options and the configuration file describe (options win), and its method."""
+    devices = {}
+    for name, (device, rate) in log_config.SENSORS.items():
+        table = cfg.get(name, {})
+        url = _pick(getattr(args, name), table, "port")
+        if url is None:
+            continue
+        spec = PortSpec(url, _pick(getattr(args, f"{name}_baud"), table, "baud", registry.get(device).baud),
+                        float(table.get("rate_hz", rate)))
+        try:
+            RATE_CHECKS[device](spec.rate_hz)
+        except ValueError as e:
+            raise UserError(f"[{name}] rate_hz: {e}") from None
+        devices[device] = spec
+    can = cfg.get("can", {})
+    bus, bus_out = _pick(args.can, can, "bus"), _pick(args.can_out, can, "out")
+    if not devices and bus is None:
+        raise UserError("nothing to log: give --imu, --gps, --compass or --can (or their tables in --config)")
+    output = _pick(args.output, cfg, "output")
+    if output is None:
+        raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
+    method = _pick(args.method, cfg, "method", "kf" if fusion_available() else "none")
+    if method not in METHODS:
+        raise UserError(f"method {method!r}: known methods are {', '.join(METHODS)}")
+    duration = _pick(args.duration, cfg, "duration")
+    if duration is not None and duration <= 0:
+        raise UserError("--duration must be positive")
+    fusion = {"method": method, "mounting_rpy_deg": cfg.get("mounting_rpy_deg", [0.0, 0.0, 0.0]),
+              "declination_deg": cfg.get("declination_deg", 0.0)}
+    meta = {"fusion": fusion, "software": f"navhil {__version__}",
+            "config": str(args.config) if args.config else None}
+    setup = not args.no_setup and cfg.get("setup", True)
+    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
+
+
+class _Console:
+    """Status lines rewrite one line on a terminal; elsewhere each is a line of its own."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.tty = sys.stderr.isatty()
+        self.quiet = quiet
+        self._open = False
+
+    def report(self, text: str) -> None:
+        self.end()
+        print(f"navhil log: {text}", file=sys.stderr, flush=True)
+
+    def status(self, text: str) -> None:
+        if self.quiet:
+            return
+        if self.tty:
+            print(f"\r\x1b[K{text}", end="", file=sys.stderr, flush=True)
+            self._open = True
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def end(self) -> None:
+        if self._open:
+            print(file=sys.stderr)
+            self._open = False
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = log_config.load(args.config) if args.config else {}
+    session, method = session_from(args, cfg)
+    session.navigator = make_navigator(method)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    console = _Console(args.quiet)
+    try:
+        path = record(session, stop, console.report, console.status)
+    finally:
+        console.end()
+    console.report(f"wrote {path}")
+    return 0

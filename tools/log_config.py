@@ -1,0 +1,93 @@
+"""The logger's configuration file (TOML): ports, bauds, rates, fusion method, mounting and declination.
+
+```toml
+output = "drive.mcap"
+duration = 3600.0            # s; none: until SIGINT / SIGTERM
+method = "kf"                # or "none"
+mounting_rpy_deg = [180.0, 0.0, 0.0]   # sensor -> body rotation (roll, pitch, yaw), applied in fusion
+declination_deg = -3.5       # magnetic declination at the site, east positive
+
+[imu]                        # MEMSIC IMU-440
+port = "/dev/ttyUSB0"
+baud = 115200
+rate_hz = 100.0
+[gps]                        # NovAtel Superstar II
+port = "/dev/ttyUSB1"
+baud = 19200
+rate_hz = 1.0
+[compass]                    # KVH C100
+port = "/dev/ttyUSB2"
+baud = 4800
+rate_hz = 10.0
+[can]
+bus = "slcan:/dev/ttyACM0@500000"   # recorded to /can/raw
+out = "slcan:/dev/ttyACM1@500000"   # the gateway's J1939 output
+```
+
+Every key is optional; command-line options override the file. A file that does not parse, an unknown
+key or a value of the wrong type is one line of ``ConfigError``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from tools.errors import UserError
+
+# [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
+SENSORS = {"imu": ("imu440", 100.0), "gps": ("superstar2", 1.0), "compass": ("kvh", 10.0)}
+NUMBER = (int, float)
+TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting_rpy_deg": (list,),
+       "declination_deg": NUMBER, "setup": (bool,)}
+SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
+CAN_KEYS = {"bus": (str,), "out": (str,)}
+
+
+class ConfigError(UserError):
+    """A configuration file that cannot be used as written."""
+
+
+def _type_name(types: tuple[type, ...]) -> str:
+    return {str: "a string", int: "an integer", bool: "true or false", list: "a list"}.get(
+        types[0], "a number") if types != NUMBER else "a number"
+
+
+def _check(table: Mapping[str, Any], keys: Mapping[str, tuple[type, ...]], where: str) -> dict[str, Any]:
+    out = {}
+    for k, v in table.items():
+        if k not in keys:
+            raise ConfigError(f"{where}unknown key {k!r} (known: {', '.join(keys)})")
+        types = keys[k]
+        if (isinstance(v, bool) and bool not in types) or not isinstance(v, types):
+            raise ConfigError(f"{where}{k} must be {_type_name(types)}, not {v!r}")
+        out[k] = v
+    return out
+
+
+def load(path: str | Path) -> dict[str, Any]:
+    """The file's settings, checked: top-level keys, and per table (``imu``, ``gps``, ``compass``,
+    ``can``) a dict of its keys."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    where = f"{path}: "
+    tables = {k: raw.pop(k) for k in (*SENSORS, "can") if k in raw}
+    cfg = _check(raw, TOP, where)
+    for name, table in tables.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}[{name}] must be a table")
+        cfg[name] = _check(table, CAN_KEYS if name == "can" else SENSOR_KEYS, f"{where}[{name}] ")
+    rpy = cfg.get("mounting_rpy_deg")
+    if rpy is not None and (len(rpy) != 3 or not all(isinstance(a, NUMBER) and not isinstance(a, bool)
+                                                      for a in rpy)):
+        raise ConfigError(f"{where}mounting_rpy_deg must be three numbers (roll, pitch, yaw in deg)")
+    return cfg

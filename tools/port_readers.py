@@ -1,0 +1,176 @@
+"""One reader thread per port: read, stamp (``drivers.ports.TimedReader``: read time minus line time),
+hand every read to the recorder through a queue; set the device up first; reopen a port that went away.
+
+Items on the queue are tuples ``(kind, device, t, payload)`` with ``t`` on the monotonic clock (s):
+
+- ``("raw", device, t, bytes)``: one read, ``t`` = arrival of its first byte;
+- ``("can", "can", t, can.Message)``: one CAN frame, ``t`` = when ``recv`` returned it;
+- ``("setup", device, t, SetupResult)``: what ``device_setup`` found (again after each return);
+- ``("lost", device, t, reason)`` and ``("back", device, t, url)``: the port went away / came back.
+
+Threads are enough for stamping: the stamp is taken when the read returns, and a read returns as soon
+as the reader holds the GIL again; ``benchmarks/logger_cpu.py`` measures the stamp error under the
+logger's full load against a bare reader in a process of its own.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+import can
+import serial
+
+from drivers import ports
+from drivers.ports import PortError, TimedReader
+from tools.device_setup import PLANS, SetupResult, configure, set_up
+
+REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
+CAN_POLL = 0.05  # s: longest wait in recv, so a stop is seen
+T = TypeVar("T")
+
+
+class Stopped(Exception):
+    """The logger is stopping: leave whatever the reader was doing."""
+
+
+def reopen(opener: Callable[[], T], stop: threading.Event) -> T:
+    """``opener()`` once it works, tried every ``REOPEN_EVERY`` s; Stopped when ``stop`` is set first."""
+    while True:
+        if stop.wait(REOPEN_EVERY):
+            raise Stopped
+        try:
+            return opener()
+        except PortError:
+            continue
+
+
+class SerialReader(threading.Thread):
+    """Reads ``device``'s port at ``url``. With ``setup`` it first finds and configures the device
+    (``device_setup``) at ``baud`` and ``rate_hz``; every read, during setup too, goes onto ``out``.
+    The port is opened here, so a port that cannot be opened at start is the caller's error."""
+
+    def __init__(self, device: str, url: str, baud: int, rate_hz: float, out: queue.SimpleQueue,
+                 stop: threading.Event, setup: bool = True) -> None:
+        super().__init__(name=f"read {device}", daemon=True)
+        self.device, self.url, self.baud, self.rate_hz = device, url, baud, rate_hz
+        self.out, self.stop, self.setup = out, stop, setup
+        self.plan = PLANS[device]
+        self._port = ports.open_serial(url, baud)
+        self._reader = TimedReader(self._port, baud)
+
+    # -- the Link that device_setup talks through ----------------------------------------------------
+    def clock(self) -> float:
+        return time.monotonic()
+
+    def send(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+            self._port.flush()
+        except (serial.SerialException, OSError) as e:
+            raise PortError(f"{self.url}: {e}") from None
+
+    def read(self) -> tuple[bytes, float]:
+        if self.stop.is_set():
+            raise Stopped
+        data, t = self._reader.read()
+        if data:
+            self.out.put(("raw", self.device, t, data))
+        return data, t
+
+    def set_baud(self, baud: int) -> None:
+        try:
+            self._port.baudrate = baud
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise PortError(f"{self.url}: cannot set {baud} baud: {e}") from None
+        self.baud = baud
+        self._reader = TimedReader(self._port, baud)
+
+    # -- the thread ------------------------------------------------------------------------------------
+    def run(self) -> None:
+        try:
+            result = self._set_up(search=True)
+            while True:
+                try:
+                    while True:
+                        self.read()
+                except PortError as e:
+                    self.out.put(("lost", self.device, self.clock(), str(e)))
+                    self._reopen()
+                    self.out.put(("back", self.device, self.clock(), self.url))
+                    if result is not None and result.state == "answered":
+                        result = self._set_up(search=False)  # the unit may have restarted
+        except Stopped:
+            pass
+        finally:
+            self.close()
+
+    def _set_up(self, search: bool) -> SetupResult | None:
+        if not self.setup:
+            self.out.put(("setup", self.device, self.clock(), None))
+            return None
+        try:
+            if search:
+                result = set_up(self, self.plan, self.baud, self.rate_hz)
+            else:
+                result = SetupResult(self.device, self.baud, "answered")
+                configure(self, self.plan, self.rate_hz, result)
+        except PortError as e:  # lost while being set up: recorded as silent, the loop reopens it
+            result = SetupResult(self.device, self.baud, "silent", steps=[("port", str(e))])
+        self.out.put(("setup", self.device, self.clock(), result))
+        return result
+
+    def _reopen(self) -> None:
+        self.close()
+        self._port = reopen(lambda: ports.open_serial(self.url, self.baud), self.stop)
+        self._reader = TimedReader(self._port, self.baud)
+
+    def close(self) -> None:
+        """Close the port (a reader that is never started must be closed by its owner)."""
+        try:
+            self._port.close()
+        except (serial.SerialException, OSError):
+            pass
+
+
+class CanReader(threading.Thread):
+    """Receives from the python-can bus ``spec`` (``drivers.ports.open_can``); reopens it when it fails."""
+
+    def __init__(self, spec: str, out: queue.SimpleQueue, stop: threading.Event) -> None:
+        super().__init__(name="read can", daemon=True)
+        self.spec, self.out, self.stop = spec, out, stop
+        self.bus: can.BusABC | None = ports.open_can(spec)
+
+    def run(self) -> None:
+        try:
+            self.out.put(("setup", "can", time.monotonic(), None))
+            while not self.stop.is_set():
+                try:
+                    msg = self.bus.recv(CAN_POLL) if self.bus is not None else None
+                except (can.CanError, serial.SerialException, OSError, ValueError) as e:
+                    self.out.put(("lost", "can", time.monotonic(), str(e).splitlines()[0]))
+                    self._reopen()
+                    self.out.put(("back", "can", time.monotonic(), self.spec))
+                    continue
+                if msg is not None:
+                    self.out.put(("can", "can", time.monotonic(), msg))
+        except Stopped:
+            pass
+        finally:
+            self.close()
+
+    def _reopen(self) -> None:
+        self.close()
+        self.bus = reopen(lambda: ports.open_can(self.spec), self.stop)
+
+    def close(self) -> None:
+        """Shut the bus down (a reader that is never started must be closed by its owner)."""
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            except (can.CanError, serial.SerialException, OSError):
+                pass
+            self.bus = None
