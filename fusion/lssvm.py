@@ -37,7 +37,7 @@ from typing import Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve, eigh, solve
+from scipy.linalg import cho_factor, cho_solve, eigh
 
 from fusion import _lssvm_kernels as _k
 
@@ -145,21 +145,20 @@ def cv_mse(
         # divide and conquer ("evd"): the fastest LAPACK driver for all eigenvectors at these sizes
         lam, v = eigh(np.exp(-d2 / s**2), driver="evd", check_finite=False)
         lam = np.maximum(lam, 0.0)  # K is positive semi-definite; rounding leaves tiny negatives
-        vt1 = v.sum(axis=0)
-        vty = v.T @ y
-        for j, r in enumerate(rs):
-            dinv = 1.0 / (lam + 1.0 / r)
-            eta = v @ (dinv * vt1)
-            nu = v @ (dinv[:, None] * vty)
-            s1 = eta.sum()
-            alpha = nu - np.outer(eta, nu.sum(axis=0) / s1)
-            sse = np.zeros(y.shape[1])
-            for rows in blocks:
-                vs = v[rows]  # a slice: a view, where an index array would copy (6x slower here)
-                c = (vs * dinv) @ vs.T - np.outer(eta[rows], eta[rows]) / s1
-                res = solve(c, alpha[rows], assume_a="sym", check_finite=False)
-                sse += np.sum(res * res, axis=0)
-            out[i, j] = sse / n
+        # every r at once, axis 0: a few large BLAS calls instead of many small ones
+        dinv = 1.0 / (lam[None, :] + 1.0 / rs[:, None])  # eigenvalues of H^-1, (rs, N)
+        eta = (dinv * v.sum(axis=0)) @ v.T  # H^-1 1, (rs, N)
+        nu = np.einsum("ij,rj,jm->rim", v, dinv, v.T @ y, optimize=True)  # H^-1 y, (rs, N, m)
+        s1 = eta.sum(axis=1)
+        alpha = nu - eta[:, :, None] * (nu.sum(axis=1) / s1[:, None])[:, None, :]
+        sse = np.zeros((rs.size, y.shape[1]))
+        for rows in blocks:
+            vs = v[rows]  # a slice: a view, where an index array would copy (6x slower here)
+            es = eta[:, rows]
+            c = (vs[None] * dinv[:, None, :]) @ vs.T - es[:, :, None] * es[:, None, :] / s1[:, None, None]
+            res = np.linalg.solve(c, alpha[:, rows])
+            sse += np.sum(res * res, axis=1)
+        out[i] = sse / n
     return out
 
 
