@@ -38,6 +38,9 @@ from hil.vserial import SPIN, line_slices
 BusSpec = str | Mapping[str, Any]  # a drivers.ports.open_can spec, or keyword arguments of can.Bus
 STOP_POLL = 0.05  # s: longest sleep between looks at the stop flag
 OPEN_TIMEOUT = 10.0  # s: opening ports and buses in the replay process
+# At SCHED_FIFO a sleep wakes about 30 us late (p99 50 us, measured here against 0.9 ms without), and a
+# spinning real-time process keeps a reader of the same priority off its core: spin only the last 0.1 ms.
+RT_SPIN = 0.0001
 
 
 class ReplayError(Exception):
@@ -103,7 +106,7 @@ class Workers:
     what they did (``work_in_child`` on the child side). ``stop`` is shared by all."""
 
     def __init__(self, target: Callable[..., None], args: Sequence[tuple], name: str,
-                 error: type[Exception]) -> None:
+                 error: type[Exception], realtime: int | None = None) -> None:
         ctx = mp.get_context("fork")
         self.stop_event = ctx.Event()
         self._error = error
@@ -111,7 +114,8 @@ class Workers:
         self._conns: list[mpc.Connection] = []
         for a in args:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=target, args=(*a, self.stop_event, child), daemon=True, name=name)
+            proc = ctx.Process(target=_worker, args=(realtime, target, *a, self.stop_event, child),
+                               daemon=True, name=name)
             proc.start()
             child.close()
             self._procs.append(proc)
@@ -168,6 +172,16 @@ class Workers:
         if kind == "error":
             raise self._error(payload)
         return payload
+
+
+def _worker(realtime: int | None, target: Callable[..., None], *args: Any) -> None:
+    if realtime is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
+        except (PermissionError, OSError) as e:
+            args[-1].send(("error", f"cannot take real-time priority {realtime} (SCHED_FIFO): {e.strerror}"))
+            return
+    target(*args)
 
 
 def work_in_child(conn: mpc.Connection, open_ports: Callable[[list[Any]], Any],
@@ -237,14 +251,16 @@ class Replay:
 
 
 def start(tracks: Sequence[Track], speed: float = 1.0, loops: int | None = 1, span: float | None = None,
-          t0: float | None = None, lead: float = 0.2, per_port: bool = False) -> Replay:
+          t0: float | None = None, lead: float = 0.2, per_port: bool = False,
+          realtime: int | None = None) -> Replay:
     """Start replaying ``tracks``; returns once the ports are open and the start time is fixed.
 
     ``speed`` divides schedule intervals (line time per byte stays that of the baud); ``loops`` repeats
     the run (None: until ``stop()``), each repetition shifted by ``span`` schedule seconds (default: the
     longest track's last time plus its median interval, from the run's earliest time). ``t0`` is the
     monotonic time to start at (default: ``lead`` s after the ports are open). ``per_port`` gives each
-    track a process of its own.
+    track a process of its own. ``realtime`` runs the replay processes at that SCHED_FIFO priority (1-99;
+    needs CAP_SYS_NICE): on a machine busy with other work this is what keeps the schedule.
     """
     if speed <= 0:
         raise ValueError("speed must be positive")
@@ -259,7 +275,9 @@ def start(tracks: Sequence[Track], speed: float = 1.0, loops: int | None = 1, sp
     if span <= 0 and loops != 1:
         raise ValueError("looping needs a positive span")
     groups = [[tr] for tr in tracks] if per_port else [list(tracks)]
-    workers = Workers(_child, [(g, origin, speed, loops, span) for g in groups], "navhil-replay", ReplayError)
+    spin = SPIN if realtime is None else RT_SPIN
+    workers = Workers(_child, [(g, origin, speed, loops, span, spin) for g in groups], "navhil-replay",
+                      ReplayError, realtime)
     t0 = time.monotonic() + lead if t0 is None else t0
     workers.send(t0)
     end = None if loops is None else t0 + max((_last_off(tr, origin, loops, span) for tr in busy),
@@ -302,10 +320,10 @@ def _line_time(tr: Track) -> float:
 Event = tuple[float, int, Any, float | None, int, int]
 
 
-def _child(tracks: list[Track], origin: float, speed: float, loops: int | None, span: float, stop: Any,
-           conn: mpc.Connection) -> None:
+def _child(tracks: list[Track], origin: float, speed: float, loops: int | None, span: float, spin: float,
+           stop: Any, conn: mpc.Connection) -> None:
     work_in_child(conn, lambda opened: [_open(tr, opened) for tr in tracks],
-                  lambda sends: _send_all(tracks, sends, conn.recv(), origin, speed, loops, span, stop))
+                  lambda sends: _send_all(tracks, sends, conn.recv(), origin, speed, loops, span, spin, stop))
 
 
 def _open(tr: Track, opened: list[Any]) -> Callable[[Any], None]:
@@ -327,13 +345,13 @@ def _open(tr: Track, opened: list[Any]) -> Callable[[Any], None]:
 
 
 def _send_all(tracks: list[Track], sends: list[Callable[[Any], None]], t0: float, origin: float, speed: float,
-              loops: int | None, span: float, stop: Any) -> tuple[dict[str, Sent], bool]:
+              loops: int | None, span: float, spin: float, stop: Any) -> tuple[dict[str, Sent], bool]:
     record: list[tuple[list[int], list[int], list[float], list[float]]] = [([], [], [], []) for _ in tracks]
     events = heapq.merge(*(_events(k, tr, t0, origin, speed, loops, span) for k, tr in enumerate(tracks)),
                          key=lambda e: e[0])
     stopped = False
     for due, k, payload, wire_start, loop, index in events:
-        if not _wait(due, stop):
+        if not _wait(due, spin, stop):
             stopped = True
             break
         if wire_start is not None:
@@ -372,15 +390,16 @@ def _events(k: int, tr: Track, t0: float, origin: float, speed: float, loops: in
         yield due, k, piece, wire_start, loop, index
 
 
-def _wait(deadline: float, stop: Any) -> bool:
-    """Sleep, then spin, until ``deadline`` (monotonic s); False when stop was asked for first."""
+def _wait(deadline: float, spin: float, stop: Any) -> bool:
+    """Sleep, then spin the last ``spin`` s, until ``deadline`` (monotonic s); False when stop was asked
+    for first."""
     if stop.is_set():
         return False
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             return True
-        if left > SPIN:
-            time.sleep(min(left - SPIN, STOP_POLL))
+        if left > spin:
+            time.sleep(min(left - spin, STOP_POLL))
             if stop.is_set():
                 return False

@@ -106,7 +106,8 @@ class Recorder:
 
     def wait(self, timeout: float | None = None) -> dict[str, list[tuple[float, Any]]]:
         if self._result is None:
-            (self._result,) = self._workers.results(timeout)
+            parts = self._workers.results(timeout)
+            self._result = {name: got for part in parts for name, got in part.items()}
         return self._result
 
     def __enter__(self) -> Recorder:
@@ -116,11 +117,15 @@ class Recorder:
         self._workers.close(self.wait)
 
 
-def record(sources: Mapping[str, Source], until: float, counts: Mapping[str, int] | None = None) -> Recorder:
+def record(sources: Mapping[str, Source], until: float, counts: Mapping[str, int] | None = None,
+           realtime: int | None = None, per_port: bool = False) -> Recorder:
     """Start recording ``sources`` in another process until monotonic time ``until`` (s), or for a port
-    until it has delivered ``counts[name]`` CAN frames or bytes; returns once every port is open."""
-    args = [(dict(sources), until, dict(counts or {}))]
-    return Recorder(Workers(_child, args, "navhil-record", RecordError))
+    until it has delivered ``counts[name]`` CAN frames or bytes; returns once every port is open.
+    ``realtime``: SCHED_FIFO priority of the receiving process (as ``hil.replay.start``); ``per_port``:
+    a process per port in place of a thread per port."""
+    groups = [{name: src} for name, src in sources.items()] if per_port else [dict(sources)]
+    args = [(g, until, dict(counts or {})) for g in groups]
+    return Recorder(Workers(_child, args, "navhil-record", RecordError, realtime))
 
 
 def _child(sources: dict[str, Source], until: float, counts: dict[str, int], stop: Any,

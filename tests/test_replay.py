@@ -28,13 +28,14 @@ SCALE = 1.5 if os.environ.get("CI") else 1.0
 MARGIN = 0.01 * SCALE  # s: arrival against schedule; this machine shows p99 < 0.5 ms
 
 
-def _run(schedules: dict[str, timing.Schedule], **kwargs: object) -> tuple[replay.ReplayResult, dict]:
+def _run(schedules: dict[str, timing.Schedule], per_port_reader: bool = False,
+         **kwargs: object) -> tuple[replay.ReplayResult, dict]:
     """Replay ``schedules`` (one pty per device) and record them in another process."""
     ptys = {name: PtyPair() for name in schedules}
     try:
         tracks = [replay.SerialTrack(n, ptys[n].master, s, RIG_BAUDS[n]) for n, s in schedules.items()]
         with timing.record({n: SerialSource(p.path, RIG_BAUDS[n]) for n, p in ptys.items()},
-                           until=time.monotonic() + 30) as rec:
+                           until=time.monotonic() + 30, per_port=per_port_reader) as rec:
             handle = replay.start(tracks, **kwargs)
             result = handle.wait(30)
             time.sleep(0.05)  # the last bytes reach the reader
@@ -50,9 +51,10 @@ def _arrivals(got: list[tuple[float, bytes]], name: str) -> np.ndarray:
     return np.array([f.t for f in timing.decode(name, got, RIG_BAUDS[name])])
 
 
-def test_every_frame_arrives_bit_exact_and_on_time() -> None:
+@pytest.mark.parametrize("per_port", [False, True])
+def test_every_frame_arrives_bit_exact_and_on_time(per_port: bool) -> None:
     sched = rig_schedule(2.0)
-    result, got = _run(sched)
+    result, got = _run(sched, per_port_reader=per_port, per_port=per_port)
     report = timing.compare({n: result.schedule(n) for n in sched}, got, RIG_BAUDS)
     for name, s in sched.items():
         assert b"".join(d for _, d in got[name]) == b"".join(d for _, d in s)
@@ -121,6 +123,19 @@ def test_forever_until_stopped() -> None:
     data = b"".join(d for _, d in got["imu440"])
     assert data == b"".join(d for _, d in sched * 5)[:len(data)]
     assert len(data) // 31 in (n - 1, n)  # the packet being written when stop came may be cut
+
+
+def test_real_time_priority() -> None:
+    sched = {"imu440": rig_schedule(1.0)["imu440"]}
+    try:
+        result, got = _run(sched, realtime=10)
+    except replay.ReplayError as e:
+        if "cannot take real-time priority" not in str(e):
+            raise
+        pytest.skip(str(e).splitlines()[0])
+    assert b"".join(d for _, d in got["imu440"]) == b"".join(d for _, d in sched["imu440"])
+    late = result.tracks["imu440"].actual - result.tracks["imu440"].planned
+    assert np.percentile(late, 50) < MARGIN
 
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="needs socat (Debian package socat)")
