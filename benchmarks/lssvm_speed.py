@@ -14,6 +14,7 @@ synthetic, smoothly growing delta P_E (east, north, up); N = 45, 135, 225, 450 r
   of the training rows' system and the prediction of the held-out rows, then the final dense fit.
 - prediction: one sample at a time (the 1 Hz live path). Ours: ``LSSVM.predict`` (numba kernel sum).
   Baseline: standardise, ``cdist``, exp, dot.
+- live step: ``NarxTDL.predict`` per second of an outage (delay lines, prediction, feedback).
 
 Times are best of ``--runs``; ratios are baseline / ours (above 1: ours is faster). Each row also checks
 that both give the same answer. OpenBLAS threads follow ``OPENBLAS_NUM_THREADS`` (printed); on a machine
@@ -36,7 +37,7 @@ from scipy.linalg import solve
 from scipy.spatial.distance import cdist
 
 from fusion.lssvm import LSSVM, fold_blocks
-from fusion.narx import NarxLayout, second_means, training_rows
+from fusion.narx import NarxLayout, NarxTDL, second_means, training_rows
 
 DRIVE = Path(__file__).resolve().parents[2] / "shared/data/rtklibexplorer-drive0708/imu_1934.csv"
 G = 9.80665
@@ -167,6 +168,19 @@ def measure(n: int, imu: np.ndarray, runs: int, predictions: int) -> str:
             f"{max(diff, pred_diff):12.1e}")
 
 
+def live_step(n: int, imu: np.ndarray, runs: int, steps: int) -> float:
+    """Seconds per closed-loop step of the live TDL with an LSSVM trained on n rows."""
+    model = LSSVM(*FIXED).fit(*narx_rows(n, imu))
+    rows = imu[np.arange(steps) % imu.shape[0]]
+
+    def outage() -> None:
+        tdl = NarxTDL()
+        for i, row in enumerate(rows):
+            tdl.predict(row, float(i), model)
+
+    return best_of(outage, runs) / steps
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
@@ -182,6 +196,9 @@ def main() -> None:
           f"{'max rel diff':>12}")
     for n in SIZES:
         print(measure(n, imu, a.runs, a.predictions), flush=True)
+    print("\nlive 1 Hz prediction step, NarxTDL.predict (TDL rows + model + feedback), per second:")
+    for n in SIZES:
+        print(f"  N = {n:>3}: {live_step(n, imu, a.runs, a.predictions) * 1e6:6.1f} us")
     cold, warm = cold_start()
     print(f"\nfirst fit + prediction in a new process (after imports): {cold:.1f} s with an empty numba "
           f"cache, {warm:.2f} s with it filled")

@@ -107,6 +107,27 @@ def test_live_update_mode_equals_the_batch_rows(p: int, q: int) -> None:
     np.testing.assert_array_equal(np.array(first), training_rows(layout, dpe0, imu0))
 
 
+@settings(max_examples=40, deadline=None)
+@given(p=st.integers(0, 6), q=st.integers(0, 6), before=st.integers(0, 9), n=st.integers(1, 20),
+       seed=st.integers(0, 2**32 - 1))
+def test_live_rows_equal_batch_rows_for_any_orders(p: int, q: int, before: int, n: int, seed: int) -> None:
+    layout = NarxLayout(p=p, q=q)
+    rng = np.random.default_rng(seed)
+    imu_before, (dpe, imu) = rng.standard_normal((before, 6)), window(rng, n)
+    tau = rng.uniform(0.0, 50.0) + np.arange(n)
+    tdl = NarxTDL(layout)
+    for row in imu_before:
+        tdl.step(row, 0.0)
+        tdl.feed(rng.standard_normal(3))  # the previous window's delta P_E: forgotten at start()
+    tdl.start()
+    live = []
+    for i in range(n):
+        live.append(tdl.step(imu[i], float(tau[i])))
+        tdl.feed(dpe[i])
+    batch = training_rows(layout, dpe, imu, tau, imu_before if before else None)
+    np.testing.assert_array_equal(np.array(live), batch)
+
+
 class KnownNarx:
     """A real NARX system as a regressor: damped inner dynamics driven by accel, yaw rate and time."""
 
@@ -174,7 +195,8 @@ def test_lssvm_narx_trained_on_windows_bridges_an_outage() -> None:
         dpe = run(imu, truth)
         xs.append(training_rows(layout, dpe, imu))
         ys.append(dpe)
-    model = LSSVM().fit(np.vstack(xs), np.vstack(ys))
+    coarse = {"r_grid": np.logspace(0.0, 6.0, 4), "bandwidth_grid": np.sqrt(57.0) * np.logspace(-0.5, 1.5, 5)}
+    model = LSSVM(**coarse).fit(np.vstack(xs), np.vstack(ys))  # a coarse grid keeps the test short
     imu = vehicle_inputs(rng)
     expected = run(imu, truth)
     rms_zero = np.sqrt(np.mean(expected**2))
