@@ -112,12 +112,15 @@ def propagate(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray
 
 
 @njit(cache=True)
-def update(x: np.ndarray, p: np.ndarray, y: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float) -> float:
-    """Measurement update with innovation ``y`` = z - H x, in place unless the innovation's chi-square
-    y^T S^-1 y exceeds ``gate``. Joseph form keeps P symmetric positive definite. Returns the chi-square."""
+def update(x: np.ndarray, p: np.ndarray, y: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float,
+           gated: int) -> float:
+    """Measurement update with innovation ``y`` = z - H x, in place unless the chi-square of the first
+    ``gated`` components of the innovation (y^T S^-1 y over them) exceeds ``gate``. Joseph form keeps P
+    symmetric positive definite. Returns that chi-square."""
     s = h @ p @ h.T + r
     s_inv = np.linalg.inv(s)
-    chi2 = y @ s_inv @ y
+    yg = y[:gated]
+    chi2 = yg @ np.linalg.solve(s[:gated, :gated], yg)
     if chi2 > gate:
         return chi2
     k = p @ h.T @ s_inv
@@ -148,10 +151,9 @@ def wrap(a: float) -> float:
 
 
 @njit(cache=True)
-def gps_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, fix: np.ndarray, sigma: np.ndarray,
-               gate: float) -> float:
-    """GPS position + velocity (eq. 7): ``fix`` = lat, lon (rad), h (m), ve, vn, vu (m/s); ``sigma`` their
-    1-sigma noise in metres and m/s (east, north, up; positions turned into radians here)."""
+def gps_noise(nav: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """R (6 x 6) of a GPS fix whose 1-sigma noise is ``sigma`` (m, m, m, m/s, m/s, m/s; east, north, up),
+    in the state's units (rad for latitude and longitude)."""
     rm, rn = ins.radii(nav[0])
     r = np.zeros((6, 6))
     r[0, 0] = (sigma[1] / (rm + nav[2])) ** 2
@@ -159,11 +161,22 @@ def gps_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, fix: np.ndarray, s
     r[2, 2] = sigma[2] ** 2
     for i in range(3, 6):
         r[i, i] = sigma[i] ** 2
+    return r
+
+
+@njit(cache=True)
+def gps_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, fix: np.ndarray, sigma: np.ndarray,
+               gate: float) -> float:
+    """GPS position + velocity (eq. 7): ``fix`` = lat, lon (rad), h (m), ve, vn, vu (m/s); ``sigma`` their
+    1-sigma noise in metres and m/s (east, north, up; positions turned into radians here). The gate looks
+    at the position innovation (3 dof): jumps are a position fault (multipath), while the velocity
+    innovation mostly measures the INS's own drift."""
+    r = gps_noise(nav, sigma)
     h = np.zeros((6, N))
     for i in range(6):
         h[i, i] = 1.0
     y = nav[0:6] - fix - h @ x
-    return update(x, p, y, h, r, gate)
+    return update(x, p, y, h, r, gate, 3)
 
 
 @njit(cache=True)
@@ -174,4 +187,4 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float
     h = row.reshape(1, N)
     y = np.array([wrap(hdg - heading) - row @ x])
     r = np.array([[sigma * sigma]])
-    return update(x, p, y, h, r, gate)
+    return update(x, p, y, h, r, gate, 1)

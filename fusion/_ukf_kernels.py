@@ -64,16 +64,18 @@ def propagate(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray
 
 @njit(cache=True)
 def correct(x: np.ndarray, p: np.ndarray, pts: np.ndarray, zs: np.ndarray, y: np.ndarray, r: np.ndarray,
-            gate: float) -> float:
+            gate: float, gated: int) -> float:
     """Unscented measurement update: sigma points ``pts`` and their predicted measurements ``zs`` (rows),
-    innovation ``y`` = z - mean prediction. In place unless the chi-square exceeds ``gate``."""
+    innovation ``y`` = z - mean prediction. In place unless the chi-square of the first ``gated``
+    innovation components exceeds ``gate`` (as ``_kf_kernels.update``)."""
     zm, pzz = moments(zs)
     pzz += r
     dx = pts - W_MEAN0 * pts[0] - W * pts[1:].sum(axis=0)
     dz = zs - zm
     pxz = W_COV0 * np.outer(dx[0], dz[0]) + W * (dx[1:].T @ dz[1:])
     s_inv = np.linalg.inv(pzz)
-    chi2 = y @ s_inv @ y
+    yg = y[:gated]
+    chi2 = yg @ np.linalg.solve(pzz[:gated, :gated], yg)
     if chi2 > gate:
         return chi2
     k = pxz @ s_inv
@@ -88,17 +90,11 @@ def gps_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, fix: np.ndarray, s
                gate: float) -> float:
     """GPS position + velocity (``_kf_kernels.gps_update``'s arguments): the error state's first six
     components are what INS - GPS measures."""
-    rm, rn = ins.radii(nav[0])
-    r = np.zeros((6, 6))
-    r[0, 0] = (sigma[1] / (rm + nav[2])) ** 2
-    r[1, 1] = (sigma[0] / ((rn + nav[2]) * math.cos(nav[0]))) ** 2
-    r[2, 2] = sigma[2] ** 2
-    for i in range(3, 6):
-        r[i, i] = sigma[i] ** 2
+    r = kf.gps_noise(nav, sigma)
     pts = sigma_points(x, p)
     zs = pts[:, 0:6].copy()
     zm, _ = moments(zs)
-    return correct(x, p, pts, zs, nav[0:6] - fix - zm, r, gate)
+    return correct(x, p, pts, zs, nav[0:6] - fix - zm, r, gate, 3)
 
 
 @njit(cache=True)
@@ -115,4 +111,4 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float
         zs[i, 0] = kf.wrap(hdg - math.atan2(ct[0, 0], ct[1, 0]))
     zm, _ = moments(zs)
     y = np.array([kf.wrap(hdg - heading) - zm[0]])
-    return correct(x, p, pts, zs, y, np.array([[sigma * sigma]]), gate)
+    return correct(x, p, pts, zs, y, np.array([[sigma * sigma]]), gate, 1)

@@ -40,10 +40,14 @@ class ImuNoise:
     instability and the Gauss-Markov drift (accel 1 mg and 0.5 mg, gyro 10 deg/h and 0.003 deg/s
     [ASSUMPTION of that model]); correlation times ``*_bias_tau`` 600 s / 800 s (GAVLab's IMU440 model);
     turn-on bias ``*_turn_on`` (P0) 5 mg and 0.25 deg/s (datasheet limits 15 mg and 0.75 deg/s as
-    3 sigma). Units: m/s/sqrt(s), rad/sqrt(s), m/s^2, rad/s, s.
+    3 sigma). ``vibration_vrw`` [TUNED]: extra velocity noise density for the vehicle's vibration, which is
+    long-memory (fGn, H about 0.9) and so integrates into velocity like a wandering bias: about 0.2 m/s
+    in 10 s for the simulator's car, where the datasheet VRW alone gives 0.05 m/s.
+    Units: m/s/sqrt(s), rad/sqrt(s), m/s^2, rad/s, s.
     """
 
     accel_vrw: float = 1.0 / math.sqrt(HOUR)
+    vibration_vrw: float = 0.05
     gyro_arw: float = 4.5 * DEG / math.sqrt(HOUR)
     accel_bias_sigma: float = math.hypot(1e-3, 0.5e-3) * G
     accel_bias_tau: float = 600.0
@@ -56,7 +60,7 @@ class ImuNoise:
         """Diagonal of G Q G^T (15): white noise into velocity and attitude (C_b^n keeps it isotropic),
         the Gauss-Markov driving noise 2 sigma^2 / tau (eq. 5) into the biases."""
         q = np.zeros(N)
-        q[3:6] = self.accel_vrw**2
+        q[3:6] = self.accel_vrw**2 + self.vibration_vrw**2
         q[6:9] = self.gyro_arw**2
         q[9:12] = 2.0 * self.accel_bias_sigma**2 / self.accel_bias_tau
         q[12:15] = 2.0 * self.gyro_bias_sigma**2 / self.gyro_bias_tau
@@ -66,7 +70,8 @@ class ImuNoise:
 @dataclass(frozen=True)
 class AidingNoise:
     """Measurement noise (1 sigma) and gating. GPS: ``gps_position`` 3 m and ``gps_velocity`` 0.05 m/s
-    (the paper, section 6.1), replaced by the fix's HFOM / VFOM when it has them and ``use_fom``;
+    (the paper, section 6.1), positions replaced by the fix's HFOM / VFOM when it has them and
+    ``use_fom``; ``gps_velocity_up`` 0.1 m/s [ASSUMPTION: twice the horizontal, as receivers' vertical is];
     compass: ``compass`` (rad; [ASSUMPTION] 1 deg: the C100's 0.5 deg rms plus residual deviation),
     applied at most every ``compass_interval`` s (its errors are correlated over seconds). An update
     whose innovation chi-square exceeds the ``gate`` quantile is rejected, unless ``max_rejections``
@@ -74,6 +79,7 @@ class AidingNoise:
 
     gps_position: float = 3.0
     gps_velocity: float = 0.05
+    gps_velocity_up: float = 0.1
     use_fom: bool = True
     compass: float = 1.0 * DEG
     compass_interval: float = 1.0
@@ -139,7 +145,7 @@ class Kf:
         self.noise = noise
         self.aiding = aiding
         self.qc = noise.qc()
-        self.gps_gate = Gate(6, aiding.gate, aiding.max_rejections)
+        self.gps_gate = Gate(3, aiding.gate, aiding.max_rejections)
         self.heading_gate = Gate(1, aiding.gate, aiding.max_rejections)
 
     def propagate(self, ins: Strapdown, samples: Array) -> float:

@@ -174,7 +174,7 @@ class Navigator:
             sv = aid.gps_velocity
             fix = np.array([frame.lat, frame.lon, frame.height, *frame.vel_enu])
             self._aid.append((frame.t - self.config.gps_latency, 0,
-                              (fix, np.array([sig_h, sig_h, sig_v, sv, sv, sv]))))
+                              (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
         elif type(frame) is HeadingFrame:
             true = frame.heading if frame.true else frame.heading + self.config.declination
             self._aid.append((frame.t, 1, (true, frame.heading, frame.true)))

@@ -1,0 +1,173 @@
+"""Navigator: live step and batch run agree, alignment at rest and moving, a lagging IMU stage, the method
+registry, the KF2 / A-INS windows. ``simulate`` builds the frames of a simulated drive for the other
+fusion tests too."""
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from drivers.frames import SOLUTION_DTYPE, GpsFrame, ImuFrame, to_array
+from firmware_sim.compass_model import KVH_C100, compass_headings
+from firmware_sim.errors import IMU440, imu_output
+from firmware_sim.gps_model import SUPERSTAR2, gps_fixes
+from firmware_sim.trajectory import Truth, generate
+from fusion import earth
+from fusion.kf import Kf
+from fusion.navigator import METHODS, MethodParts, NavConfig, Navigator, frames_from_arrays, register, run
+
+DEG = math.pi / 180.0
+
+
+@dataclass
+class Sim:
+    truth: Truth
+    truth_array: np.ndarray  # SOLUTION_DTYPE
+    frames: list
+    gps: object  # GpsFixes
+    config: NavConfig
+
+
+def simulate(scenario="suburban", start=0.0, seconds=300.0, seed=1, imu=IMU440, gps=SUPERSTAR2,
+             compass=KVH_C100) -> Sim:
+    """Frames of ``seconds`` of a scenario from ``start`` (s), with the simulation's sensor models."""
+    truth = generate(scenario)
+    end = start + seconds
+    keep = (truth.t >= start - 1e-9) & (truth.t <= end + 1e-9)
+    imu_a = imu_output(truth, imu, seed=seed).to_array()[keep]
+    fixes = gps_fixes(truth, gps, seed=seed)
+    gps_a = fixes.to_array()
+    gps_a = gps_a[(gps_a["t"] >= start) & (gps_a["t"] <= end)]
+    hd = compass_headings(truth, compass, seed=seed).to_array()
+    hd = hd[(hd["t"] >= start) & (hd["t"] <= end)]
+    ta = np.zeros(len(truth.t), SOLUTION_DTYPE)
+    ta["t"], ta["lat"], ta["lon"], ta["height"] = truth.t, truth.lat, truth.lon, truth.height
+    ta["vel_enu"], ta["heading"] = truth.vel_enu, truth.heading
+    frames = list(frames_from_arrays(imu_a, gps_a, hd))
+    return Sim(truth, ta, frames, fixes, NavConfig(declination=truth.scenario.start.declination))
+
+
+def errors_enu(sol: np.ndarray, truth: Truth) -> np.ndarray:
+    """Solution minus truth (m, ENU) at the solution times (which are truth sample times)."""
+    i = np.round(sol["t"] * truth.rate).astype(int)
+    rm, rn = earth.radii(truth.lat[i])
+    return np.stack([(sol["lon"] - truth.lon[i]) * (rn + truth.height[i]) * np.cos(truth.lat[i]),
+                     (sol["lat"] - truth.lat[i]) * (rm + truth.height[i]), sol["height"] - truth.height[i]],
+                    axis=1)
+
+
+@pytest.fixture(scope="module")
+def drive():
+    return simulate(seconds=240.0)
+
+
+def test_step_and_run_give_the_same_solutions(drive):
+    nav = Navigator("kf", drive.config)
+    live = []
+    for f in drive.frames:
+        live.extend(nav.step(f))
+    live.extend(nav.finish())
+    batch = run("kf", drive.frames, drive.config)
+    assert len(batch) > 20 * 150
+    assert_array_equal(to_array(live, type(live[0])), batch)
+    assert {s.aiding for s in live} >= {"gps", "compass", "none"}
+    assert all(s.kind == "kf" for s in live)
+
+
+def test_solutions_come_at_20_hz_after_a_static_alignment(drive):
+    nav = Navigator("kf", drive.config)
+    sol = run("kf", drive.frames, drive.config)
+    assert_allclose(np.diff(sol["t"]), 0.05, atol=1e-9)
+    for f in drive.frames:
+        nav.step(f)
+        if nav.alignment is not None:
+            break
+    assert nav.alignment.mode == "static"  # the suburban drive waits 45 s for its first fix at rest
+    truth = drive.truth
+    i = round(sol["t"][0] * truth.rate)
+    assert abs(sol["t"][0] - 45.0) < 0.1
+    head_err = (sol["heading"][0] - truth.heading[i] + math.pi) % (2 * math.pi) - math.pi
+    assert abs(head_err) < 3 * DEG  # compass: 0.3 deg noise + deviation + drift, declination applied
+    assert abs(sol["roll"][0] - truth.roll[i]) < 1 * DEG
+    assert abs(sol["pitch"][0] - truth.pitch[i]) < 1 * DEG
+
+
+def test_moving_alignment_from_gps_track():
+    sim = simulate(start=200.0, seconds=90.0)
+    assert sim.truth.speed[20000] > 5.0  # moving from the first frame
+    nav = Navigator("kf", sim.config)
+    sol = []
+    for f in sim.frames:
+        sol.extend(nav.step(f))
+    assert nav.alignment.mode == "moving"
+    sol = to_array(sol, type(sol[0]))
+    assert sol["t"][0] < 202.0  # aligned at the first fix
+    err = errors_enu(sol, sim.truth)
+    assert np.hypot(err[:, 0], err[:, 1]).max() < 15.0
+
+
+class Delay:
+    """An IMU stage that hands every sample on ``lag`` samples late (as the sliding de-noiser does)."""
+
+    def __init__(self, lag: int) -> None:
+        self.held: deque = deque()
+        self.lag = lag
+
+    def push(self, t, accel, gyro):
+        self.held.append((t, accel, gyro))
+        return [self.held.popleft()] if len(self.held) > self.lag else []
+
+    def flush(self):
+        out = list(self.held)
+        self.held.clear()
+        return out
+
+
+def test_a_lagging_imu_stage_changes_nothing_but_the_delivery(drive):
+    register("kf-delayed", lambda config: MethodParts(Kf, imu_stage=Delay(31)))
+    try:
+        delayed = run("kf-delayed", drive.frames, drive.config)
+    finally:
+        del METHODS["kf-delayed"]
+    # aiding waits for the lagging INS, so the solutions are those of the undelayed run
+    assert_array_equal(delayed, run("kf", drive.frames, drive.config))
+
+
+def test_registry_adds_methods_and_refuses_unknown_names(drive):
+    shift = 10.0 / earth.A  # 10 m north in latitude
+
+    def corrector(view):
+        return view.ins.nav[0] + shift, view.ins.nav[1], view.ins.nav[2]
+
+    register("kf-north", lambda config: MethodParts(Kf, corrector=corrector))
+    try:
+        moved = run("kf-north", drive.frames[:30000], drive.config)
+    finally:
+        del METHODS["kf-north"]
+    base = run("kf", drive.frames[:30000], drive.config)
+    assert_allclose(moved["lat"] - base["lat"], shift, rtol=1e-6)
+    with pytest.raises(ValueError, match=r"known: .*kf"):
+        Navigator("nonesuch")
+
+
+def test_kf2_windows_restart_every_45_s_and_at_an_outage(drive):
+    frames = [dataclasses.replace(f, mode="none", lat=None, lon=None, height=None, vel_enu=None)
+              if type(f) is GpsFrame and 180.0 <= f.t < 225.0 else f for f in drive.frames]
+    nav = Navigator("kf", drive.config)
+    starts = []
+    pc = []
+    for f in frames:
+        nav.step(f)
+        if nav.window.active and (not starts or nav.window.start != starts[-1]):
+            starts.append(nav.window.start)
+        if nav.outage and type(f) is ImuFrame:
+            pc.append(np.hypot(*nav.window.delta_p_c_enu[:2]))
+    gaps = np.diff(starts)
+    assert_allclose(gaps[:2], 45.0, atol=1.01)  # training windows while GPS is up
+    assert any(abs(s - 179.0) < 1.01 for s in starts)  # the outage window begins at the last fix
+    assert pc and max(pc) > 0.0  # KF2's delta P_C grows from zero during the outage (compass only)
+    assert nav.outage is False  # GPS is back at the end
