@@ -205,3 +205,12 @@ def test_imu_s1_values_are_the_samples():
     assert all(isinstance(f, ImuFrame) for f in got)
     np.testing.assert_allclose([f.accel for f in got], SAMPLES.accel[1000:1100], atol=1e-9)
     np.testing.assert_allclose([f.temperature for f in got], SAMPLES.temperature[1000:1100], atol=1e-9)
+
+
+def test_imu_s1_bytes_are_the_drivers_encoding():
+    dev = Imu440(SAMPLES)
+    s = SAMPLES
+    for k, (_, data) in enumerate(dev.output(0.0, 3.0)):
+        frame = ImuFrame("imu440", "S1", None, tuple(s.accel[k]), tuple(s.gyro[k]), float(s.temperature[k]),
+                         tuple(s.rate_temperature[k]), None, 0, k)
+        assert data == imu440.encode(frame)

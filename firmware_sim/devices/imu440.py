@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.frames import Frame, ImuDeltaFrame, ImuFrame, MessageFrame
+from drivers.frames import Frame, ImuDeltaFrame, MessageFrame
 from drivers.imu440 import Decoder, encode, packet
+from drivers.imu440.codec import CODEC
 from drivers.imu440.messages import (
     BAUD_CODES,
     FIELD_ACCEL_LPF,
@@ -51,6 +52,27 @@ RIG_SETTINGS = {FIELD_RATE_DIVIDER: 1, FIELD_BAUD: CODE_OF_BAUD[115200],
 SERIAL = 1043002
 MODEL = "IMU440CA-200 navhil-sim"  # "version string, space, firmware part number" (NAV440-UM Table 34)
 VERSION = {"major": 1, "minor": 0, "patch": 0, "stage": 0, "build": 0}
+_S1 = CODEC.messages["S1"]
+_S1_LAYOUT = CODEC.layout("S1")
+_INT_WIRE = {"I2": np.int16, "U2": np.uint16, "I4": np.int32, "U4": np.uint32}
+
+
+def _s1_rows(s: ImuSamples) -> tuple[list[list[int]], int]:
+    """Every sample's S1 fields as raw wire integers, in the table's order, and the index of the counter
+    (filled in when the packet is sent). The table's scales, the codec's rounding (half to even) and its
+    clamping to the wire type, done for all samples at once: ``drivers.imu440.encode`` of the same
+    ``ImuFrame`` gives the same bytes (tests/test_devices.py), at a fraction of the time."""
+    values = {"temperature": s.temperature, "status": np.zeros(len(s.t)), "seq": np.zeros(len(s.t))}
+    for i in range(3):
+        values[f"accel[{i}]"] = s.accel[:, i]
+        values[f"gyro[{i}]"] = s.gyro[:, i]
+        values[f"rate_temperature[{i}]"] = s.rate_temperature[:, i]
+    cols = []
+    for f in _S1.fields:
+        info = np.iinfo(_INT_WIRE[f.wire])
+        cols.append(np.clip(np.rint((values[f.target] - f.offset) / f.scale), info.min, info.max))
+    seq = [f.target for f in _S1.fields].index("seq")
+    return np.stack(cols, axis=1).astype(np.int64).tolist(), seq
 
 
 def _valid(field: int, value: int) -> bool:
@@ -97,6 +119,7 @@ class Imu440(SimDevice):
         # Running integrals (rectangle rule) for S2: the increment between two samples is a difference.
         self._dvel = np.cumsum(samples.accel * dt[:, None], axis=0)
         self._dtheta = np.cumsum(samples.gyro * dt[:, None], axis=0)
+        self._s1_rows, self._s1_seq = _s1_rows(samples)
         self._restart()
 
     def _restart(self) -> None:
@@ -138,12 +161,12 @@ class Imu440(SimDevice):
 
     def _packet(self, kind: str, k: int, since: int) -> bytes:
         """The S1 or S2 packet of sample ``k`` (S2: the increments after sample ``since``)."""
-        s = self.samples
         seq = self.counter
         self.counter = (self.counter + 1) & 0xFFFF
         if kind == "S1":
-            return encode(ImuFrame("imu440", "S1", None, tuple(s.accel[k]), tuple(s.gyro[k]),
-                                   float(s.temperature[k]), tuple(s.rate_temperature[k]), None, 0, seq))
+            row = self._s1_rows[k]
+            row[self._s1_seq] = seq
+            return packet("S1", _S1_LAYOUT.pack(*row))
         dvel = self._dvel[k] - (self._dvel[since] if since >= 0 else 0.0)
         dtheta = self._dtheta[k] - (self._dtheta[since] if since >= 0 else 0.0)
         return encode(ImuDeltaFrame("imu440", "S2", None, tuple(dvel), tuple(dtheta), 0, seq))

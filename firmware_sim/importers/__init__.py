@@ -1,0 +1,1 @@
+"""Real drives as device streams: rtklibexplorer drive 0708 and the WID car trials."""
