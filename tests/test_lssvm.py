@@ -64,7 +64,7 @@ def test_fast_kfold_equals_refitting_without_each_fold() -> None:
     x, y = random_problem(4, n=53)
     z = standardised(x)
     d2 = kernels.sq_dists_np(z)
-    bandwidths, rs = np.array([0.7, 2.0, 9.0]), np.array([1e-2, 1.0, 1e4])
+    bandwidths, rs = np.array([0.7, 2.0, 9.0, 70.0]), np.array([1e-2, 1.0, 1e4, 1e6])  # to the grid's corner
     fast = cv_mse(d2, y, bandwidths, rs, 5)
     slow = np.zeros_like(fast)
     rows = np.arange(53)

@@ -56,12 +56,47 @@ def test_points_without_ridge_interpolate() -> None:
 
 def test_kmeans_centres_are_repeatable_and_seeded() -> None:
     x, y, q, _ = problem(3)
-    a, b = RBFNetwork(12, seed=4).fit(x, y), RBFNetwork(12, seed=4).fit(x, y)
+    a, b = RBFNetwork(12, "haykin", seed=4).fit(x, y), RBFNetwork(12, "haykin", seed=4).fit(x, y)
     np.testing.assert_array_equal(a.centres_, b.centres_)
     np.testing.assert_array_equal(a.predict(q), b.predict(q))
-    assert not np.array_equal(a.centres_, RBFNetwork(12, seed=5).fit(x, y).centres_)
+    assert not np.array_equal(a.centres_, RBFNetwork(12, "haykin", seed=5).fit(x, y).centres_)
     assert a.centres_.shape == (12, 2)
     assert a.bandwidth_ == pytest.approx(pdist(a.centres_).max() / np.sqrt(12))  # Haykin's rule
+
+
+def test_cross_validated_bandwidth_is_the_grid_minimum_of_refits() -> None:
+    """cv_score_ against refits without each contiguous fold, written out here; the pick is its minimum."""
+    x, y, _, _ = problem(8, n=90)
+    grid = [0.1, 0.3, 1.0, 3.0]
+    model = RBFNetwork(15, bandwidth_grid=grid, ridge=1e-4).fit(x, y)
+    z = (x - x.mean(axis=0)) / x.std(axis=0)
+    d2 = np.sum((z[:, None, :] - model.centres_[None]) ** 2, axis=-1)
+    scores = []
+    for s in grid:
+        phi = np.exp(-d2 / s**2)
+        sse = np.zeros(3)
+        for lo, hi in [(0, 18), (18, 36), (36, 54), (54, 72), (72, 90)]:
+            kept = np.r_[0:lo, hi:90]
+            a = np.column_stack([phi[kept], np.ones(kept.size)])
+            pen = np.column_stack([np.sqrt(kept.size * 1e-4) * np.eye(15), np.zeros(15)])
+            sol = np.linalg.lstsq(np.vstack([a, pen]), np.vstack([y[kept], np.zeros((15, 3))]), rcond=None)[0]
+            sse += np.sum((y[lo:hi] - phi[lo:hi] @ sol[:15] - sol[15]) ** 2, axis=0)
+        scores.append(np.sum(sse / 90 / y.var(axis=0)))
+    np.testing.assert_allclose(model.cv_score_, scores, rtol=1e-6)
+    assert model.bandwidth_ == grid[int(np.argmin(scores))]
+
+
+def test_cross_validation_beats_haykins_rule_in_several_dimensions() -> None:
+    """Eight features, 30 centres: Haykin's width is below the rows' spacing; the CV's generalises."""
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((300, 8))
+    proj = x @ rng.normal(0.0, 1.0 / np.sqrt(8.0), (8, 3))  # smooth and global: every feature matters
+    y = np.sin(proj) + 0.2 * proj**2
+    errors = {}
+    for rule in ("cv", "haykin"):
+        model = RBFNetwork(30, rule).fit(x[:240], y[:240])
+        errors[rule] = np.sqrt(np.mean((model.predict(x[240:]) - y[240:]) ** 2))
+    assert errors["cv"] < 0.6 * errors["haykin"], errors
 
 
 @pytest.mark.parametrize("cls", [LSSVM, RBFNetwork])
@@ -90,6 +125,7 @@ def test_fit_is_invariant_to_row_order_with_points_as_centres() -> None:
 
 
 def test_bad_parameters_are_refused() -> None:
-    for kwargs in ({"centres": 0}, {"centres": "all"}, {"bandwidth": -1.0}, {"ridge": -1.0}):
+    bad = ({"centres": 0}, {"centres": "all"}, {"bandwidth": -1.0}, {"bandwidth": None}, {"ridge": -1.0})
+    for kwargs in bad:
         with pytest.raises(ValueError):
             RBFNetwork(**kwargs)
