@@ -1,7 +1,7 @@
 """Arrival-time error of a paced replay over ptys, against python-can's MessageSync and plain time.sleep
 pacing run side by side.
 
-    python benchmarks/replay_timing.py [--seconds 15]
+    python benchmarks/replay_timing.py [--seconds 10]
 
 The rig's traffic (100 Hz IMU-440 S1, 1 Hz Superstar II #20, 10 Hz KVH HDM: hil.timing.rig_schedule), one
 pty per device at its baud, sent by a process of its own and read in other processes with
@@ -12,7 +12,8 @@ drivers.ports.TimedReader (the logger's reader), a process per port unless the r
 - hil.replay, one process: all ports in one process, bytes paced at each port's line rate.
 - hil.replay, process per port: the same with a process per port (three spinners on two cores).
 - hil.replay, one process, RT: sender and readers at SCHED_FIFO priority (needs CAP_SYS_NICE).
-- hil.replay, receiver threads: the reader reads all three ports from one process, a thread per port.
+- hil.replay, receiver threads: the reader reads all three ports from one process, a thread per port
+  (the RT row: with the reader process at SCHED_FIFO).
 - can.MessageSync: python-can's replay iterator (sleeps to an absolute perf_counter schedule), each packet
   written whole when it is due.
 - time.sleep: sleep the interval to the next packet after each write (a relative schedule).
@@ -97,6 +98,8 @@ METHODS = {
     "hil.replay, process per port": Method(_ours(per_port=True)),
     "hil.replay, one process, RT": Method(_ours(per_port=False, realtime=RT_SENDER), realtime=RT_RECEIVER),
     "hil.replay, receiver threads": Method(_ours(per_port=False), threads=True),
+    "hil.replay, RT, recv threads": Method(_ours(per_port=False, realtime=RT_SENDER), realtime=RT_RECEIVER,
+                                           threads=True),
     "can.MessageSync": Method(_baseline(_message_sync)),
     "time.sleep": Method(_baseline(_plain_sleep)),
 }
@@ -130,7 +133,7 @@ def _children_cpu() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=15.0, help="schedule length per method (default 15)")
+    ap.add_argument("--seconds", type=float, default=10.0, help="schedule length per method (default 10)")
     args = ap.parse_args()
     sched = rig_schedule(args.seconds)
     n = {k: len(v) for k, v in sched.items()}
@@ -150,13 +153,13 @@ def main() -> None:
             label, load = (name, f"{cpu:6.2f}") if row == 0 else ("", "")
             print(f"{label:<30}{dev:<12}{d['received']:>4}/{d['sent']:<4}{d['lost']:>5}{cells}{load}")
             p99[name, dev] = e["p99"]
-    ours = "hil.replay, one process"
     print()
-    for base in ("can.MessageSync", "time.sleep"):
-        ratios = ", ".join(f"{dev} {p99[base, dev] / p99[ours, dev]:.1f}x" for dev in sched
-                           if p99[base, dev] is not None and p99[ours, dev])
-        print(f"p99 of {base} / {ours}: {ratios}")
-    for row in (ours, "hil.replay, one process, RT"):
+    for ours in ("hil.replay, one process", "hil.replay, one process, RT"):
+        for base in ("can.MessageSync", "time.sleep"):
+            ratios = ", ".join(f"{dev} {p99[base, dev] / p99[ours, dev]:.1f}x" for dev in sched
+                               if p99[base, dev] is not None and p99[ours, dev])
+            print(f"p99 of {base} / {ours}: {ratios}")
+    for row in ("hil.replay, one process", "hil.replay, one process, RT"):
         goal = max(p99[row, dev] for dev in sched)
         print(f"goal p99 < 500 us, {row}: {'met' if goal < 500 else 'NOT met'} (worst device {goal:.0f} us)")
     print(f"load average {os.getloadavg()[0]:.2f} at end (other work on the machine delays the pty's kernel "

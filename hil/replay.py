@@ -280,8 +280,8 @@ def start(tracks: Sequence[Track], speed: float = 1.0, loops: int | None = 1, sp
                       ReplayError, realtime)
     t0 = time.monotonic() + lead if t0 is None else t0
     workers.send(t0)
-    end = None if loops is None else t0 + max((_last_off(tr, origin, loops, span) for tr in busy),
-                                               default=0.0) / speed + max(_line_time(tr) for tr in tracks)
+    last = max((_last_off(tr, origin, loops, span) for tr in busy), default=0.0) if loops else 0.0
+    end = None if loops is None else t0 + last / speed + max(map(_line_time, tracks), default=0.0)
     return Replay(workers, tracks, t0, origin, speed, span, end)
 
 

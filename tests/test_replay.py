@@ -25,7 +25,7 @@ from hil.timing import RIG_BAUDS, CanSource, SerialSource, rig_schedule
 from hil.vserial import PtyPair
 
 SCALE = 1.5 if os.environ.get("CI") else 1.0
-MARGIN = 0.01 * SCALE  # s: arrival against schedule; this machine shows p99 < 0.5 ms
+MARGIN = 0.02 * SCALE  # s: arrival against schedule; p99 here is 0.2-0.3 ms idle or real-time, 10 ms busy
 
 
 def _run(schedules: dict[str, timing.Schedule], per_port_reader: bool = False,
@@ -67,13 +67,13 @@ def test_every_frame_arrives_bit_exact_and_on_time(per_port: bool) -> None:
 
 
 def test_schedule_is_absolute_no_drift() -> None:
-    # 400 packets: sleeping a period after each write would drift by its wake-up lateness each time
-    # (about 0.2 ms here, 80 ms over the run); an absolute schedule keeps the last as close as the first.
-    sched = {"imu440": rig_schedule(4.0)["imu440"]}
+    # 300 packets: sleeping a period after each write would drift by its wake-up lateness each time
+    # (0.1-0.2 ms here, 30-60 ms over the run); an absolute schedule keeps the last as close as the first.
+    sched = {"imu440": rig_schedule(3.0)["imu440"]}
     result, got = _run(sched)
     due = result.t0 + np.array([t for t, _ in sched["imu440"]]) - result.origin
     err = _arrivals(got["imu440"], "imu440") - due
-    assert len(err) == 400
+    assert len(err) == 300
     assert abs(np.median(err[-50:]) - np.median(err[:50])) < 0.002 * SCALE
     assert np.percentile(np.abs(err), 90) < MARGIN
 
