@@ -162,6 +162,14 @@ def cv_mse(
     return out
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels of the LSSVM and the RBF network: call at start-up,
+    so that the first fit in the live loop does not pay it (about 2 s cold, 0.3 s from the cache)."""
+    z = np.zeros((2, 1))
+    _k.sq_dists(z)
+    _k.kernel_sum(z, z, z, 1.0)
+
+
 class LSSVM:
     """LSSVM regressor, RBF kernel, standardised features; r and bandwidth fixed or cross-validated.
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion import _lssvm_kernels as kernels
-from fusion.lssvm import LSSVM, cv_mse, fold_blocks, lssvm_solve
+from fusion.lssvm import LSSVM, cv_mse, fold_blocks, lssvm_solve, warm_up
 
 
 def standardised(x: np.ndarray) -> np.ndarray:
@@ -196,3 +196,8 @@ def test_fit_is_invariant_to_row_order(seed: int, n: int) -> None:
     a = LSSVM(5.0, 1.5).fit(x, y).predict(q)
     b = LSSVM(5.0, 1.5).fit(x[perm], y[perm]).predict(q)
     np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
+def test_warm_up_compiles_the_kernels_for_float_arrays() -> None:
+    warm_up()
+    assert kernels.sq_dists.signatures and kernels.kernel_sum.signatures
