@@ -7,7 +7,9 @@ The model of eq. (20) is delta P_E(t) = f[g(t)] + e(t), one output per axis (eas
 Feature layout (``NarxLayout``; width = 3 q + 7 (p + 1), 57 at p = q = 5), column by column:
 
 - inner inputs, columns 0 .. 3q-1: column 3 (k-1) + a holds delta P_E_a(t-k), k = 1..q, a = 0 east,
-  1 north, 2 up (m): lag 1 east, north, up, then lag 2, and so on;
+  1 north, 2 up (m): lag 1 east, north, up, then lag 2, and so on. Every axis's model sees all three axes'
+  lags (eq. 21's delta P_E is the vector), so the three models share one g(t) and, where their
+  parameters agree, one kernel factorisation;
 - exogenous inputs, columns 3q .. width-1: column 3q + 7 k + c holds u_c(t-k), k = 0..p, with
   c = 0, 1, 2 the accelerations x, y, z (m/s^2) and c = 3, 4, 5 the angular rates x, y, z (rad/s), body
   axes (x forward, y left, z up), each the mean over the second ending at that row (``second_means``,
