@@ -1,8 +1,11 @@
-"""Simulation speed: simulated seconds per wall second for a whole scenario, truth + IMU + GPS + compass.
+"""Simulation speed: simulated seconds per wall second for a whole scenario, truth + IMU + GPS + compass
++ the devices' bytes.
 
     python benchmarks/sim_speed.py [--scenario suburban] [--rate 100] [--runs 3]
 
-Prints each stage's wall time (best of ``--runs``), the total as simulated seconds per wall second (the
+Prints each stage's wall time (best of ``--runs``), among them the simulated firmware turning the
+samples into the three byte streams (``streams.assemble``: S1 at 100 Hz, #20 at 1 Hz, $HCHDM at 10 Hz),
+the total and the end-to-end ``streams.drive`` as simulated seconds per wall second (the
 ratio to real time, which a HIL feed needs to beat), and, side by side on the same machine, the
 simplest possible IMU simulation, white noise added to the truth's six channels, as the floor: the
 ratio says how much the full error model (flicker, Gauss-Markov, fGn vibration, engine harmonics,
@@ -21,6 +24,7 @@ from firmware_sim.compass_model import compass_headings
 from firmware_sim.errors import imu_output
 from firmware_sim.gps_model import gps_fixes
 from firmware_sim.segments import load_scenario
+from firmware_sim.streams import assemble, drive, solution
 from firmware_sim.trajectory import generate
 
 
@@ -42,9 +46,12 @@ def main() -> None:
     scenario = load_scenario(args.scenario)
 
     t_truth, truth = best(lambda: generate(scenario, args.rate), args.runs)
-    t_imu, _ = best(lambda: imu_output(truth, seed=1), args.runs)
-    t_gps, _ = best(lambda: gps_fixes(truth, seed=1), args.runs)
-    t_cmp, _ = best(lambda: compass_headings(truth, seed=1), args.runs)
+    t_imu, imu = best(lambda: imu_output(truth, seed=1), args.runs)
+    t_gps, gps = best(lambda: gps_fixes(truth, seed=1), args.runs)
+    t_cmp, compass = best(lambda: compass_headings(truth, seed=1), args.runs)
+    t_bytes, sim_drive = best(lambda: assemble(solution(truth), imu, gps, compass, scenario.start.utc, {}),
+                              args.runs)
+    t_drive, _ = best(lambda: drive(scenario, seed=1), args.runs)
 
     def white_only() -> tuple[np.ndarray, np.ndarray]:
         rng = np.random.default_rng(1)
@@ -53,11 +60,16 @@ def main() -> None:
 
     t_white, _ = best(white_only, args.runs)
     sim = truth.t[-1]
-    total = t_truth + t_imu + t_gps + t_cmp
-    print(f"{scenario.name}: {sim:.0f} s simulated, {len(truth.t)} samples at {args.rate:g} Hz")
-    for name, t in (("truth", t_truth), ("imu errors", t_imu), ("gps", t_gps), ("compass", t_cmp)):
+    total = t_truth + t_imu + t_gps + t_cmp + t_bytes
+    n_bytes = sum(len(b) for s in sim_drive.streams.values() for _, b in s)
+    print(f"{scenario.name}: {sim:.0f} s simulated, {len(truth.t)} samples at {args.rate:g} Hz, "
+          f"{n_bytes / 1e6:.1f} MB of device bytes")
+    for name, t in (("truth", t_truth), ("imu errors", t_imu), ("gps", t_gps), ("compass", t_cmp),
+                    ("bytes", t_bytes)):
         print(f"  {name:<11} {t * 1e3:8.1f} ms   {sim / t:10.0f} x real time")
     print(f"  {'total':<11} {total * 1e3:8.1f} ms   {sim / total:10.0f} simulated s per wall s")
+    print(f"  {'drive()':<11} {t_drive * 1e3:8.1f} ms   {sim / t_drive:10.0f} simulated s per wall s "
+          "(end to end, bytes included)")
     print(f"  baseline: white noise on the truth {t_white * 1e3:.1f} ms; full error model / baseline = "
           f"{t_imu / t_white:.1f}x the time")
 
