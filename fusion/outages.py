@@ -82,19 +82,23 @@ def horizontal_error(solution: np.ndarray, truth: np.ndarray) -> Array:
 
 
 def evaluate(frames: Sequence[Frame], truth: np.ndarray, outages: Sequence[float],
-             methods: Sequence[str] = ("kf",), length: float = 45.0, config: NavConfig | None = None
-             ) -> dict[str, Any]:
+             methods: Sequence[str] = ("kf",), length: float = 45.0, config: NavConfig | None = None,
+             keep_solutions: bool = False) -> dict[str, Any]:
     """Run ``methods`` over ``frames`` with GPS removed in each outage (starts in s from the first frame);
     returns {"outages": [{"start", "length", "methods": {m: {"max", "rms"}}}], "mean": {m: {"max", "rms"}}}
-    (s and m), the layout of ``navhil evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock."""
+    (s and m), the layout of ``navhil evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock.
+    ``keep_solutions`` adds "solutions": {m: SOLUTION_DTYPE array} (for plots)."""
     t0 = next(f.t for f in frames if f.t is not None)
     windows = [(t0 + s, t0 + s + length) for s in outages]
     cut = list(remove_gps(frames, windows))
     rows: list[dict[str, Any]] = [{"start": float(s), "length": float(length), "methods": {}}
                                   for s in outages]
     mean: dict[str, dict[str, float]] = {}
+    solutions: dict[str, np.ndarray] = {}
     for m in methods:
         sol = run(m, cut, config or NavConfig())
+        if keep_solutions:
+            solutions[m] = sol
         err = horizontal_error(sol, truth)
         for row, (a, b) in zip(rows, windows, strict=True):
             e = err[(sol["t"] >= a) & (sol["t"] <= b)]
@@ -102,5 +106,5 @@ def evaluate(frames: Sequence[Frame], truth: np.ndarray, outages: Sequence[float
                                  else {"max": math.nan, "rms": math.nan})
         mean[m] = {k: float(np.mean([r["methods"][m][k] for r in rows])) if rows else math.nan
                    for k in ("max", "rms")}
-    return {"outages": rows, "mean": mean}
+    return {"outages": rows, "mean": mean, **({"solutions": solutions} if keep_solutions else {})}
 

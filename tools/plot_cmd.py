@@ -34,12 +34,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _pyplot() -> Any:
+def pyplot(command: str = "plot") -> Any:
+    """matplotlib.pyplot drawing to files only; one clear error when matplotlib is not installed."""
     try:
         import matplotlib
     except ImportError:
-        raise UserError("navhil plot needs matplotlib, which is not installed (pip install matplotlib, or "
-                        "the dev extras: pip install -e .[dev])") from None
+        raise UserError(f"navhil {command} needs matplotlib, which is not installed (pip install "
+                        "matplotlib, or the dev extras: pip install -e .[dev])") from None
     matplotlib.use("Agg")  # files only, never a window
     import matplotlib.pyplot as plt
 
@@ -74,7 +75,7 @@ def _thin(a: np.ndarray) -> np.ndarray:
 
 def plot(path: str | Path, out_dir: str | Path) -> list[Path]:
     """Write track.png, errors.png (with a truth) and imu.png into ``out_dir``; returns their paths."""
-    plt = _pyplot()
+    plt = pyplot()
     from fusion.earth import llh_to_enu
 
     data = load(path)

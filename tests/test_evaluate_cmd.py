@@ -1,0 +1,74 @@
+"""navhil evaluate on a simulated capture: the --json layout of issue #4, errors that grow in an outage,
+the table, plots, and one clear line for what a user can get wrong."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from drivers.frames import SolutionFrame
+from firmware_sim.streams import drive
+from tools.capture import CaptureWriter
+from tools.cli import main
+
+
+def write_drive_capture(path: Path, scenario: str, seed: int, duration: float, truth: bool = True) -> Path:
+    """A capture of a simulated drive: raw device streams, and truth at 10 Hz."""
+    d = drive(scenario, seed=seed, duration=duration)
+    with CaptureWriter(path, {"devices": d.devices, **d.metadata}, origin_ns=int(d.utc0 * 1e9)) as w:
+        for device, schedule in d.streams.items():
+            for t, data in schedule:
+                w.raw(device, t, data)
+        for r in d.truth[::10] if truth else ():
+            w.frame(SolutionFrame("truth", "truth", float(r["t"]), float(r["lat"]), float(r["lon"]),
+                                  float(r["height"]), tuple(map(float, r["vel_enu"])), float(r["roll"]),
+                                  float(r["pitch"]), float(r["heading"])))
+    return path
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_drive_capture(tmp_path_factory.mktemp("eval") / "suburban.mcap", "suburban", 3, 200.0)
+
+
+def test_json_layout_and_errors_grow_inside_the_outage(capture: Path, capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    assert main(["evaluate", str(capture), "--methods", "kf", "--outages", "120", "--outage-length", "30",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    [row] = out["outages"]
+    assert (row["start"], row["length"]) == (120.0, 30.0)
+    kf = row["methods"]["kf"]
+    assert set(kf) == {"max", "rms"} and 0 < kf["rms"] <= kf["max"]
+    assert out["mean"]["kf"] == kf
+    # with GPS the KF holds a few metres; 30 s on a MEMS IMU and a compass alone must drift further
+    assert kf["max"] > 5.0
+
+
+def test_table_and_plots(capture: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    assert main(["evaluate", str(capture), "--methods", "kf", "--outages", "120", "--outage-length", "30",
+                 "--plots", str(tmp_path / "plots")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].split() == ["outage", "start", "s", "kf"] and out[-1].startswith("Mean")
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["error_vs_time.png", "outage_1.png"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--methods", "nosuch"], "unknown method nosuch"),
+    (["--outages", "ten"], "--outages takes auto"),
+    (["--outage-length", "0"], "must be positive"),
+])
+def test_user_mistakes_get_one_line(capture: Path, args: list[str], message: str,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", str(capture), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("navhil evaluate: ") and message in err and err.count("\n") == 1
+
+
+def test_a_capture_without_truth_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_drive_capture(tmp_path / "notruth.mcap", "suburban", 3, 20.0, truth=False)
+    assert main(["evaluate", str(path)]) == 2
+    assert "no /truth/* channels" in capsys.readouterr().err
