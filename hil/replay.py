@@ -20,6 +20,7 @@ import itertools
 import multiprocessing as mp
 import multiprocessing.connection as mpc
 import os
+import select
 import statistics
 import time
 import traceback
@@ -74,12 +75,14 @@ Track = SerialTrack | CanTrack
 class Sent:
     """What one track sent, in send order: schedule ``index`` and ``loop`` of each item, when it was due on
     the line (``planned``: its scheduled time, or later while the line was still busy) and when it went
-    (``actual``: planned plus the lateness of its first write). Times monotonic s."""
+    (``actual``: planned plus the lateness of its first write). Times monotonic s. ``dropped``: bytes a
+    pty did not take because nobody read its other end (a line does not wait for its reader either)."""
 
     index: np.ndarray
     loop: np.ndarray
     planned: np.ndarray
     actual: np.ndarray
+    dropped: int = 0
 
 
 @dataclass(frozen=True)
@@ -326,29 +329,43 @@ def _child(tracks: list[Track], origin: float, speed: float, loops: int | None, 
                   lambda sends: _send_all(tracks, sends, conn.recv(), origin, speed, loops, span, spin, stop))
 
 
-def _open(tr: Track, opened: list[Any]) -> Callable[[Any], None]:
+def _open(tr: Track, opened: list[Any]) -> Callable[[Any], int]:
+    """The track's writer: sends one payload, returns the bytes the port would not take."""
     if isinstance(tr, CanTrack):
         bus = open_bus(tr.target)
         opened.append(bus)
-        return bus.send
+
+        def send_can(msg: can.Message) -> int:
+            bus.send(msg)
+            return 0
+        return send_can
     if isinstance(tr.target, int):
         fd = tr.target
 
-        def write_fd(data: bytes) -> None:
+        def write_fd(data: bytes) -> int:
+            # a full pty (its reader stopped reading) would block the whole replay: drop, as a line would
+            if not select.select([], [fd], [], 0)[1]:
+                return len(data)
             view = memoryview(data)
             while view:
                 view = view[os.write(fd, view):]
+            return 0
         return write_fd
     port = ports.open_serial(tr.target, tr.baud)
     opened.append(port)
-    return port.write
+
+    def write_port(data: bytes) -> int:
+        port.write(data)
+        return 0
+    return write_port
 
 
-def _send_all(tracks: list[Track], sends: list[Callable[[Any], None]], t0: float, origin: float, speed: float,
+def _send_all(tracks: list[Track], sends: list[Callable[[Any], int]], t0: float, origin: float, speed: float,
               loops: int | None, span: float, spin: float, stop: Any) -> tuple[dict[str, Sent], bool]:
     record: list[tuple[list[int], list[int], list[float], list[float]]] = [([], [], [], []) for _ in tracks]
     events = heapq.merge(*(_events(k, tr, t0, origin, speed, loops, span) for k, tr in enumerate(tracks)),
                          key=lambda e: e[0])
+    dropped = [0] * len(tracks)
     stopped = False
     for due, k, payload, wire_start, loop, index in events:
         if not _wait(due, spin, stop):
@@ -361,9 +378,9 @@ def _send_all(tracks: list[Track], sends: list[Callable[[Any], None]], t0: float
             rec[1].append(loop)
             rec[2].append(wire_start)
             rec[3].append(wire_start + late)
-        sends[k](payload)
+        dropped[k] += sends[k](payload)
     sent = {tr.name: Sent(np.array(r[0], dtype=np.int64), np.array(r[1], dtype=np.int64), np.array(r[2]),
-                          np.array(r[3])) for tr, r in zip(tracks, record, strict=True)}
+                          np.array(r[3]), n) for tr, r, n in zip(tracks, record, dropped, strict=True)}
     return sent, stopped
 
 

@@ -8,6 +8,7 @@ measures it), widened under CI as python-can's test_message_sync does.
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import subprocess
 import time
@@ -136,6 +137,19 @@ def test_real_time_priority() -> None:
     assert b"".join(d for _, d in got["imu440"]) == b"".join(d for _, d in sched["imu440"])
     late = result.tracks["imu440"].actual - result.tracks["imu440"].planned
     assert np.percentile(late, 50) < MARGIN
+
+
+def test_a_reader_that_stops_reading_does_not_stall_the_replay() -> None:
+    sched = rig_schedule(8.0)["imu440"]  # 24.8 kB: more than a pty holds
+    with PtyPair() as pty:
+        result = replay.replay([replay.SerialTrack("imu440", pty.master, sched, 115200)], speed=3.0)
+        held = 0
+        while select.select([pty.slave], [], [], 0)[0]:
+            held += len(os.read(pty.slave, 65536))
+    sent = result.tracks["imu440"]
+    assert len(sent.index) == len(sched) and not result.stopped
+    assert sent.dropped > 0
+    assert held + sent.dropped == len(sched) * 31
 
 
 @pytest.mark.skipif(shutil.which("socat") is None, reason="needs socat (Debian package socat)")
