@@ -7,9 +7,13 @@ never accumulates. Serial bytes are paced at each port's line rate (``hil.vseria
 deliver at once whatever baud is set, a UART does not.
 
 Replay runs in a process of its own (forked): one interpreter holding the replayer and a reader showed
-10 ms stalls (ecosystem.md 3.3). By default one process holds every port of a run: sleeping then spinning
-to each deadline costs a core while it spins, and on this 2-core machine one spinner per port competes
-with the reader (``benchmarks/replay_timing.py`` measures both; ``per_port=True`` is the other choice).
+10 ms stalls (ecosystem.md 3.3). By default one process holds every port of a run: a process per port
+(``per_port=True``) measured no better on this 2-core machine and spins a core per port
+(``benchmarks/replay_timing.py``). On a machine busy with other work what keeps p99 under 0.5 ms is
+real-time priority (``realtime=``) for the replayer and, one step above it, the reader.
+
+``Workers`` (forked processes that open their ports, say so, work and answer over a pipe) also runs the
+receiver of ``hil.timing``.
 """
 
 from __future__ import annotations
