@@ -22,6 +22,7 @@ from drivers.frames import ImuFrame
 from drivers.j1939 import imu_messages
 from hil import replay, timing
 from hil.canlink import SlcanHub
+from hil.replay import STOP_POLL
 from hil.timing import RIG_BAUDS, CanSource, SerialSource, rig_schedule
 from hil.vserial import PtyPair
 
@@ -112,6 +113,7 @@ def test_forever_until_stopped() -> None:
             assert handle.end is None
             time.sleep(1.0)
             assert handle.running
+            t_stop = time.monotonic()
             handle.stop()
             result = handle.wait(5)
             time.sleep(0.05)
@@ -119,7 +121,7 @@ def test_forever_until_stopped() -> None:
             got = rec.wait(10)
     assert result.stopped and not handle.running
     n = len(result.tracks["imu440"].index)
-    assert 60 <= n <= 130  # about 1 s of 100 Hz, several loops of 30
+    assert abs(n - 100 * (t_stop - result.t0)) < 5 + 100 * STOP_POLL  # 100 Hz until stopped, loops of 30
     assert max(result.tracks["imu440"].loop) >= 2
     data = b"".join(d for _, d in got["imu440"])
     assert data == b"".join(d for _, d in sched * 5)[:len(data)]
