@@ -13,7 +13,8 @@ from tools.errors import UserError
 EXIT_USAGE = 2
 
 # Subcommand NAME lives in tools/NAME_cmd.py (dashes as underscores) with add_parser(sub) and its run.
-COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate")
+COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate",
+            "simulate", "import")
 
 
 def build_parser() -> argparse.ArgumentParser:
