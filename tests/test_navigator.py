@@ -3,6 +3,7 @@ registry, the KF2 / A-INS windows. ``simulate`` builds the frames of a simulated
 fusion tests too."""
 
 import dataclasses
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -34,9 +35,10 @@ class Sim:
 
 def simulate(scenario="suburban", start=0.0, seconds=300.0, seed=1, imu=IMU440, gps=SUPERSTAR2,
              compass=KVH_C100) -> Sim:
-    """Frames of ``seconds`` of a scenario from ``start`` (s), with the simulation's sensor models."""
-    truth = generate(scenario)
+    """Frames of ``seconds`` of a scenario from ``start`` (s), with the simulation's sensor models (run
+    over the drive up to the end of the slice only)."""
     end = start + seconds
+    truth = _truth(scenario, end)
     keep = (truth.t >= start - 1e-9) & (truth.t <= end + 1e-9)
     imu_a = imu_output(truth, imu, seed=seed).to_array()[keep]
     fixes = gps_fixes(truth, gps, seed=seed)
@@ -49,6 +51,14 @@ def simulate(scenario="suburban", start=0.0, seconds=300.0, seed=1, imu=IMU440, 
     ta["vel_enu"], ta["heading"] = truth.vel_enu, truth.heading
     frames = list(frames_from_arrays(imu_a, gps_a, hd))
     return Sim(truth, ta, frames, fixes, NavConfig(declination=truth.scenario.start.declination))
+
+
+@functools.lru_cache(maxsize=4)
+def _truth(scenario: str, end: float) -> Truth:
+    full = generate(scenario)
+    n = int(np.searchsorted(full.t, end + 1e-9))
+    return dataclasses.replace(full, **{f.name: getattr(full, f.name)[:n] for f in dataclasses.fields(full)
+                                        if isinstance(getattr(full, f.name), np.ndarray)})
 
 
 def errors_enu(sol: np.ndarray, truth: Truth) -> np.ndarray:
