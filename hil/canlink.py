@@ -6,8 +6,9 @@ serial-line protocol of common adapters, Lawicel / CANable style) and the hub, i
 answers the adapter commands (``O``/``L`` open, ``C`` close, ``S0``-``S8`` bit rate, ``sxxyy`` bit timing
 register, ``V`` version, ``N`` serial number, ``F`` status, ``Z`` timestamps) and relays every frame a
 host sends (``t``/``T``/``r``/``R`` and the FD forms ``d``/``D``/``b``/``B``) to every other host whose
-channel is open: one virtual bus joining two or more pty ends. A frame sent while the sender's channel
-is closed or listen-only is refused with BEL, as an adapter does.
+channel is open: one virtual bus joining two or more pty ends. Frames take the bus one at a time, for
+their bit count at the sender's bit rate (``frame_bits``), so a burst arrives spread as on a wire. A
+frame sent while the sender's channel is closed or listen-only is refused with BEL, as an adapter does.
 
 Where the kernel has AF_CAN, ``socketcan`` on a ``vcan`` interface is the other way (``has_socketcan``);
 this machine has none. python-can's ``udp_multicast`` is never used: it sends beyond this machine.
@@ -15,6 +16,8 @@ this machine has none. python-can's ``udp_multicast`` is never used: it sends be
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import multiprocessing as mp
 import os
 import select
@@ -35,7 +38,8 @@ VERSION = b"V1013"  # hardware 1.0, software 1.3: what python-can's get_version 
 SERIAL_NUMBER = b"NA1B2"
 MAX_LINE = 200  # an slcan line is at most 1 + 8 + 1 + 128 + 4 characters (FD extended, timestamp)
 FRAME_COMMANDS = b"tTrRdDbB"
-BITRATE_CODES = b"012345678"
+BITRATES = {ord(c): rate for c, rate in zip("012345678", (10_000, 20_000, 50_000, 100_000, 125_000, 250_000,
+                                                         500_000, 800_000, 1_000_000), strict=True)}
 
 
 @dataclass
@@ -46,6 +50,7 @@ class _Channel:
     buf: bytearray = field(default_factory=bytearray)
     mode: str = "closed"  # closed, open, listen
     timestamps: bool = False
+    bitrate: int = 500_000  # bit/s, set by S<n>
 
 
 def reply(ch: _Channel, line: bytes) -> tuple[bytes, bytes | None]:
@@ -62,8 +67,11 @@ def reply(ch: _Channel, line: bytes) -> tuple[bytes, bytes | None]:
     if cmd == b"C" and len(line) == 1:
         ch.mode = "closed"
         return OK, None
-    if cmd == b"S" and len(line) == 2 and line[1] in BITRATE_CODES:
-        return (OK if ch.mode == "closed" else ERROR), None
+    if cmd == b"S" and len(line) == 2 and line[1] in BITRATES:
+        if ch.mode != "closed":
+            return ERROR, None
+        ch.bitrate = BITRATES[line[1]]
+        return OK, None
     if cmd == b"s" and len(line) == 5 and _is_hex(line[1:]):
         return (OK if ch.mode == "closed" else ERROR), None
     if cmd == b"Y" and len(line) == 2:  # CANable 2 FD data bit rate
@@ -113,14 +121,30 @@ def _frame_ok(line: bytes) -> bool:
     return len(data) == 2 * n_data and (not data or _is_hex(data))
 
 
+def frame_bits(line: bytes) -> int:
+    """Bits a frame line's frame holds on the bus, without stuff bits: 47 + 8 per data byte for an 11-bit
+    id, 67 + 8 per byte for a 29-bit one (FD data counted at the nominal rate too: an upper bound)."""
+    extended = line[:1] in b"TRDB"
+    n_hex = len(line) - (1 + (8 if extended else 3) + 1)
+    return (67 if extended else 47) + 4 * n_hex
+
+
 def _serve(fds: list[int], stop_fd: int) -> None:
-    """The hub's loop: read each host's lines, answer them, relay frames to the other open channels."""
+    """The hub's loop: read each host's lines, answer them, and put frames on the bus one after the
+    other at the sender's bit rate: each reaches the other open channels when its last bit would."""
     chans = [_Channel(fd) for fd in fds]
     by_fd = {c.fd: c for c in chans}
+    on_bus: list[tuple[float, int, bytes, int]] = []  # (delivery time, order, frame, sender), a heap
+    bus_free = 0.0
+    order = itertools.count()
     while True:
-        ready, _, _ = select.select([*by_fd, stop_fd], [], [])
+        wait = max(0.0, on_bus[0][0] - time.monotonic()) if on_bus else None
+        ready, _, _ = select.select([*by_fd, stop_fd], [], [], wait)
         if stop_fd in ready:
             return
+        while on_bus and on_bus[0][0] <= time.monotonic():
+            _, _, frame, sender = heapq.heappop(on_bus)
+            _relay(chans, chans[sender], frame)
         for fd in ready:
             ch = by_fd[fd]
             try:
@@ -133,7 +157,8 @@ def _serve(fds: list[int], stop_fd: int) -> None:
                 answer, frame = reply(ch, line)
                 _write(fd, answer)
                 if frame is not None:
-                    _relay(chans, ch, frame)
+                    bus_free = max(bus_free, time.monotonic()) + frame_bits(frame) / ch.bitrate
+                    heapq.heappush(on_bus, (bus_free, next(order), frame, chans.index(ch)))
             if len(ch.buf) > MAX_LINE:  # garbage without a CR: an adapter drops it too
                 ch.buf.clear()
                 _write(fd, ERROR)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 
 import can
 import pytest
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from drivers.frames import ImuFrame
 from drivers.j1939 import imu_messages
-from hil.canlink import ERROR, OK, SlcanHub, _Channel, has_socketcan, reply, vcan_kwargs
+from hil.canlink import ERROR, OK, SlcanHub, _Channel, frame_bits, has_socketcan, reply, vcan_kwargs
 from hil.replay import open_bus
 
 
@@ -91,6 +92,33 @@ def test_any_classic_frame_crosses_unchanged(frames: list[tuple[bool, int, bytes
     assert all(g is not None and _same(g, m) for g, m in zip(got, msgs, strict=True))
 
 
+def test_frames_take_the_bus_for_their_bit_time() -> None:
+    burst = imu_messages(ImuFrame("imu440", "S1", None, (0.1, -0.2, 9.8), (0.01, 0.0, -0.03))) * 5
+    bits = 67 + 64  # a 29-bit id and 8 data bytes, without stuff bits
+    with SlcanHub(2) as hub:
+        a, b = hub.bus(0, bitrate=10_000), hub.bus(1, bitrate=10_000)
+        try:
+            t0 = time.monotonic()
+            for m in burst:
+                a.send(m)
+            arrivals = []
+            for _ in burst:
+                assert b.recv(2.0) is not None
+                arrivals.append(time.monotonic() - t0)
+        finally:
+            a.shutdown()
+            b.shutdown()
+    frame_time = bits / 10_000  # 13.1 ms
+    assert arrivals[0] >= frame_time * 0.9
+    assert 0.9 * len(burst) * frame_time < arrivals[-1] < 2 * len(burst) * frame_time  # wide: a busy machine
+
+
+@pytest.mark.parametrize(("line", "bits"), [(b"t1232AABB", 63), (b"T18F02A808" + b"00" * 8, 131),
+                                            (b"r1230", 47), (b"R18F02A800", 67)])
+def test_frame_bits(line: bytes, bits: int) -> None:
+    assert frame_bits(line) == bits
+
+
 def test_version_and_serial_number_as_python_can_reads_them() -> None:
     with SlcanHub(2) as hub:
         bus = hub.bus(0)
@@ -139,6 +167,8 @@ def test_open_and_close_change_the_channel() -> None:
     assert ch.mode == "closed"
     reply(ch, b"Z1")
     assert ch.timestamps
+    reply(ch, b"S4")
+    assert ch.bitrate == 125_000
 
 
 def test_hub_needs_two_ends() -> None:
