@@ -233,11 +233,16 @@ def probe(link: Link, plan: Plan, baud: int) -> str:
     for f in _frames(link, decoder, start + max(plan.listen, REPLY_TIMEOUT)):
         if plan.ping.reply(f) is not None:
             return "answered"
-        s = decoder.stats
-        if link.clock() - start >= REPLY_TIMEOUT and s.frames >= 2 and s.frames > s.checksum_errors:
+        if link.clock() - start >= REPLY_TIMEOUT and _streams(decoder):
             return "streaming"
+    return "streaming" if _streams(decoder) else "silent"
+
+
+def _streams(decoder: StreamDecoder) -> bool:
+    """Valid packets, and more of them than failed checksums: at a wrong baud a UART delivers noise,
+    which a checksum (and a packet's fixed length) almost never lets through."""
     s = decoder.stats
-    return "streaming" if s.frames >= 2 and s.frames > s.checksum_errors else "silent"
+    return s.frames >= 1 and s.frames > s.checksum_errors
 
 
 def bauds_to_try(plan: Plan, configured: int) -> list[int]:

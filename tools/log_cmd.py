@@ -26,7 +26,6 @@ from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interva
 from tools.errors import UserError
 from tools.recorder import PortSpec, Session, fusion_available, make_navigator, record
 
-METHODS = ("kf", "none")
 RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
 
 
@@ -41,8 +40,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
     p.add_argument("--config", type=Path, help="TOML configuration (see tools/log_config.py)")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: at SIGINT)")
-    p.add_argument("--method", choices=METHODS,
-                   help="live fusion method (default kf when fusion.navigator is present, else none)")
+    p.add_argument("--method", help="live fusion method: none, kf, ukf, ... (fusion.navigator.METHODS; "
+                                    "default kf when fusion is present, else none)")
     p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.set_defaults(run=run)
@@ -75,12 +74,10 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     if output is None:
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
     method = _pick(args.method, cfg, "method", "kf" if fusion_available() else "none")
-    if method not in METHODS:
-        raise UserError(f"method {method!r}: known methods are {', '.join(METHODS)}")
     duration = _pick(args.duration, cfg, "duration")
     if duration is not None and duration <= 0:
         raise UserError("--duration must be positive")
-    fusion = {"method": method, "mounting_rpy_deg": cfg.get("mounting_rpy_deg", [0.0, 0.0, 0.0]),
+    fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
             "config": str(args.config) if args.config else None}
@@ -118,7 +115,8 @@ class _Console:
 def run(args: argparse.Namespace) -> int:
     cfg = log_config.load(args.config) if args.config else {}
     session, method = session_from(args, cfg)
-    session.navigator = make_navigator(method)
+    fusion = session.metadata["fusion"]
+    session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"])
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

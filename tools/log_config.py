@@ -4,7 +4,7 @@
 output = "drive.mcap"
 duration = 3600.0            # s; none: until SIGINT / SIGTERM
 method = "kf"                # or "none"
-mounting_rpy_deg = [180.0, 0.0, 0.0]   # sensor -> body rotation (roll, pitch, yaw), applied in fusion
+mounting = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]   # C_s^b, sensor -> body (rows), applied in fusion
 declination_deg = -3.5       # magnetic declination at the site, east positive
 
 [imu]                        # MEMSIC IMU-440
@@ -35,12 +35,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tools.errors import UserError
 
 # [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
 SENSORS = {"imu": ("imu440", 100.0), "gps": ("superstar2", 1.0), "compass": ("kvh", 10.0)}
 NUMBER = (int, float)
-TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting_rpy_deg": (list,),
+TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
        "declination_deg": NUMBER, "setup": (bool,)}
 SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
@@ -86,8 +88,19 @@ def load(path: str | Path) -> dict[str, Any]:
         if not isinstance(table, dict):
             raise ConfigError(f"{where}[{name}] must be a table")
         cfg[name] = _check(table, CAN_KEYS if name == "can" else SENSOR_KEYS, f"{where}[{name}] ")
-    rpy = cfg.get("mounting_rpy_deg")
-    if rpy is not None and (len(rpy) != 3 or not all(isinstance(a, NUMBER) and not isinstance(a, bool)
-                                                      for a in rpy)):
-        raise ConfigError(f"{where}mounting_rpy_deg must be three numbers (roll, pitch, yaw in deg)")
+    if "mounting" in cfg:
+        cfg["mounting"] = _rotation(cfg["mounting"], where)
     return cfg
+
+
+def _rotation(rows: list, where: str) -> list[list[float]]:
+    """A 3x3 rotation matrix (orthonormal, determinant +1), rows as lists."""
+    bad = ConfigError(f"{where}mounting must be a 3x3 rotation matrix (rows), sensor -> body")
+    if len(rows) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in rows):
+        raise bad
+    if not all(isinstance(x, NUMBER) and not isinstance(x, bool) for r in rows for x in r):
+        raise bad
+    m = np.array(rows, dtype=float)
+    if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) < 0:
+        raise bad
+    return m.tolist()

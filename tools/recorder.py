@@ -22,7 +22,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ from typing import Any
 import can
 
 from drivers import j1939, ports, registry
-from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
+from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError, CaptureWriter
 from tools.device_setup import SetupResult
 from tools.errors import UserError
@@ -49,13 +49,39 @@ def fusion_available() -> bool:
     return importlib.util.find_spec(NAVIGATOR_MODULE) is not None
 
 
-def make_navigator(method: str) -> Any | None:
-    """``fusion.navigator.Navigator(method)``, or None for ``method == "none"``."""
+def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
+                   declination_deg: float = 0.0) -> Any | None:
+    """``fusion.navigator.Navigator(method, NavConfig(mount, declination))``, its kernels loaded and run
+    once so that no compile or cache load lands in the live loop; None for ``method == "none"``.
+    ``mount``: C_s^b, sensor -> body (rows); None keeps the navigator's IMU-440 default."""
     if method == "none":
         return None
     if not fusion_available():
         raise UserError(f"live fusion needs {NAVIGATOR_MODULE}, which this version lacks: use --method none")
-    return importlib.import_module(NAVIGATOR_MODULE).Navigator(method)
+    nav = importlib.import_module(NAVIGATOR_MODULE)
+    if method not in nav.METHODS:
+        raise UserError(f"unknown method {method!r} (known: none, {', '.join(sorted(nav.METHODS))})")
+    kwargs = {"declination": math.radians(declination_deg)}
+    if mount is not None:
+        kwargs["mount"] = tuple(tuple(float(x) for x in row) for row in mount)
+    config = nav.NavConfig(**kwargs)
+    warm = nav.Navigator(method, config)
+    for f in _warm_up_frames():
+        warm.step(f)
+    return nav.Navigator(method, config)
+
+
+def _warm_up_frames(seconds: float = 3.0) -> Iterator[Frame]:
+    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once."""
+    g = 9.80665
+    for k in range(int(seconds * 100)):
+        t = k / 100.0
+        yield ImuFrame("imu440", "S1", t, (0.0, 0.0, -g), (0.0, 0.0, 0.0))
+        if k % 10 == 0:
+            yield HeadingFrame("kvh", "HDM", t, 0.5)
+        if k % 100 == 0:
+            yield GpsFrame("superstar2", "ss2-20", t, lat=0.55, lon=2.07, height=15.0,
+                           vel_enu=(0.0, 0.0, 0.0), hfom=3.0, vfom=5.0, sats=8, mode="3d")
 
 
 def _solutions(out: SolutionFrame | Iterable[SolutionFrame] | None) -> list[SolutionFrame]:
@@ -134,10 +160,13 @@ class Recorder:
         if self.navigator is None:
             return
         for s in _solutions(self.navigator.step(f)):
-            self.writer.solution(s)
-            self.solutions += 1
-            if self.can_out is not None:
-                self.can_out.solution(s)
+            self._solution(s)
+
+    def _solution(self, s: SolutionFrame) -> None:
+        self.writer.solution(s)
+        self.solutions += 1
+        if self.can_out is not None:
+            self.can_out.solution(s)
 
     def finish(self) -> None:
         """End of the session: frames still held by a decoder go in."""
@@ -146,6 +175,9 @@ class Recorder:
                 self.frame(f, device)
         for f in self.j1939.finish():
             self.frame(f, CAN_DEVICE)
+        if self.navigator is not None:
+            for s in _solutions(self.navigator.finish()):
+                self._solution(s)
 
     def stats(self) -> dict[str, dict[str, Any]]:
         out = {d: dec.stats.as_dict() for d, dec in self.decoders.items()}
@@ -224,12 +256,13 @@ class _Live:
 
     def _metadata(self) -> dict[str, Any]:
         devices: dict[str, Any] = {}
+        not_set_up = "stopped before setup ended" if self.session.setup else "not set up (--no-setup)"
         for d, spec in self.session.devices.items():
             r = self.results.get(d)
             settings = {"rate_hz": spec.rate_hz, **({"packet": "S1"} if d == "imu440" else {})}
             devices[d] = {"port": spec.url, "baud": self._baud(d), "configured_baud": spec.baud,
                           "settings": settings,
-                          "setup": r.as_dict() if r is not None else "not set up (--no-setup)"}
+                          "setup": r.as_dict() if r is not None else not_set_up}
         if self.session.can:
             devices[CAN_DEVICE] = {"bus": self.session.can}
         return {"source": "log", "devices": devices, **self.session.metadata}
@@ -382,7 +415,10 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         return live.close(time.monotonic())
     except CaptureError as e:
         _stop(readers, stop)
-        live.writer.abandon()
+        try:
+            live.writer.abandon()
+        except OSError:  # closing flushes once more into the full disk; the file is closed all the same
+            pass
         if live.can_out is not None:
             live.can_out.close()
         raise CaptureError(f"{e}: logging stopped; {live.writer.part} keeps everything up to the last "

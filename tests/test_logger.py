@@ -1,0 +1,438 @@
+"""``navhil log`` as it runs on the rig: a real logger process reading pty ports that real device bytes
+arrive on (the simulated firmware answering commands, or a paced writer streaming a drive's packets),
+stopped by SIGINT, SIGKILL or a full disk, and its capture read back.
+
+Ports are symlinks to the pty slaves (as socat's ``link=`` makes them), so a port can go away and come
+back at the same name. Timing is asserted only with wide margins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import random
+import select
+import signal
+import subprocess
+import sys
+import termios
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from drivers import registry
+from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
+from drivers.imu440.messages import FIELD_BAUD, FIELD_PACKET_TYPE, FIELD_RATE_DIVIDER
+from firmware_sim import live
+from firmware_sim.devices import Imu440, Kvh, Superstar2
+from firmware_sim.segments import scenario_from_dict
+from firmware_sim.streams import drive
+from hil.vserial import PtyPair, write_paced
+from tools.capture import Capture
+
+ROOT = Path(__file__).resolve().parent.parent
+NAVHIL = [sys.executable, "-m", "tools.cli"]
+FLAGS = {"imu440": "--imu", "superstar2": "--gps", "kvh": "--compass"}
+SCENARIO = scenario_from_dict({
+    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
+    "segments": [{"kind": "standstill", "duration": 3}, {"kind": "accelerate", "speed": 10.0},
+                 {"kind": "cruise", "duration": 60}]})
+DRIVE = drive(SCENARIO, seed=7)
+BAUD = {name: registry.get(name).baud for name in FLAGS}
+
+
+class Port:
+    """A pty pair whose slave is reached through a symlink that survives the pair: ``replace`` makes a
+    new pair at the same name, as a USB adapter plugged in again."""
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.pty = PtyPair()
+        self._point()
+        ALL_PORTS.append(self)
+
+    def _point(self) -> None:
+        tmp = self.link.with_name(self.link.name + ".new")
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(self.pty.path)
+        os.replace(tmp, self.link)
+
+    def replace(self) -> None:
+        self.pty = PtyPair()
+        self._point()
+
+    def close(self) -> None:
+        self.pty.close()
+        if self in ALL_PORTS:
+            ALL_PORTS.remove(self)
+
+
+ALL_PORTS: list[Port] = []  # every open test port, so that a writer process can close the others
+
+
+@pytest.fixture
+def ports(tmp_path):
+    made = {name: Port(tmp_path / name) for name in FLAGS}
+    yield made
+    for p in made.values():
+        p.close()
+
+
+def stream(device: str, start: float = 0.0, end: float = 3.0) -> tuple[list[float], list[bytes]]:
+    """The drive's writes of ``device`` with first byte in [start, end) s, times from ``start``."""
+    sel = [(t - start, b) for t, b in DRIVE.streams[device] if start <= t < end]
+    return [t for t, _ in sel], [b for _, b in sel]
+
+
+def start_logger(ports: dict[str, Port], out: Path, *extra: str) -> subprocess.Popen:
+    args = [a for name, p in ports.items() for a in (FLAGS[name], str(p.link))]
+    proc = subprocess.Popen([*NAVHIL, "log", *args, "-o", str(out), *extra], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_open(proc, [p.pty.path for p in ports.values()])
+    return proc
+
+
+def wait_open(proc: subprocess.Popen, paths: list[str], timeout: float = 20.0) -> None:
+    """Until ``proc`` holds every port open (pyserial flushes the input when it opens a port, so bytes
+    written before that would be lost)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[1]
+        held = set()
+        for fd in Path(f"/proc/{proc.pid}/fd").iterdir():
+            try:
+                held.add(os.readlink(fd))
+            except OSError:
+                continue
+        if set(paths) <= held:
+            time.sleep(0.1)
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the logger did not open {paths}")
+
+
+def stop_logger(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str]:
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=20)
+    return proc.returncode, err
+
+
+def _write_alone(fd: int, others: list[int], *args) -> None:
+    for other in others:  # a forked child holds every fd: keep only its own port's master
+        os.close(other)
+    write_paced(fd, *args)
+
+
+def write_streams(ports: dict[str, Port], streams: dict[str, tuple[list[float], list[bytes]]],
+                  lead: float = 0.1) -> tuple[float, list]:
+    """A paced writer process per device (``hil.vserial.write_paced``) that holds no other port, so
+    closing a port in the test really takes it away."""
+    t0 = time.monotonic() + lead
+    ctx = mp.get_context("fork")
+    procs = []
+    for name, (times, chunks) in streams.items():
+        fd = ports[name].pty.master
+        others = [f for p in ALL_PORTS for f in (p.pty.master, p.pty.slave) if f != fd]
+        proc = ctx.Process(target=_write_alone, args=(fd, others, times, chunks, BAUD[name], t0), daemon=True)
+        proc.start()
+        procs.append(proc)
+    return t0, procs
+
+
+def log_metadata(path: Path) -> dict:
+    with open(path, "rb") as f:
+        for m in make_reader(f).iter_metadata():
+            if m.name == "log":
+                return {k: json.loads(v) for k, v in m.metadata.items()}
+    raise AssertionError("no log metadata")
+
+
+def decoded_frames(data: bytes, device: str) -> list:
+    dec = registry.get(device).decoder(BAUD[device])
+    return dec.feed(data) + dec.finish()
+
+
+def untimed(frames: list) -> list:
+    return [dataclasses.replace(f, t=None) for f in frames]
+
+
+def test_three_streaming_devices_recorded_bit_exact(ports, tmp_path):
+    """Units stuck streaming (no answer to commands): found streaming, recorded byte for byte, decoded."""
+    out = tmp_path / "drive.mcap"
+    streams = {name: stream(name, 0.0, 3.0) for name in FLAGS}
+    proc = start_logger(ports, out, "--method", "none")
+    t0, writers = write_streams(ports, streams)
+    for w in writers:
+        w.join(10)
+    time.sleep(2.0)  # the slowest probe (the GPS's) is over and every byte has been read
+    rc, err = stop_logger(proc)
+    assert rc == 0, err
+    assert out.exists() and not out.with_name(out.name + ".part").exists()
+    with Capture(out) as c:
+        assert c.complete
+        for name, (_, chunks) in streams.items():
+            sent = b"".join(chunks)
+            got = b"".join(d for _, d in c.raw(name))
+            assert got == sent, name
+            assert c.devices[name]["setup"]["state"] == "streaming", err
+        live_imu = [m for _, m in c.decoded("/imu")]
+        assert len(live_imu) == len(streams["imu440"][1])
+        assert [m.seq for m in live_imu] == [f.seq for f in decoded_frames(b"".join(streams["imu440"][1]),
+                                                                          "imu440")]
+        # the live channels are what a batch decode of the raw channels gives
+        batch = [f for f in c.frames() if isinstance(f, ImuFrame)]
+        live_t = [(m.timestamp.seconds * 10**9 + m.timestamp.nanos - c.origin_ns) / 1e9 for m in live_imu]
+        assert [f.t for f in batch] == pytest.approx(live_t, abs=2e-9)
+        imu_t = [f.t for f in batch]
+        assert imu_t[0] >= t0 - 0.05 and imu_t[-1] <= t0 + 3.0 + 0.5
+        headings = [f for f in c.frames(["kvh"]) if isinstance(f, HeadingFrame)]
+        assert untimed(headings) == untimed(decoded_frames(b"".join(streams["kvh"][1]), "kvh"))
+        gps = [f for f in c.frames(["superstar2"]) if isinstance(f, GpsFrame)]
+        assert len(gps) == len(streams["superstar2"][1]) >= 2
+        assert c.topics()["/compass/heading"][1] == len(headings)
+    assert "streams valid packets" in err and "does not answer" in err
+    assert "imu440" in err and " Hz" in err  # status lines
+
+
+def test_configuration_round_trip_with_the_simulated_firmware(ports, tmp_path):
+    """Devices that power up quiet or at other rates come out of setup as the rig runs them."""
+    rig = DRIVE.rig()
+    s2 = int.from_bytes(b"S2", "big")
+    rig["imu440"] = Imu440(DRIVE.imu, {FIELD_RATE_DIVIDER: 4, FIELD_PACKET_TYPE: s2})  # 25 Hz S2
+    rig["superstar2"] = Superstar2(DRIVE.gps, DRIVE.utc0, outputs={})  # polled: sends nothing by itself
+    rig["kvh"] = Kvh(DRIVE.compass, rate=60)
+    sim = live.start(rig, {name: p.pty.master for name, p in ports.items()})
+    out = tmp_path / "drive.mcap"
+    try:
+        proc = start_logger(ports, out, "--method", "none", "--duration", "6")
+        _, err = proc.communicate(timeout=40)
+    finally:
+        sim.stop()
+    assert proc.returncode == 0, err
+    with Capture(out) as c:
+        for name in FLAGS:
+            setup = c.devices[name]["setup"]
+            assert setup["state"] == "answered" and setup["configured"], (name, setup)
+            assert all(outcome == "ok" for _, outcome in setup["steps"])
+        diag = [m.message for _, m in c.decoded("/diagnostics")]
+        frames = list(c.frames())
+    assert sum("configured" in d for d in diag) == 3
+    # after setup: S1 at 100 Hz, #20 at 1 Hz, HDM at 10 Hz (rates over the last 3 s, wide margins)
+    t_end = max(f.t for f in frames)
+    tail = [f for f in frames if f.t > t_end - 3.0]
+    imu = [f for f in tail if isinstance(f, ImuFrame)]
+    assert {f.kind for f in imu} == {"S1"} and 250 <= len(imu) <= 320
+    assert 2 <= sum(isinstance(f, GpsFrame) and f.kind == "ss2-20" for f in tail) <= 4
+    assert 25 <= sum(isinstance(f, HeadingFrame) for f in tail) <= 33
+    assert "answered at 115200 baud" in err
+
+
+def _baud_code(baud: int) -> int:
+    return getattr(termios, f"B{baud}")
+
+
+def uart(device_fd: int, host_master: int, device_baud: int, stop: threading.Event) -> None:
+    """The wire between a device's pty and the host's: bytes cross only when the host's port is set to
+    the device's baud; at any other rate each byte arrives as a wrong one, as a UART mis-set reads it."""
+    rng = random.Random(1)
+    for fd in (device_fd, host_master):
+        os.set_blocking(fd, False)
+    while not stop.is_set():
+        ready, _, _ = select.select([device_fd, host_master], [], [], 0.02)
+        match = termios.tcgetattr(host_master)[4] == _baud_code(device_baud)
+        for fd in ready:
+            try:
+                data = os.read(fd, 4096)
+            except OSError:
+                continue
+            if not match:
+                data = bytes(rng.randrange(256) for _ in data)
+            try:
+                os.write(host_master if fd == device_fd else device_fd, data)
+            except OSError:
+                pass
+
+
+def test_baud_search_finds_a_device_at_another_rate(tmp_path):
+    """An IMU-440 left at 57600 baud answers the logger, configured for 115200, once it tries 57600."""
+    host = Port(tmp_path / "imu440")
+    dev = PtyPair()
+    imu = Imu440(DRIVE.imu, {FIELD_BAUD: 3})  # code 3: 57600 (protocols.md 1.1)
+    assert imu.baud == 57600
+    stop = threading.Event()
+    wire = threading.Thread(target=uart, args=(dev.slave, host.pty.master, 57600, stop), daemon=True)
+    wire.start()
+    sim = live.start({"imu440": imu}, {"imu440": dev.master})
+    out = tmp_path / "drive.mcap"
+    try:
+        proc = start_logger({"imu440": host}, out, "--method", "none", "--duration", "4")
+        _, err = proc.communicate(timeout=40)
+    finally:
+        sim.stop()
+        stop.set()
+        wire.join(2)
+        dev.close()
+        host.close()
+    assert proc.returncode == 0, err
+    assert "answered at 57600 baud (configured 115200)" in err
+    with Capture(out) as c:
+        assert c.devices["imu440"]["baud"] == 57600
+        assert [s[0] for s in c.devices["imu440"]["setup"]["steps"]][:1] == ["set S1 at 100 Hz (SF)"]
+        imu = [f for f in c.frames() if isinstance(f, ImuFrame)]
+    assert len(imu) > 100
+
+
+def test_port_lost_and_back_records_the_gap_and_resumes(ports, tmp_path):
+    out = tmp_path / "drive.mcap"
+    first, second = stream("imu440", 0.0, 1.5), stream("imu440", 3.0, 4.5)
+    others = {name: stream(name, 0.0, 5.0) for name in ("superstar2", "kvh")}
+    proc = start_logger(ports, out, "--method", "none", "--no-setup")
+    _, writers = write_streams(ports, {"imu440": first, **others})
+    writers[0].join(5)
+    time.sleep(0.4)  # the logger has read the first part
+    t_lost = time.monotonic()
+    ports["imu440"].close()  # the adapter is unplugged
+    time.sleep(1.0)
+    ports["imu440"].replace()  # and plugged in again, at the same name
+    t_back = time.monotonic()
+    wait_open(proc, [ports["imu440"].pty.path])
+    _, [again] = write_streams({"imu440": ports["imu440"]}, {"imu440": second})
+    again.join(5)
+    for w in writers[1:]:
+        w.join(10)
+    time.sleep(0.5)
+    rc, err = stop_logger(proc)
+    assert rc == 0, err
+    with Capture(out) as c:
+        raw = b"".join(d for _, d in c.raw("imu440"))
+        assert raw == b"".join(first[1]) + b"".join(second[1])
+        assert b"".join(d for _, d in c.raw("kvh")) == b"".join(others["kvh"][1])
+        diag = [(t, m.message) for t, m in c.decoded("/diagnostics")]
+        headings = [f.t for f in c.frames(["kvh"]) if isinstance(f, HeadingFrame)]
+    lost = [t for t, m in diag if m.startswith("imu440: port lost")]
+    back = [t for t, m in diag if m.startswith("imu440: port") and "back after" in m]
+    assert len(lost) == 1 and len(back) == 1
+    assert t_lost - 0.5 < lost[0] < t_lost + 1.0 and t_back - 0.5 < back[0] < t_back + 1.5
+    [gap] = log_metadata(out)["gaps"]
+    assert gap["device"] == "imu440" and 0.5 < gap["seconds"] < 3.0
+    # the compass kept logging through the gap
+    assert sum(lost[0] < t < back[0] for t in headings) >= 5
+    assert "port lost" in err and "back after" in err
+
+
+def test_garbage_costs_only_the_packets_it_touched(ports, tmp_path):
+    times, chunks = stream("imu440", 0.0, 2.0)
+    rng = random.Random(3)
+    hit = set(rng.sample(range(len(chunks)), 20))
+    damaged = []
+    for k, c in enumerate(chunks):
+        if k in hit:  # a burst of noise over part of the packet (same length, so the timing holds)
+            a = rng.randrange(len(c) - 4)
+            c = c[:a] + rng.randbytes(4) + c[a + 4:]
+        damaged.append(c)
+    noise = {k: rng.randbytes(rng.randrange(1, 12)) for k in rng.sample(range(len(chunks)), 20)}
+    damaged = [c + noise.get(k, b"") for k, c in enumerate(damaged)]  # and noise between packets
+    out = tmp_path / "drive.mcap"
+    proc = start_logger({"imu440": ports["imu440"]}, out, "--method", "none", "--no-setup")
+    _, writers = write_streams(ports, {"imu440": (times, damaged)})
+    writers[0].join(10)
+    time.sleep(0.5)
+    rc, err = stop_logger(proc)
+    assert rc == 0, err
+    sent = decoded_frames(b"".join(chunks), "imu440")
+    with Capture(out) as c:
+        assert b"".join(d for _, d in c.raw("imu440")) == b"".join(damaged)
+        got = [m.seq for _, m in c.decoded("/imu")]
+    assert got == [f.seq for k, f in enumerate(sent) if k not in hit]
+
+
+def test_sigkill_then_recover_keeps_everything_flushed(ports, tmp_path):
+    out = tmp_path / "drive.mcap"
+    part = out.with_name(out.name + ".part")
+    times, chunks = stream("imu440", 0.0, 8.0)
+    proc = start_logger({"imu440": ports["imu440"]}, out, "--method", "none", "--no-setup")
+    t0, writers = write_streams(ports, {"imu440": (times, chunks)})
+    time.sleep(3.5)
+    t_kill = time.monotonic()
+    proc.kill()
+    proc.wait(10)
+    writers[0].kill()
+    assert part.exists() and not out.exists()
+    fixed = tmp_path / "fixed.mcap"
+    r = subprocess.run([*NAVHIL, "recover", str(part), "-o", str(fixed)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "recovered" in r.stderr and "/imu440/raw" in r.stderr
+    with Capture(fixed) as c:
+        assert c.complete
+        raw = b"".join(d for _, d in c.raw("imu440"))
+        imu = [f for f in c.frames() if isinstance(f, ImuFrame)]
+        assert c.devices["imu440"]["port"] == str(ports["imu440"].link)
+    sent = b"".join(chunks)
+    assert sent.startswith(raw)
+    # flushed once a second: at most about two seconds of data may be missing (wide margin)
+    must_have = sum(len(b) for t, b in zip(times, chunks, strict=True) if t0 + t < t_kill - 2.5)
+    assert len(raw) >= must_have > 0
+    assert len(imu) >= must_have // 31
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs, nearly full."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+    try:
+        filler = disk / "filler"
+        with open(filler, "wb") as f:
+            try:
+                while True:
+                    f.write(b"\0" * 65536)
+                    f.flush()
+            except OSError:
+                pass
+        os.truncate(filler, max(0, filler.stat().st_size - 48 * 1024))  # room for a few seconds
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+def test_disk_full_stops_with_one_line_and_keeps_the_flushed_part(ports, small_disk, tmp_path):
+    out = small_disk / "drive.mcap"
+    part = out.with_name(out.name + ".part")
+    streams = {name: stream(name, 0.0, 30.0) for name in FLAGS}
+    proc = start_logger(ports, out, "--method", "none", "--no-setup", "--quiet")
+    _, writers = write_streams(ports, streams)
+    try:
+        _, err = proc.communicate(timeout=30)
+    finally:
+        for w in writers:
+            w.kill()
+    assert proc.returncode != 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0] and "navhil recover" in lines[0], err
+    assert part.exists() and not out.exists()
+    fixed = tmp_path / "fixed.mcap"
+    r = subprocess.run([*NAVHIL, "recover", str(part), "-o", str(fixed)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    with Capture(fixed) as c:
+        raw = b"".join(d for _, d in c.raw("imu440"))
+    sent = b"".join(streams["imu440"][1])
+    assert len(raw) > 31 * 50 and sent.startswith(raw)
+
+
+def test_bad_config_is_one_line(tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text('[imu]\nport = "/dev/null"\nrate_hz = "fast"\n')
+    r = subprocess.run([*NAVHIL, "log", "--config", str(cfg), "-o", str(tmp_path / "x.mcap")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "rate_hz must be a number" in r.stderr and str(cfg) in r.stderr
