@@ -25,10 +25,10 @@ def problem(seed: int, n: int = 300) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return x, smooth((x - [0.0, 100.0]) / unit), q, smooth((q - [0.0, 100.0]) / unit)
 
 
-@pytest.mark.parametrize("centres", [40, "points"])
-def test_fits_a_smooth_function(centres: int | str) -> None:
+@pytest.mark.parametrize(("centres", "bandwidth"), [(40, "cv"), ("points", 0.3)])
+def test_fits_a_smooth_function(centres: int | str, bandwidth: float | str) -> None:
     x, y, q, yq = problem(0)
-    model = RBFNetwork(centres).fit(x, y)
+    model = RBFNetwork(centres, bandwidth).fit(x, y)
     rms = np.sqrt(np.mean((model.predict(q) - yq) ** 2, axis=0))
     assert np.all(rms < 0.1 * np.sqrt(np.mean(yq**2, axis=0))), rms  # within 10 % of the signal, per output
 
