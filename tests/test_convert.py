@@ -241,3 +241,18 @@ def test_the_device_of_a_dump_is_guessed_from_its_content(tmp_path: Path) -> Non
         moved = tmp_path / f"mystery-{device}"
         shutil.copy(path, moved)
         assert classify(moved).device == device
+
+
+def test_kvh_at_its_configured_rate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    dumps = make_dumps(tmp_path / "in", 3)
+    out = tmp_path / "out.mcap"
+    assert main(["convert", "--no-progress", str(dumps["kvh"]), "--rate", "kvh=10", "-o", str(out)]) == 0
+    assert capsys.readouterr().err.startswith(f"wrote {out}: kvh.bin (raw dump, kvh: guessed from content")
+    with Capture(out) as c:
+        np.testing.assert_allclose([f.t for f in c.frames()], np.arange(30) / 10, atol=1e-9)
+        assert "one heading every 0.1 s" in c.devices["kvh"]["time"]
+        assert b"".join(d for _, d in c.raw("kvh")) == dumps["kvh"].read_bytes()
+    assert "superstar2" in _one_line_error(capsys, str(dumps["superstar2"]), "--rate", "superstar2=1",
+                                           "-o", str(out))
+    assert "not a positive number" in _one_line_error(capsys, str(dumps["kvh"]), "--rate", "kvh=0",
+                                                      "-o", str(out))

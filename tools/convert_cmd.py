@@ -14,7 +14,8 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from tools.dumps import (
 
 LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()} | {Log.FATAL: "error", Log.UNKNOWN: "info"}
 EXIT_INCOMPLETE = 1  # written, but from an input that was cut short
+RATED = ("imu440", "kvh")  # the devices whose dump times a rate gives (--rate)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -52,17 +54,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"FILE is a dump of NAME ({', '.join(registry.DEVICES)}); may repeat")
     p.add_argument("--baud", action="append", default=[], metavar="NAME=BAUD",
                    help="line rate of NAME's dump (default: the rig's)")
-    p.add_argument("--imu-rate", type=float, default=IMU_RATE,
-                   help=f"IMU-440 packet counter rate, Hz (default {IMU_RATE:g}: S1 at the rig's divider 1)")
+    p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
+                   help=f"imu440: its packet counter's rate (default {IMU_RATE:g}, S1 at the rig's divider "
+                        "1); kvh: its heading sentences' rate (default: none, placed by the baud)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     named = _pairs(args.device)
-    bauds = {name: _int(name, b) for name, b in split_device_args(args.baud).items()}
-    result = convert(list(args.inputs), args.output, named, bauds, args.imu_rate,
-                     progress=not args.no_progress)
+    bauds = {name: _number(name, b, int) for name, b in split_device_args(args.baud).items()}
+    rates = {name: _number(name, r, float) for name, r in split_device_args(args.rate).items()}
+    result = convert(list(args.inputs), args.output, named, bauds, rates, progress=not args.no_progress)
     print(f"wrote {result['output']}: " + "; ".join(
         f"{s['file']} ({s['format']}{', ' + s['device'] if s['device'] else ''}: {s['chosen']}) "
         f"{s['frames']} frames" for s in result["inputs"]), file=sys.stderr)
@@ -81,23 +84,27 @@ def _pairs(items: list[str]) -> list[tuple[str, str]]:
     return out
 
 
-def _int(name: str, text: str) -> int:
+def _number(name: str, text: str, kind: type) -> Any:
     try:
-        value = int(text)
+        value = kind(text)
     except ValueError:
         value = 0
-    if value <= 0:
-        raise InputError(f"--baud {name}={text}: not a line rate")
+    if not value > 0 or not math.isfinite(value):
+        raise InputError(f"{name}={text}: not a positive number")
     return value
 
 
 def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tuple[str, str | Path]] = (),
-            bauds: dict[str, int] | None = None, imu_rate: float = IMU_RATE,
+            bauds: dict[str, int] | None = None, rates: dict[str, float] | None = None,
             progress: bool = False) -> dict[str, Any]:
     """Convert ``inputs`` (and the ``(device, file)`` pairs of ``named``) into the capture ``output``.
-    Returns a summary: {output, inputs: [per input: file, format, device, chosen, frames, ...],
-    warnings}. Raises ``UserError`` (and leaves nothing behind) when an input cannot be converted."""
+    ``bauds`` and ``rates`` (Hz) per device as ``--baud`` and ``--rate`` say. Returns a summary: {output,
+    inputs: [per input: file, format, device, chosen, frames, ...], warnings}. Raises ``UserError``
+    (and leaves nothing behind) when an input cannot be converted."""
     bauds = dict(bauds or {})
+    rates = dict(rates or {})
+    if other := sorted(set(rates) - set(RATED)):
+        raise InputError(f"--rate places the dumps of {' and '.join(RATED)} only, not {', '.join(other)}")
     output = Path(output)
     files = [(Path(p), None) for p in inputs] + [(Path(p), d) for d, p in named]
     if not files:
@@ -119,7 +126,7 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
                                  "chosen": s.chosen}
             if s.kind == "raw":
                 devices[s.device]["time"] = Retimer(s.device, baud, utc_origin=utc_origin,
-                                                    imu_rate=imu_rate).placement.method
+                                                    rate=rates.get(s.device)).placement.method
         elif s.kind == "can":
             devices["can"] = {"file": s.path.name, "format": _FORMATS["can"]}
     extra: dict[str, Any] = {}
@@ -135,10 +142,10 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     summary: dict[str, Any] = {"output": str(output), "inputs": [], "warnings": []}
     bar = tqdm(total=sum(s.size for s in sources), unit="B", unit_scale=True, desc="convert",
                disable=not progress or None, file=sys.stderr)
+    job = _Job(writer, origin_ns, utc_origin, bauds, rates, bar, summary["warnings"])
     try:
         for s in sources:
-            done = _CONVERTERS[s.kind](writer, s, origin_ns, utc_origin, bauds, imu_rate, bar, summary)
-            summary["inputs"].append(done)
+            summary["inputs"].append(_CONVERTERS[s.kind](job, s))
         writer.add_metadata("navhil.convert", {"inputs": json.dumps(summary["inputs"])})
         writer.close()
     except BaseException:
@@ -147,6 +154,26 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     finally:
         bar.close()
     return summary
+
+
+@dataclass
+class _Job:
+    """What every input's conversion shares: the writer, the clock, the per-device options."""
+
+    w: CaptureWriter
+    origin_ns: int
+    utc_origin: float | None  # POSIX s that GPS UTC tags count from (capture clock t = 0)
+    bauds: dict[str, int]
+    rates: dict[str, float]
+    bar: Any  # tqdm, advanced by bytes read
+    warnings: list[str]
+
+    def baud(self, device: str) -> int:
+        return self.bauds.get(device, registry.get(device).baud)
+
+    def t(self, ts: float) -> float:
+        """An input's time stamp (POSIX s, or relative s) on the capture clock."""
+        return ts - self.origin_ns / 1e9 if ts >= POSIX_SINCE else ts
 
 
 _FORMATS = {"raw": "raw dump", "timed": "timestamp,hex dump", "can": "CAN log", "capture": "capture"}
@@ -190,23 +217,12 @@ def _origin(sources: list[Source], bauds: dict[str, int]) -> tuple[int, float | 
     return origin_ns, gps_utc  # a relative clock: the GPS dump's first byte at t = 0
 
 
-def _clock(origin_ns: int) -> Callable[[float], float]:
-    origin_s = origin_ns / 1e9
-
-    def t_of(ts: float) -> float:
-        """An input's time stamp (POSIX s, or relative s) on the capture clock."""
-        return ts - origin_s if ts >= POSIX_SINCE else ts
-
-    return t_of
-
-
-def _raw(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, bauds: dict[str, int],
-         imu_rate: float, bar: Any, summary: dict[str, Any]) -> dict[str, Any]:
+def _raw(job: _Job, s: Source) -> dict[str, Any]:
+    w = job.w
     device = s.device
-    baud = bauds.get(device, registry.get(device).baud)
-    retimer = Retimer(device, baud, utc_origin=utc_origin, imu_rate=imu_rate)
+    retimer = Retimer(device, job.baud(device), utc_origin=job.utc_origin, rate=job.rates.get(device))
     t_end = 0.0
-    for chunk in chunks(s.path, bar):
+    for chunk in chunks(s.path, job.bar):
         for t, data, frames in retimer.feed(chunk):
             w.raw(device, t, data)
             w.frames(frames)
@@ -228,18 +244,17 @@ def _raw(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, 
     return _entry(s, stats, time=place)
 
 
-def _timed(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, bauds: dict[str, int],
-           imu_rate: float, bar: Any, summary: dict[str, Any]) -> dict[str, Any]:
+def _timed(job: _Job, s: Source) -> dict[str, Any]:
+    w = job.w
     device = s.device
-    dec = registry.get(device).decoder(bauds.get(device, registry.get(device).baud))
-    t_of = _clock(origin_ns)
+    dec = registry.get(device).decoder(job.baud(device))
     t = 0.0
     for ts, data in read_timed(s.path):
-        t = t_of(ts)
+        t = job.t(ts)
         w.raw(device, t, data)
         w.frames(dec.feed(data, t))
     w.frames(dec.finish())
-    bar.update(s.size)
+    job.bar.update(s.size)
     stats = dec.stats.as_dict()
     if not stats["frames"]:
         raise InputError(f"{s.path}: nothing decodes as {device} ({stats['bytes_in']} bytes, 0 frames): "
@@ -248,20 +263,19 @@ def _timed(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None
     return _entry(s, stats)
 
 
-def _can(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, bauds: dict[str, int],
-         imu_rate: float, bar: Any, summary: dict[str, Any]) -> dict[str, Any]:
+def _can(job: _Job, s: Source) -> dict[str, Any]:
+    w = job.w
     dec = J1939Decoder()
-    t_of = _clock(origin_ns)
     n = 0
     t = 0.0
     for msg in read_can(s.path):
-        t = t_of(msg.timestamp)
+        t = job.t(msg.timestamp)
         msg.timestamp = t
         w.can(t, msg)
         w.frames(dec.feed_message(msg))
         n += 1
     w.frames(dec.finish())
-    bar.update(s.size)
+    job.bar.update(s.size)
     if not n:
         raise InputError(f"{s.path}: no CAN messages in it")
     stats = dec.stats.as_dict()
@@ -269,13 +283,13 @@ def _can(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, 
     return _entry(s, stats, messages=n)
 
 
-def _capture(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | None, bauds: dict[str, int],
-             imu_rate: float, bar: Any, summary: dict[str, Any]) -> dict[str, Any]:
+def _capture(job: _Job, s: Source) -> dict[str, Any]:
+    w = job.w
     with Capture(s.path) as c:
         if not c.complete:
-            summary["warnings"].append(f"{s.path} is truncated (no MCAP summary): converted what it holds "
+            job.warnings.append(f"{s.path} is truncated (no MCAP summary): converted what it holds "
                                        "up to where it ends")
-        shift = (c.origin_ns - origin_ns) / 1e9
+        shift = (c.origin_ns - job.origin_ns) / 1e9
         frames = 0
         stats = {}
         for device in c.raw_devices():
@@ -311,7 +325,7 @@ def _capture(w: CaptureWriter, s: Source, origin_ns: int, utc_origin: float | No
         if "/diagnostics" in topics:
             for t, log in c.decoded("/diagnostics"):
                 w.log(t + shift, LEVEL_NAMES.get(log.level, "info"), log.message, name=log.name or "navhil")
-    bar.update(s.size)
+    job.bar.update(s.size)
     return _entry(s, {"frames": frames}, decoders=stats)
 
 

@@ -26,7 +26,7 @@ from typing import Any
 import can
 
 from drivers import registry
-from drivers.frames import Frame, GpsFrame, ImuDeltaFrame, ImuFrame, with_time
+from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame, with_time
 from tools.capture import MAGIC
 from tools.errors import UserError
 
@@ -198,29 +198,37 @@ class Retimer:
     frame claims stay with the frame before them) and give each a time on the capture clock (s).
 
     ``t_start``: the time of the dump's first byte where no absolute time tag places it;
-    ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``imu_rate`` (Hz): the
-    IMU-440's packet counter rate.
+    ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``rate`` (Hz): the
+    IMU-440's packet counter rate (default ``IMU_RATE``), or the KVH's sentence rate (default: none, the
+    sentences go by the baud).
     """
 
     def __init__(self, device: str, baud: int, t_start: float = 0.0, utc_origin: float | None = None,
-                 imu_rate: float = IMU_RATE) -> None:
+                 rate: float | None = None) -> None:
         self.device = device
         self.byte_time = 10.0 / baud
         self.t_start = t_start
         self.utc_origin = utc_origin
-        self.imu_rate = imu_rate
+        self.rate = rate if rate is not None or device != "imu440" else IMU_RATE
         self._decoder = registry.get(device).decoder(OFFSET_BAUD)
         if device == "imu440":
-            method = (f"S1/S2 packet counter at {imu_rate:g} Hz (the rig's divider 1), unwrapped at 65536; "
-                      "the dump's first byte at t = 0; untagged frames by byte offset at the baud")
+            method = (f"S1/S2 packet counter at {self.rate:g} Hz, unwrapped at 65536; the dump's first byte "
+                      "at t = 0; untagged frames by byte offset at the baud")
         elif device == "superstar2" and utc_origin is not None:
             method = ("receiver UTC of each fix (the epoch: its bytes leave the receiver a little later); "
                       "untagged messages by byte offset at the baud")
+        elif device == "kvh" and self.rate:
+            method = (f"one heading every {1 / self.rate:g} s (the configured output rate: the C100 has no "
+                      "counter, so a lost sentence shifts the ones after it); the dump's first byte at "
+                      "t = 0; other lines by byte offset at the baud")
         else:
             method = (f"byte offset * 10 / {baud} baud from the dump's first byte (the device sends no time "
                       "tags; a line that was idle between messages makes these times too early)")
         self.placement = Placement(method)
-        self._by_baud_only = not (device == "imu440" or (device == "superstar2" and utc_origin is not None))
+        self._by_baud_only = not (device == "imu440" or (device == "superstar2" and utc_origin is not None)
+                                  or (device == "kvh" and self.rate))
+        self._headings = 0  # KVH by rate: sentences so far, the first one's time
+        self._first_heading = 0.0
         self._buf = bytearray()
         self._base = 0  # dump offset of self._buf[0]
         self._fed = 0
@@ -301,7 +309,7 @@ class Retimer:
                 self._count += (f.seq - self._seq) % COUNTER_MODULUS
             self._seq = f.seq
             t_seg, _ = self._seg  # type: ignore[misc]
-            return t_seg + self._count / self.imu_rate
+            return t_seg + self._count / self.rate
         if self.device == "superstar2" and self.utc_origin is not None and isinstance(f, GpsFrame):
             utc = f.utc
             if utc is None and f.tod is not None and self._last_utc is not None:
@@ -312,6 +320,11 @@ class Retimer:
             if utc is not None:
                 self._last_utc = utc
                 return utc - self.utc_origin
+        if self.device == "kvh" and self.rate and isinstance(f, HeadingFrame):
+            if not self._headings:
+                self._first_heading = self.t_start + o * self.byte_time
+            self._headings += 1
+            return self._first_heading + (self._headings - 1) / self.rate
         return None
 
     def _boundary(self, o: int, t: float, f: Frame) -> list[tuple[float, bytes, list[Frame]]]:

@@ -1,0 +1,94 @@
+"""navhil convert on a one-hour three-device capture, against decoding the same bytes alone, run side by side.
+
+    python benchmarks/convert_speed.py [--minutes 60] [--scenario urban-ring] [--keep DIR]
+
+The input is the raw dumps (no times) of firmware_sim's drive: IMU-440 S1 at 100 Hz, Superstar II #20 at
+1 Hz, KVH $HCHDM at 10 Hz, each device's bytes as its port delivered them. Prints the conversion time
+(and real-time factor), the baseline (the registry decoders fed the same bytes in the same 64 KiB pieces,
+nothing written), their ratio, the size of the capture, and how far the rebuilt times are from the
+simulator's send times (after the constant offset each device's placement has).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drivers import registry
+from firmware_sim.streams import drive
+from tools.capture import Capture
+from tools.convert_cmd import convert
+from tools.dumps import CHUNK
+
+
+def decode_only(paths: dict[str, Path]) -> tuple[float, int]:
+    """Seconds and frames to decode every dump with its registry decoder, nothing written."""
+    start = time.perf_counter()
+    frames = 0
+    for device, path in paths.items():
+        data = path.read_bytes()
+        dec = registry.get(device).decoder()
+        for i in range(0, len(data), CHUNK):
+            frames += len(dec.feed(data[i:i + CHUNK], 0.0))
+        frames += len(dec.finish())
+    return time.perf_counter() - start, frames
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=60.0)
+    ap.add_argument("--scenario", default="urban-ring", help="a shipped scenario at least that long")
+    ap.add_argument("--keep", type=Path, default=None, help="keep the dumps and the capture here")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    d = drive(args.scenario, seed=1, duration=args.minutes * 60.0)
+    print(f"simulated {args.scenario} seed 1, {d.truth['t'][-1]:.0f} s, in {time.perf_counter() - t0:.1f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        where = args.keep or Path(tmp)
+        where.mkdir(parents=True, exist_ok=True)
+        paths = {dev: where / f"{dev}.bin" for dev in d.streams}
+        for dev, writes in d.streams.items():
+            paths[dev].write_bytes(b"".join(data for _, data in writes))
+            print(f"  {dev}: {paths[dev].stat().st_size / 1e6:.2f} MB, {len(writes)} writes")
+        out = where / "capture.mcap"
+        base, base_frames = decode_only(paths)  # warms the decoders' imports too
+        start = time.perf_counter()
+        summary = convert(list(paths.values()), out)
+        conv = time.perf_counter() - start
+        base2, _ = decode_only(paths)
+        base = min(base, base2)
+        frames = sum(s["frames"] for s in summary["inputs"])
+        span = float(d.truth["t"][-1])
+        print(f"convert: {conv:.1f} s for {span:.0f} s of drive ({span / conv:.0f}x real time), "
+              f"{frames} frames, capture {out.stat().st_size / 1e6:.1f} MB")
+        print(f"baseline, decoding the same bytes only: {base:.1f} s ({base_frames} frames)")
+        print(f"ratio convert / decode-only: {conv / base:.2f}")
+        print("rebuilt times against the simulator's send times (each device's constant offset removed):")
+        report_times(out, d.streams)
+        by_rate = where / "kvh-by-rate.mcap"
+        convert([paths["kvh"]], by_rate, rates={"kvh": 10.0})
+        print("the KVH dump again with --rate kvh=10 (the rig's 600 sentences a minute):")
+        report_times(by_rate, {"kvh": d.streams["kvh"]})
+
+
+def report_times(path: Path, streams: dict[str, list[tuple[float, bytes]]]) -> None:
+    with Capture(path) as c:
+        for dev, writes in streams.items():
+            got = np.array([t for t, _ in c.raw(dev)])
+            sent = np.array([t for t, _ in writes])
+            if len(got) != len(sent):
+                print(f"  {dev}: {len(got)} messages rebuilt for {len(sent)} writes")
+                continue
+            err = got - sent
+            offset = float(np.median(err))
+            worst = float(np.max(np.abs(err - offset)))
+            print(f"  {dev} ({c.devices[dev]['time'].split(' (')[0].split(';')[0]}): offset "
+                  f"{offset * 1e3:+.1f} ms, max |error - offset| {worst * 1e3:.2f} ms, "
+                  f"drift over the drive {(err[-1] - err[0]):+.3f} s")
+
+if __name__ == "__main__":
+    main()
