@@ -43,19 +43,20 @@ def auto_outages(duration: float, gps_valid_times: Array, length: float = 45.0, 
     """Up to ``n`` outage starts (s from the start) spread over a recording of ``duration`` s.
 
     Each outage has ``lead`` s of GPS before it (default two KF2 windows plus 5 s of slack: two full 45 s
-    windows for the learning methods), no fix gap over ``max_gap`` s in that lead, starts no earlier than
-    ``earliest`` s and ends within the recording; the lead of one does not overlap the outage before.
+    windows for the learning methods) and GPS all through itself (no fix gap over ``max_gap`` s from
+    ``lead`` before to its end: a clean outage of its own length), starts no earlier than ``earliest`` s
+    and ends within the recording; the lead of one does not overlap the outage before.
     """
     lead = 2.0 * length + 5.0 if lead is None else lead
     fixes = np.sort(np.asarray(gps_valid_times, dtype=float))
     if len(fixes) < 2:
         return []
-    # a 1 s grid of admissible starts: the fix before s - lead exists and no gap is too long since then
-    gap_end = fixes[1:][np.diff(fixes) > max_gap]  # fix after each long gap
+    # a 1 s grid of admissible starts: GPS without a long gap from s - lead to s + length
     grid = np.arange(math.ceil(max(earliest, fixes[0] + lead)), math.floor(duration - length) + 1.0)
-    last_gap = np.searchsorted(gap_end, grid, side="right") - 1
-    since = np.where(last_gap >= 0, gap_end[np.maximum(last_gap, 0)], fixes[0])
-    ok = (grid - since >= lead) & (grid <= fixes[-1])
+    ok = grid + length <= fixes[-1]
+    long_gap = np.flatnonzero(np.diff(fixes) > max_gap)
+    for before, after in zip(fixes[long_gap], fixes[long_gap + 1], strict=True):
+        ok &= ~((before < grid + length) & (after > grid - lead))
     cand = grid[ok]
     if len(cand) == 0:
         return []
