@@ -14,9 +14,9 @@ matched is duplicated. The arrival-time error is the received frame's ``t`` minu
 
 from __future__ import annotations
 
+import bisect
 import calendar
 import dataclasses
-import difflib
 import math
 import multiprocessing.connection as mpc
 import threading
@@ -33,6 +33,8 @@ from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame
 from hil.replay import BusSpec, Workers, open_bus, work_in_child
 
 CAN_POLL = 0.05  # s: longest wait in bus.recv between looks at the clock and the stop flag
+REALIGN = 64  # frames: how far compare looks for where two differing records line up again
+NEVER = 1 << 62
 
 
 Schedule = list[tuple[float, bytes]]  # (t s, bytes) in time order
@@ -228,27 +230,62 @@ def _can_key(m: can.Message) -> str:
 
 
 def _match(sent: list[tuple[float | None, str]], got: list[tuple[float | None, str]]) -> dict[str, Any]:
+    """Walk both in order. Where they differ, the side whose frame reappears sooner on the other side
+    has the gap: sent frames skipped are lost; received frames skipped are duplicated (a copy of a sent
+    frame) or altered (never sent). Neither reappearing within ``REALIGN`` frames: altered in place. Runs
+    of identical frames (a compass at rest) are matched in order. O(n log n)."""
     a = [k for _, k in sent]
     b = [k for _, k in got]
+    where_a, where_b = _positions(a), _positions(b)
     sent_keys = set(a)
     lost = duplicated = altered = 0
     errors: list[float] = []
-    for op, i1, i2, j1, j2 in difflib.SequenceMatcher(None, a, b, autojunk=False).get_opcodes():
-        if op == "equal":
-            errors += [abs(got[j][0] - sent[i][0]) for i, j in zip(range(i1, i2), range(j1, j2), strict=True)
-                       if got[j][0] is not None and sent[i][0] is not None]
+    i = j = 0
+    while i < len(a) and j < len(b):
+        if a[i] == b[j]:
+            if got[j][0] is not None and sent[i][0] is not None:
+                errors.append(abs(got[j][0] - sent[i][0]))
+            i += 1
+            j += 1
             continue
-        copies = sum(1 for k in b[j1:j2] if k in sent_keys)
-        changed = (j2 - j1) - copies
-        duplicated += copies
-        altered += changed
-        lost += max(0, (i2 - i1) - changed)
+        da = _next(where_a, b[j], i) - i  # sent frames between here and b[j]'s next appearance
+        db = _next(where_b, a[i], j) - j  # received frames between here and a[i]'s
+        if min(da, db) > REALIGN:
+            altered += 1
+            i += 1
+            j += 1
+        elif da <= db:
+            lost += da
+            i += da
+        else:
+            copies = sum(1 for k in b[j:j + db] if k in sent_keys)
+            duplicated += copies
+            altered += db - copies
+            j += db
+    lost += len(a) - i
+    copies = sum(1 for k in b[j:] if k in sent_keys)
+    duplicated += copies
+    altered += len(b) - j - copies
     us = np.array(errors) * 1e6
     error_us = ({"p50": None, "p99": None, "max": None} if not len(us) else
                 {"p50": round(float(np.percentile(us, 50)), 1), "p99": round(float(np.percentile(us, 99)), 1),
                  "max": round(float(us.max()), 1)})
     return {"sent": len(sent), "received": len(got), "lost": lost, "duplicated": duplicated,
             "altered": altered, "error_us": error_us}
+
+
+def _positions(keys: list[str]) -> dict[str, list[int]]:
+    out: dict[str, list[int]] = {}
+    for n, k in enumerate(keys):
+        out.setdefault(k, []).append(n)
+    return out
+
+
+def _next(where: dict[str, list[int]], key: str, start: int) -> int:
+    """The first index >= start holding ``key``; a very large number when there is none."""
+    pos = where.get(key, ())
+    n = bisect.bisect_left(pos, start)
+    return pos[n] if n < len(pos) else NEVER
 
 
 def table(result: Mapping[str, Any]) -> str:

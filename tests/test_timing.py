@@ -64,10 +64,31 @@ def test_early_arrivals_count_as_error_too() -> None:
 def test_identical_frames_repeat_without_confusion() -> None:
     # a compass at rest sends the same sentence every time: one missing is lost, one extra duplicated
     same = kvh.encode(HeadingFrame("kvh", "HDM", None, 1.0))
-    sent = [(0.1 * k, same) for k in range(10)]
-    assert _report(sent, sent[:7], "kvh")["lost"] == 3
-    d = _report(sent, [*sent, sent[-1]], "kvh")
+    sent = [(0.1 * k, same) for k in range(3000)]
+    assert _report(sent, sent[:1000] + sent[1003:], "kvh")["lost"] == 3
+    d = _report(sent, [*sent[:10], sent[9], *sent[10:]], "kvh")
     assert (d["lost"], d["duplicated"], d["altered"]) == (0, 1, 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_sparse_losses_and_copies_are_counted_exactly(data: st.DataObject) -> None:
+    # places at least two packets apart, so that each change reads one way only
+    places = sorted(data.draw(st.sets(st.integers(0, 49), max_size=12)))
+    places = [p for n, p in enumerate(places) if n == 0 or p - places[n - 1] >= 2]
+    kinds = {p: data.draw(st.sampled_from(["lose", "copy", "alter"])) for p in places}
+    got = []
+    for k, (t, packet) in enumerate(IMU[:50]):
+        kind = kinds.get(k)
+        if kind == "alter":
+            got.append((t, imu440.packet("S1", bytes([k]) * 24)))
+        elif kind != "lose":
+            got.append((t, packet))
+        if kind == "copy":
+            got.append((t, packet))
+    d = _report(IMU[:50], got)
+    want = [sum(1 for v in kinds.values() if v == kind) for kind in ("lose", "copy", "alter")]
+    assert [d["lost"], d["duplicated"], d["altered"]] == want
 
 
 def test_nothing_received() -> None:
