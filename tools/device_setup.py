@@ -87,7 +87,7 @@ def imu_divider(rate_hz: float) -> int:
 
 
 def _imu_configure(rate_hz: float) -> list[Command]:
-    wanted = ((FIELD_PACKET_TYPE, S1), (FIELD_RATE_DIVIDER, imu_divider(rate_hz)))
+    wanted = ((FIELD_RATE_DIVIDER, imu_divider(rate_hz)), (FIELD_PACKET_TYPE, S1))  # protocols.md 1.7's order
     ids = tuple(fid for fid, _ in wanted)
 
     def set_ok(f: Frame) -> bool | None:
