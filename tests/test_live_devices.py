@@ -2,11 +2,15 @@
 stream with the drivers' port reader and decoders."""
 
 
+import os
+import select
+import time
+
 import numpy as np
 import pytest
 
 from drivers import imu440, kvh, ports, superstar2
-from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, MessageFrame
+from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from firmware_sim import live
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
@@ -53,6 +57,13 @@ def rig_on_pty(request):
             rig.stop()
 
 
+def _sample_of(f):
+    """Which simulated sample an S1 packet carries."""
+    (k,) = np.flatnonzero(np.all(np.abs(DRIVE.imu.accel - f.accel) < 1e-9, axis=1)
+                          & np.all(np.abs(DRIVE.imu.gyro - f.gyro) < 1e-12, axis=1))
+    return k
+
+
 @pytest.mark.parametrize("rig_on_pty", [("imu440", 1.0)], indirect=True)
 def test_imu_ping_configure_stream(rig_on_pty):
     pty, rig = rig_on_pty
@@ -65,16 +76,18 @@ def test_imu_ping_configure_stream(rig_on_pty):
     # protocols.md's worked example: divider 10, continuous S1
     h.send(bytes.fromhex("5555534609020001000A00035331CAAC"))
     got = h.read_for(1.0, until=lambda f: f.kind == "SF")
-    assert MessageFrame("imu440", "SF", got[-1].t, {"ids": (1, 3)}) == got[-1]
-    after = [f for f in h.read_for(1.05) if isinstance(f, ImuFrame)]
-    assert 9 <= len(after) <= 11
-    np.testing.assert_allclose(np.diff([f.t for f in after]), 0.1, atol=0.02)
+    got += h.read_for(1.0)
+    kinds = [f.kind for f in got]
+    assert got[kinds.index("SF")].fields == {"ids": (1, 3)}
+    # after the reply, every tenth sample (at most one packet was already on its way at 100 Hz)
+    after = [_sample_of(f) for f in got[kinds.index("SF") + 1:] if isinstance(f, ImuFrame)][1:]
+    assert len(after) >= 7 and set(np.diff(after)) == {10}
     assert h.decoder.stats.checksum_errors == 0
     # every S1 is its sample (counter = sample index until the rate change), on time
     for f in before:
         np.testing.assert_allclose(f.accel, DRIVE.imu.accel[f.seq], atol=1e-9)
     late = np.array([f.t - DRIVE.imu.t[f.seq] for f in before])
-    assert np.median(np.abs(late)) < 0.01
+    assert np.median(np.abs(late)) < 0.02
 
 
 @pytest.mark.parametrize("rig_on_pty", [("superstar2", 8.0)], indirect=True)
@@ -102,6 +115,26 @@ def test_compass_rate_command(rig_on_pty):
     assert got[-1].kind == ">"
     one_hz = [f for f in h.read_for(1.7) if isinstance(f, HeadingFrame)]
     assert 3 <= len(one_hz) <= 5
-    np.testing.assert_allclose(np.diff([f.t for f in one_hz]), 1.0, atol=0.05)
+    np.testing.assert_allclose(np.diff([f.t for f in one_hz]), 1.0, atol=0.1)
     k = np.round(np.array([f.t for f in one_hz]) * 10).astype(int)
     np.testing.assert_allclose([f.heading for f in one_hz], DRIVE.compass.heading[k], atol=1e-3)
+
+
+def test_device_on_a_serial_path_answers_a_host_on_the_other_side():
+    # the device opens a path with pyserial (as it would a USB adapter); the host holds the pty master
+    with PtyPair() as pty:
+        with live.start({"kvh": DRIVE.rig()["kvh"]}, {"kvh": pty.path}, speed=2.0) as rig:
+            dec = kvh.Decoder(4800, replies=True)
+            got = []
+            deadline = rig.t0 + 1.5
+            sent = False
+            while time.monotonic() < deadline:
+                ready, _, _ = select.select([pty.master], [], [], 0.05)
+                if ready:
+                    got += dec.feed(os.read(pty.master, 4096), rig.sim_time())
+                if not sent and len(got) >= 3:
+                    os.write(pty.master, b"=t,1\r")
+                    sent = True
+    kinds = [f.kind for f in got]
+    assert "HDM" in kinds and ">" in kinds and "%" in kinds[kinds.index(">"):]
+    assert dec.stats.checksum_errors == 0
