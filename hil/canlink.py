@@ -8,7 +8,8 @@ register, ``V`` version, ``N`` serial number, ``F`` status, ``Z`` timestamps) an
 host sends (``t``/``T``/``r``/``R`` and the FD forms ``d``/``D``/``b``/``B``) to every other host whose
 channel is open: one virtual bus joining two or more pty ends. Frames take the bus one at a time, for
 their bit count at the sender's bit rate (``frame_bits``), so a burst arrives spread as on a wire. A
-frame sent while the sender's channel is closed or listen-only is refused with BEL, as an adapter does.
+frame sent while the sender's channel is closed or listen-only is refused with BEL, and a frame for a host
+that has stopped reading is dropped and reported by ``F`` (data overrun), as an adapter does.
 
 Where the kernel has AF_CAN, ``socketcan`` on a ``vcan`` interface is the other way (``has_socketcan``);
 this machine has none. python-can's ``udp_multicast`` is never used: it sends beyond this machine.
@@ -38,6 +39,7 @@ VERSION = b"V1013"  # hardware 1.0, software 1.3: what python-can's get_version 
 SERIAL_NUMBER = b"NA1B2"
 MAX_LINE = 200  # an slcan line is at most 1 + 8 + 1 + 128 + 4 characters (FD extended, timestamp)
 FRAME_COMMANDS = b"tTrRdDbB"
+OVERRUN_FLAG = 0x08  # Lawicel status flags: data overrun
 BITRATES = {ord(c): rate for c, rate in zip("012345678", (10_000, 20_000, 50_000, 100_000, 125_000, 250_000,
                                                          500_000, 800_000, 1_000_000), strict=True)}
 
@@ -51,6 +53,7 @@ class _Channel:
     mode: str = "closed"  # closed, open, listen
     timestamps: bool = False
     bitrate: int = 500_000  # bit/s, set by S<n>
+    overrun: bool = False  # a frame was dropped because the host was not reading; F reports it once
 
 
 def reply(ch: _Channel, line: bytes) -> tuple[bytes, bytes | None]:
@@ -81,7 +84,10 @@ def reply(ch: _Channel, line: bytes) -> tuple[bytes, bytes | None]:
     if cmd == b"N" and len(line) == 1:
         return SERIAL_NUMBER + OK, None
     if cmd == b"F" and len(line) == 1:
-        return (b"F00" + OK if ch.mode != "closed" else ERROR), None
+        if ch.mode == "closed":
+            return ERROR, None
+        flags, ch.overrun = (OVERRUN_FLAG if ch.overrun else 0), False
+        return b"F%02X" % flags + OK, None
     if cmd == b"Z" and line[1:] in (b"0", b"1"):
         ch.timestamps = line[1:] == b"1"
         return OK, None
@@ -167,8 +173,12 @@ def _serve(fds: list[int], stop_fd: int) -> None:
 def _relay(chans: Sequence[_Channel], sender: _Channel, frame: bytes) -> None:
     stamp = b"%04X" % (int(time.monotonic() * 1000) % 60000)  # Lawicel: ms within the minute
     for other in chans:
-        if other is not sender and other.mode != "closed":
-            _write(other.fd, frame + (stamp if other.timestamps else b"") + OK)
+        if other is sender or other.mode == "closed":
+            continue
+        if not select.select([], [other.fd], [], 0)[1]:
+            other.overrun = True  # its host stopped reading: drop, as an adapter's full buffer does
+            continue
+        _write(other.fd, frame + (stamp if other.timestamps else b"") + OK)
 
 
 def _write(fd: int, data: bytes) -> None:

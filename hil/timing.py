@@ -2,8 +2,13 @@
 the schedule that was sent.
 
 ``record`` reads serial ports with ``drivers.ports.TimedReader`` (the logger's reader: each read stamped
-with the arrival time of its first byte) and CAN buses with ``bus.recv`` stamped on return, one thread per
-port in one receiving process, on the monotonic clock.
+with the arrival time of its first byte) and CAN buses with ``bus.recv`` stamped on return, on the
+monotonic clock: a thread per port in one receiving process, or a process per port (``per_port``; at
+real-time priority threads of one process still wait for each other's GIL, see
+benchmarks/replay_timing.py).
+
+``rig_schedule`` is the rig's nominal traffic as real device packets, the load the tests, the benchmark
+and a HIL self-test send when there is no capture to replay.
 
 ``compare`` decodes both sides with the drivers registry decoders and aligns the frames by content and
 order (``t`` excluded, frames compared exactly): a sent frame with no received frame at its place is lost,

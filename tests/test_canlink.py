@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from drivers import ports
 from drivers.frames import ImuFrame
 from drivers.j1939 import imu_messages
 from hil.canlink import ERROR, OK, SlcanHub, _Channel, frame_bits, has_socketcan, reply, vcan_kwargs
@@ -157,6 +158,26 @@ def test_adapter_answers(state: str, line: bytes, answer: bytes, relayed: bool) 
     got, frame = reply(ch, line)
     assert got == answer
     assert (frame == line) if relayed else frame is None
+
+
+def test_a_host_that_stops_reading_does_not_stall_the_bus() -> None:
+    frame = can.Message(arbitration_id=0x18F02A80, data=bytes(8))
+    with SlcanHub(3) as hub:
+        a, b = hub.bus(0, bitrate=1_000_000), hub.bus(1, bitrate=1_000_000)
+        idle = ports.open_serial(hub.paths[2], 115200, timeout=2.0)  # a host speaking slcan by hand
+        try:
+            idle.write(b"O\rV\r")
+            assert idle.read_until(b"V1013\r").endswith(b"V1013\r")  # its channel is open
+            for _ in range(1500):  # about 40 kB for the idle host: more than its pty holds
+                a.send(frame)
+                assert b.recv(2.0) is not None
+            idle.reset_input_buffer()
+            idle.write(b"F\r")
+            assert idle.read_until(b"F08\r").endswith(b"F08\r")  # status: data overrun
+        finally:
+            a.shutdown()
+            b.shutdown()
+            idle.close()
 
 
 def test_open_and_close_change_the_channel() -> None:
