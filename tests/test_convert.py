@@ -241,6 +241,9 @@ def test_the_device_of_a_dump_is_guessed_from_its_content(tmp_path: Path) -> Non
         moved = tmp_path / f"mystery-{device}"
         shutil.copy(path, moved)
         assert classify(moved).device == device
+    as_log = tmp_path / "compass.log"  # a .log that is not candump's is read by its content
+    shutil.copy(dumps["kvh"], as_log)
+    assert (classify(as_log).kind, classify(as_log).device) == ("raw", "kvh")
 
 
 def test_kvh_at_its_configured_rate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

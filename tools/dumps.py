@@ -38,6 +38,7 @@ IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (div
 COUNTER_MODULUS = 1 << 16
 POSIX_SINCE = 1e9  # s: timestamps at least this large are POSIX times (after 2001), smaller ones relative
 _TIMED_LINE = re.compile(rb"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*,\s*([0-9A-Fa-f]*)\s*$")
+_CANDUMP_LINE = re.compile(rb"\s*\(\d+(\.\d*)?\)\s+\S+\s+[0-9A-Fa-f]+#")  # candump -l: (ts) can0 ID#DATA
 _HEADER = re.compile(rb"^\s*(#.*|timestamp\s*,\s*hex\s*|)$", re.IGNORECASE)
 
 
@@ -99,7 +100,8 @@ def classify(path: Path, device: str | None = None) -> Source:
         if device is not None:
             raise InputError(f"{path} is an MCAP capture: --device names the decoder of a dump")
         return Source(path, "capture", size=size)
-    if path.suffix.lower() in CAN_SUFFIXES:
+    suffix = path.suffix.lower()
+    if suffix in (".asc", ".blf") or (suffix == ".log" and _CANDUMP_LINE.match(data)):
         return Source(path, "can", "can", "suffix", size)
     if _is_timed_text(data):
         kind = "timed"
@@ -114,7 +116,7 @@ def classify(path: Path, device: str | None = None) -> Source:
     best, scores = guess_device(sample)
     if best is None:
         tried = ", ".join(f"{n} {s['frames']} frames" for n, s in scores.items())
-        raise InputError(f"{path}: unknown format: not an MCAP capture, a CAN log "
+        raise InputError(f"{path}: unknown format, nothing decodes it: not an MCAP capture, a CAN log "
                          f"({', '.join(CAN_SUFFIXES)}), a timestamp,hex dump, or a dump any decoder reads "
                          f"({tried})")
     s = scores[best]

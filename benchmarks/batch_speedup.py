@@ -1,0 +1,66 @@
+"""navhil batch --run convert on a local Dask cluster with 2 workers against 1, and against a plain loop in
+this process (no Dask), side by side.
+
+    python benchmarks/batch_speedup.py [--files 8] [--minutes 10]
+
+Inputs: ``--files`` raw IMU-440 dumps (firmware_sim drives, ``--minutes`` each, different seeds). Each
+run's wall time includes starting and stopping its cluster; the start-up alone is measured too, so the
+speed-up of the work itself can be read off. On a machine whose cores are shared the speed-up is bounded
+by the cores actually free.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from firmware_sim.streams import drive
+from tools.batch_cmd import batch, client
+from tools.convert_cmd import convert
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--files", type=int, default=8)
+    ap.add_argument("--minutes", type=float, default=10.0)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        files = []
+        for seed in range(args.files):
+            writes = drive("urban-ring", seed=seed, duration=args.minutes * 60.0).streams["imu440"]
+            path = d / f"imu-{seed}.bin"
+            path.write_bytes(b"".join(data for _, data in writes))
+            files.append(path)
+        size = sum(p.stat().st_size for p in files) / 1e6
+        print(f"{len(files)} IMU-440 dumps of {args.minutes:g} min ({size:.1f} MB), cores: {os.cpu_count()}")
+        (d / "serial").mkdir()
+        start = time.perf_counter()
+        for p in files:
+            convert([p], d / "serial" / f"{p.stem}.mcap")
+        serial = time.perf_counter() - start
+        print(f"plain loop in this process: {serial:.1f} s")
+        walls, work = {}, {}
+        for workers in (1, 2):
+            start = time.perf_counter()
+            c, cluster = client(None, workers, 5.0)
+            c.close()
+            cluster.close()
+            startup = time.perf_counter() - start
+            start = time.perf_counter()
+            rows = batch(files, "convert", {"out_dir": str(d / f"w{workers}")}, workers=workers)
+            walls[workers] = time.perf_counter() - start
+            work[workers] = walls[workers] - startup
+            assert all(r["ok"] for r in rows), [r["error"] for r in rows if not r["ok"]]
+            pids = len({r["worker_pid"] for r in rows})
+            print(f"batch, {workers} worker(s): {walls[workers]:.1f} s wall (cluster start + stop alone "
+                  f"{startup:.1f} s; work {work[workers]:.1f} s), {pids} worker process(es) used")
+        print(f"speed-up 2 workers / 1: {walls[1] / walls[2]:.2f} wall, {work[1] / work[2]:.2f} work; "
+              f"plain loop / 2 workers: {serial / walls[2]:.2f} wall")
+
+
+if __name__ == "__main__":
+    main()
