@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import heapq
 import itertools
+import math
 import multiprocessing as mp
 import multiprocessing.connection as mpc
 import os
@@ -295,6 +296,16 @@ def start(tracks: Sequence[Track], speed: float = 1.0, loops: int | None = 1, sp
 def replay(tracks: Sequence[Track], **kwargs: Any) -> ReplayResult:
     """``start(tracks, **kwargs).wait()``."""
     return start(tracks, **kwargs).wait()
+
+
+def line_load(track: SerialTrack, speed: float = 1.0) -> float:
+    """The share of its line's capacity ``track`` needs at ``speed`` (10 bits a byte at its baud): above 1
+    the line falls behind the schedule, as a real one would."""
+    if not track.schedule:
+        return 0.0
+    seconds = (_natural_end(track) - track.schedule[0][0]) / speed
+    bits = 10 * sum(len(data) for _, data in track.schedule)
+    return bits / track.baud / seconds if seconds > 0 else math.inf
 
 
 def can_schedule(source: str | Path | Iterable[can.Message]) -> list[tuple[float, can.Message]]:

@@ -210,6 +210,13 @@ def test_can_log_replays_onto_the_slcan_link(tmp_path: Path, suffix: str) -> Non
     assert report["error_us"]["p50"] < MARGIN * 1e6
 
 
+def test_line_load() -> None:
+    imu = replay.SerialTrack("imu440", 0, rig_schedule(2.0)["imu440"], 115200)
+    assert replay.line_load(imu) == pytest.approx(31 * 10 * 100 / 115200)
+    assert replay.line_load(imu, speed=4.0) > 1.0  # the line cannot keep up: test_speed_factor uses 2
+    assert replay.line_load(replay.SerialTrack("kvh", 0, [], 4800)) == 0.0
+
+
 def test_refusals() -> None:
     with pytest.raises(ValueError, match="speed"):
         replay.start([], speed=0)
