@@ -92,7 +92,8 @@ class EpochBuffer:
 
     ``add`` returns the epoch's samples (float64[n, 7]: dt, accel, gyro in sensor axes) when the epoch is
     complete, else None. A sample's dt is the time since the previous sample in whole periods (at least
-    one): timestamp jitter does not enter the integration, a lost sample does. The very first sample only
+    one): timestamp jitter (under a quarter period either way) does not enter the integration, a lost
+    sample does. The very first sample only
     starts the clock (``first``: its accel and gyro, the left end of the first trapezoid). ``missing``
     counts the periods that had no sample, ``gaps`` the places where samples were lost.
     """

@@ -11,7 +11,8 @@ Pipeline per method (``MethodParts``, built by a factory from the registry ``MET
    EITF methods (which delay the IMU by 0.31 s). The INS runs at the stage's output time.
 2. Alignment (``fusion.align``) at a GPS fix, static or moving, then INS + KF1 (+ KF2 / A-INS windows):
    aiding measurements wait in a queue until the INS time reaches theirs and are applied at the epoch
-   that ends at or after them (GPS position brought forward by its velocity to the epoch's time).
+   that ends at or after them (GPS position brought forward by its velocity to the epoch's time, a
+   compass heading by the epoch's turn rate).
 3. Output: the INS solution, unless the method's ``corrector`` (the hybrid of issue #7) returns a
    corrected position from the ``EpochView`` it is shown each epoch.
 
@@ -34,7 +35,7 @@ from numpy.typing import NDArray
 from drivers.frames import GPS_MODES, SOLUTION_DTYPE, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
-from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude
+from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
 from fusion.ukf import Ukf
 
@@ -238,13 +239,14 @@ class Navigator:
                     self.last_gps = t
             elif t - self._last_compass >= cfg.aiding.compass_interval - 1e-6:
                 self._last_compass = t
-                if kf1.update_heading(ins.nav, payload[0]):
+                heading = payload[0] if t == ta else self._heading_forward(payload[0], t - ta, samples)
+                if kf1.update_heading(ins.nav, heading):
                     ins.correct(kf1.x)
                     kf1.reset()
                     if aiding == "none":
                         aiding = "compass"
                 if window.active:
-                    window.update_heading(payload[0])
+                    window.update_heading(heading)
         if gps_used:
             if self.outage or t - window.start >= cfg.window - 1e-6:
                 self.outage = False
@@ -268,6 +270,13 @@ class Navigator:
         self._rows.append((t, lat, lon, h, nav[3], nav[4], nav[5], roll, pitch, heading,
                            math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat), math.sqrt(p[0, 0]) * (rm + h),
                            math.sqrt(p[2, 2]), aiding))
+
+
+    def _heading_forward(self, heading: float, dt: float, samples: Array) -> float:
+        """A compass heading (rad) brought ``dt`` s forward at the epoch's turn rate: heading (clockwise)
+        changes at minus the rate about the local vertical."""
+        w_n = dcm(self.ins.nav) @ (self._mount @ samples[:, 4:7].mean(axis=0) - self.ins.nav[13:16])
+        return heading - w_n[2] * dt
 
 
 def _forward(fix: Array, dt: float) -> Array:

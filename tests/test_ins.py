@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.spatial.transform import Rotation
 
@@ -147,3 +149,22 @@ def test_kernels_agree_with_their_numpy_twin(short):
     _ins_kernels.correct(a, x)
     twin.correct(b, x)
     assert_allclose(a, b, rtol=1e-13, atol=1e-15)
+
+
+@given(st.lists(st.tuples(st.integers(1, 4), st.floats(-0.24, 0.24)), min_size=1, max_size=200))
+def test_epochs_count_whole_periods_whatever_the_jitter_and_the_gaps(steps):
+    buf = EpochBuffer(rate=100.0, per_epoch=5)
+    buf.add(0.0, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0))
+    ticks, epochs = 0, []
+    for periods, jitter in steps:
+        ticks += periods
+        out = buf.add((ticks + jitter) / 100.0, (0.0, 0.0, -9.8), (0.0, 0.0, 0.0))
+        if out is not None:
+            epochs.append(out)
+    assert buf.missing == sum(p - 1 for p, _ in steps)
+    for e in epochs:
+        n = round(e[:, 0].sum() * 100.0)
+        assert 5 <= n < 5 + 4  # full epochs, overshooting by less than one sample's gap
+        assert_allclose(e[:, 0] * 100.0, np.round(e[:, 0] * 100.0), atol=1e-12)
+    emitted = sum(round(e[:, 0].sum() * 100.0) for e in epochs)
+    assert emitted <= ticks < emitted + 5 + 4

@@ -181,3 +181,14 @@ def test_kf2_windows_restart_every_45_s_and_at_an_outage(drive):
     assert any(abs(s - 179.0) < 1.01 for s in starts)  # the outage window begins at the last fix
     assert pc and max(pc) > 0.0  # KF2's delta P_C grows from zero during the outage (compass only)
     assert nav.outage is False  # GPS is back at the end
+
+
+def test_a_compass_reading_between_epochs_is_brought_to_the_epoch_by_the_turn_rate(drive):
+    nav = Navigator("kf", drive.config)
+    for f in drive.frames[:6000]:
+        nav.step(f)
+    nav.ins.nav[6:10] = (1.0, 0.0, 0.0, 0.0)  # level, heading north
+    nav.ins.nav[13:16] = 0.0
+    samples = np.zeros((5, 7))
+    samples[:, 6] = -0.5  # sensor z is down: turning left (counter-clockwise seen from above) at 0.5 rad/s
+    assert nav._heading_forward(1.0, 0.1, samples) == pytest.approx(1.0 - 0.05)
