@@ -87,7 +87,7 @@ def measurement_update(kf: Kf, z: Array, h: Array, sigma: float, gate: float) ->
     generic update.
     """
     r = np.eye(len(z)) * sigma * sigma
-    chi = _kf_kernels.update(kf.x, kf.p, innovation(z, h, kf.x), np.ascontiguousarray(h), r, gate)
+    chi = _kf_kernels.update(kf.x, kf.p, innovation(z, h, kf.x), np.ascontiguousarray(h), r, gate, len(z))
     return bool(chi <= gate)
 
 

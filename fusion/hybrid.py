@@ -1,0 +1,353 @@
+"""The LSSVM-NARX/KF hybrid (the paper's section 2, Fig. 1, and section 5; issue #7) as navigator methods.
+
+The navigator runs the INS with KF1 (closed loop, GPS + compass) and the KF2 / A-INS window
+(``fusion.kf.CompassWindow``: restarted every 45 s while GPS is up, and at the start of an outage;
+open loop, compass alone). ``Hybrid`` is the method's corrector: it sees every epoch and, at 1 Hz,
+
+- update mode (GPS up, a 45 s window running): computes the learning target
+  delta P_E = (A-INS position - GPS-corrected INS position) - delta P_C  (east, north, up, m),
+  delta P_C being KF2's estimate of the A-INS position error, and builds the NARX row g(t) of eq. (21)
+  (``fusion.narx.NarxTDL``: the last q = 5 delta P_E and u(t)...u(t-5), u = 1 Hz means of the body-axis
+  accelerations and rates as the INS integrated them, and the time since the window began). When a
+  window ends its rows join the training set (the ``keep`` most recent windows) and the model is
+  retrained: once per 45 s, far from the 1 Hz budget (``benchmarks/hybrid_speed.py``).
+- prediction mode (an outage window running): predicts delta P_E at 1 Hz with the predictions fed back
+  into the delay line, and reports the A-INS position corrected open loop by KF2's estimate plus the
+  prediction (linearly extrapolated from the last two 1 Hz predictions to each 20 Hz epoch).
+
+``Schedule`` is the bookkeeping as a small state machine: which window runs, its 1 Hz ticks, and whether
+its rows may train the model (a window that began less than ``settle`` s after alignment or after an
+outage starts from a KF1 still converging; the rows of a window cut by an outage count up to the last
+fix). Hand-over: at an outage the corrected output starts from the INS itself (the window restarts from
+it with delta P_C = 0 and a prediction at tau <= 1.5 s that the model learned to be near zero); when GPS
+returns the navigator's KF1 takes its first fix and the output is KF1's INS again.
+
+With ``HybridConfig.constraints`` the land vehicle's non-holonomic constraint and zero-velocity updates
+(``fusion.constraints``) aid KF1 (fed back) and KF2 (open loop) in both modes.
+
+Methods registered with ``fusion.navigator`` on import (``METHODS`` here): ``rbf-kf``, ``lssvm-narx-kf``,
+``wavelet-lssvm-narx-kf``, ``eitf-lssvm-narx-kf`` (the paper's), ``lssvm-narx-kf-nhc`` and
+``eitf-lssvm-narx-kf-nhc``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth
+from fusion.constraints import ConstraintNoise, Constraints, StopDetector
+from fusion.imu_stage import DenoisingStage
+from fusion.kf import Kf, metres_to_state
+from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
+from fusion.navigator import EpochView, MethodParts, NavConfig, register
+
+Array = NDArray[np.float64]
+DT = 1.0  # s between the hybrid's rows: the paper's 1 Hz LSSVM-NARX/KF module
+SETTLE = 30.0  # s after alignment or an outage before a window's rows may train the model
+KEEP = 4  # windows in the training set
+MIN_ROWS = 10  # a window cut short by an outage trains the model if it has this many rows
+TOL = 1e-6  # s: epoch times are sums of 10 ms periods
+
+
+@dataclass(frozen=True)
+class Begin:
+    """A window began at ``start`` (s): an ``outage`` window or a 45 s update window; ``trusted``:
+    its rows may train the model."""
+
+    outage: bool
+    start: float
+    trusted: bool
+
+
+@dataclass(frozen=True)
+class End:
+    """The window that began at ``start`` ended."""
+
+    outage: bool
+    start: float
+
+
+@dataclass(frozen=True)
+class Tick:
+    """The 1 Hz row ``k`` of the current window, at ``tau`` = k dt s since it began."""
+
+    k: int
+    tau: float
+
+
+Event = Begin | End | Tick
+
+
+class Schedule:
+    """Window bookkeeping: fed each epoch's time and the navigator's window (start, outage), returns
+    what happened in order: End of the old window, Begin of a new one, then its due Ticks.
+
+    Ticks fall at start + k dt. An outage window's start is the last fix, which lies before the epoch at
+    which the outage is detected: the ticks it missed come at once (the caller then uses the latest
+    IMU mean for them). A window is trusted when it is an update window that began ``settle`` s or more
+    after the first window (alignment) and after the last outage ended.
+    """
+
+    def __init__(self, settle: float = SETTLE, dt: float = DT) -> None:
+        self.settle = settle
+        self.dt = dt
+        self.start: float | None = None
+        self.outage = False
+        self.next_k = 0
+        self._calm_since = -math.inf  # when the filter last began converging
+
+    def epoch(self, t: float, start: float, outage: bool) -> list[Event]:
+        """Events at epoch time ``t`` (s) with the window that began at ``start`` (s) running."""
+        events: list[Event] = []
+        if start != self.start or outage != self.outage:
+            if self.start is None:
+                self._calm_since = start
+            else:
+                events.append(End(self.outage, self.start))
+                if self.outage and not outage:
+                    self._calm_since = start
+            trusted = not outage and start - self._calm_since >= self.settle - TOL
+            events.append(Begin(outage, start, trusted))
+            self.start, self.outage, self.next_k = start, outage, 0
+        while t >= self.start + self.next_k * self.dt - TOL:
+            events.append(Tick(self.next_k, self.next_k * self.dt))
+            self.next_k += 1
+        return events
+
+
+class TrainingSet:
+    """The NARX training rows of the ``keep`` most recent windows: g(t) (n, d) and delta P_E (n, 3)."""
+
+    def __init__(self, keep: int = KEEP) -> None:
+        if keep < 1:
+            raise ValueError(f"keep at least one window, got {keep}")
+        self.windows: deque[tuple[Array, Array]] = deque(maxlen=keep)
+        self.added = 0  # windows ever added
+
+    def add(self, x: Array, y: Array) -> None:
+        """Add one window's rows (the oldest window drops out when ``keep`` are held)."""
+        if x.ndim != 2 or y.shape != (x.shape[0], 3) or x.shape[0] == 0:
+            raise ValueError(f"expected rows (n, d) and targets (n, 3); got {x.shape}, {y.shape}")
+        self.windows.append((x, y))
+        self.added += 1
+
+    @property
+    def rows(self) -> int:
+        return sum(x.shape[0] for x, _ in self.windows)
+
+    def arrays(self) -> tuple[Array, Array]:
+        """All rows, oldest window first."""
+        return np.vstack([x for x, _ in self.windows]), np.vstack([y for _, y in self.windows])
+
+
+# Candidate settings of each learner, chosen between by their recursive prediction of held-out windows.
+# LSSVM: r of eq. (23) and the bandwidth s in standardised units, as multiples of sqrt(57) (the NARX
+# width at p = q = 5: two rows lie about sqrt(2 d) apart). RBF: the ridge on the output weights.
+CANDIDATES: dict[str, tuple[dict[str, Any], ...]] = {
+    "lssvm": tuple({"r": r, "bandwidth": f * math.sqrt(57.0)} for r in (0.1, 1.0, 10.0, 100.0)
+                   for f in (1.0, 3.0, 10.0)),
+    "rbf": tuple({"ridge": ridge} for ridge in (1e-6, 1e-4, 1e-2, 1.0)),
+}
+
+
+@dataclass(frozen=True)
+class HybridConfig:
+    """The hybrid's settings: the learner (``fusion.narx.regressor`` name) and its candidate settings
+    (default ``CANDIDATES[regressor]``), the NARX layout, how many windows to train on (``keep``),
+    ``min_rows`` of a window cut by an outage, ``settle`` (s), the vehicle constraints (None: none), and
+    ``guard``: predict nothing when no candidate beats that on the held-out windows (``select``); False
+    always predicts with the best candidate, as the paper does."""
+
+    regressor: str = "lssvm"
+    candidates: tuple[dict[str, Any], ...] | None = None
+    layout: NarxLayout = field(default_factory=NarxLayout)
+    keep: int = KEEP
+    min_rows: int = MIN_ROWS
+    settle: float = SETTLE
+    constraints: ConstraintNoise | None = None
+    guard: bool = True
+
+
+def free_run(model: Regressor, x: Array, q: int) -> Array:
+    """Prediction mode over one window's rows ``x`` (n, d): the inner inputs (the first 3 q columns, zero
+    before the start) replaced by the model's own earlier outputs, as in an outage. (n, 3) m."""
+    g = x.copy()
+    y = np.zeros((x.shape[0], 3))
+    for k in range(x.shape[0]):
+        for lag in range(1, min(k, q) + 1):
+            g[k, 3 * (lag - 1) : 3 * lag] = y[k - lag]
+        g[k, 3 * min(k, q) : 3 * q] = 0.0
+        y[k] = model.predict(g[k])
+    return y
+
+
+def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
+           guard: bool = True) -> tuple[Regressor | None, dict[str, Any] | None]:
+    """The model to predict with: the candidate whose recursive prediction of each held-out window
+    (leave one window out) has the least horizontal squared error, trained on all windows; with
+    ``guard``, None when predicting nothing (delta P_E = 0, the plain KF2 correction) does better.
+    Needs two windows.
+
+    One-step-ahead cross-validation (true past delta P_E as inner inputs) rewards a model that just
+    extrapolates its inner inputs; in an outage those inputs are its own outputs, started from zero, and
+    such a model drifts away. Scoring the recursion scores the model as it will be used.
+    """
+    windows = list(training.windows)
+    if len(windows) < 2:
+        return None, None
+    best = sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows) if guard else math.inf
+    best_opts = None
+    for opts in candidates:
+        sse = 0.0
+        for i, (xw, yw) in enumerate(windows):
+            rest = windows[:i] + windows[i + 1 :]
+            m = regressor(learner, **opts).fit(np.vstack([w[0] for w in rest]),
+                                               np.vstack([w[1] for w in rest]))
+            sse += float(np.sum((free_run(m, xw, q) - yw)[:, :2] ** 2))
+            if sse >= best:
+                break
+        if sse < best:
+            best, best_opts = sse, opts
+    if best_opts is None:
+        return None, None
+    return regressor(learner, **best_opts).fit(*training.arrays()), best_opts
+
+
+def delta_p_e(view: EpochView) -> Array:
+    """The learning target (m, east north up): A-INS minus INS position, minus KF2's delta P_C."""
+    a, i = view.window.ains.nav, view.ins.nav
+    rm, rn = earth.radii(i[0])
+    diff = np.array([(a[1] - i[1]) * (rn + i[2]) * math.cos(i[0]), (a[0] - i[0]) * (rm + i[2]), a[2] - i[2]])
+    return diff - view.window.delta_p_c_enu
+
+
+class Hybrid:
+    """The LSSVM-NARX/KF corrector (``fusion.navigator.Corrector``): module docstring.
+
+    ``mount``: C_s^b of the IMU (the navigator's), to give the NARX body-axis means. After a run:
+    ``training`` (the rows held), ``fits`` (models trained), ``model`` (the latest, or None).
+    """
+
+    def __init__(self, config: HybridConfig, mount: Array, nav: NavConfig | None = None) -> None:
+        self.config = config
+        self.mount = np.asarray(mount, dtype=np.float64)
+        self.schedule = Schedule(config.settle)
+        self.training = TrainingSet(config.keep)
+        self.tdl = NarxTDL(config.layout)
+        self.model: Regressor | None = None
+        self.chosen: dict[str, Any] | None = None  # the candidate settings of ``model``
+        self.fits = 0
+        self._candidates = config.candidates or CANDIDATES[config.regressor]
+        self._mean = SecondMean()
+        self._u = np.zeros(6)  # the latest 1 Hz IMU mean
+        self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window
+        self._trusted = False
+        self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
+        self.constraints = None
+        if config.constraints is not None:
+            nav = nav or NavConfig()
+            self.stops = StopDetector(nav.imu, nav.imu_rate)
+            self.constraints = (Constraints(config.constraints), Constraints(config.constraints))
+
+    def __call__(self, view: EpochView) -> tuple[float, float, float] | None:
+        body = view.samples[:, 1:7].reshape(-1, 2, 3) @ self.mount.T
+        for row in body.reshape(-1, 6):
+            self._mean.add(row)
+        if self.constraints is not None:
+            self._constrain(view)
+        for ev in self.schedule.epoch(view.t, view.window.start, view.outage):
+            if type(ev) is Tick:
+                self._tick(view, ev)
+            elif type(ev) is Begin:
+                self.tdl.start()
+                self._rows = []
+                self._pred.clear()
+                self._trusted = ev.trusted
+            elif not ev.outage:
+                self._commit(view.last_gps)
+        if not view.outage or not self._pred:
+            return None
+        return self._corrected(view)
+
+    def _constrain(self, view: EpochView) -> None:
+        kf1_rules, kf2_rules = self.constraints
+        self.stops.add(view.samples)
+        kf1_rules.apply(view.kf1, view.ins.nav, view.t, self.stops.still(view.ins.nav))
+        view.ins.correct(view.kf1.x)
+        view.kf1.reset()
+        w = view.window
+        kf2_rules.apply(w.kf, w.ains.nav, view.t, self.stops.still(w.ains.nav))
+
+    def _tick(self, view: EpochView, tick: Tick) -> None:
+        try:
+            self._u = self._mean.take()
+        except RuntimeError:  # a second tick at this epoch (an outage's catch-up): no new samples
+            pass
+        if not view.outage:
+            g = self.tdl.step(self._u, tick.tau)
+            y = delta_p_e(view)
+            self.tdl.feed(y)
+            self._rows.append((view.t, g, y))
+        elif self.model is not None:
+            self._pred.append((tick.tau, self.tdl.predict(self._u, tick.tau, self.model)))
+
+    def _commit(self, last_gps: float) -> None:
+        """The update window ended: its rows up to the last fix train the model if it is trusted."""
+        rows = [r for r in self._rows if r[0] <= last_gps + TOL]
+        self._rows = []
+        if not self._trusted or len(rows) < self.config.min_rows:
+            return
+        self.training.add(np.array([r[1] for r in rows]), np.array([r[2] for r in rows]))
+        self.model, self.chosen = select(self.training, self.config.regressor, self._candidates,
+                                         self.config.layout.q, self.config.guard)
+        self.fits += 1
+
+    def _corrected(self, view: EpochView) -> tuple[float, float, float]:
+        tau = view.t - view.window.start
+        tau1, y1 = self._pred[-1]
+        if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch
+            tau0, y0 = self._pred[0]
+            y1 = y1 + (y1 - y0) * (tau - tau1) / (tau1 - tau0)
+        y = y1
+        nav = view.window.ains.nav
+        dpc = view.window.delta_p_c
+        s = metres_to_state(nav[0], nav[2])
+        return (nav[0] - dpc[0] - y[1] * s[0], nav[1] - dpc[1] - y[0] * s[1], nav[2] - dpc[2] - y[2])
+
+
+# name -> (regressor, de-noising method or None, vehicle constraints)
+METHODS: dict[str, tuple[str, str | None, bool]] = {
+    "rbf-kf": ("rbf", None, False),
+    "lssvm-narx-kf": ("lssvm", None, False),
+    "wavelet-lssvm-narx-kf": ("lssvm", "wavelet", False),
+    "eitf-lssvm-narx-kf": ("lssvm", "eitf", False),
+    "lssvm-narx-kf-nhc": ("lssvm", None, True),
+    "eitf-lssvm-narx-kf-nhc": ("lssvm", "eitf", True),
+}
+
+
+def method_parts(name: str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:
+    """The navigator parts of hybrid method ``name`` (``METHODS``); ``hybrid`` overrides its settings
+    other than the learner and the constraints."""
+    learner, denoise, constrained = METHODS[name]
+    base = hybrid or HybridConfig()
+    cfg = dataclasses.replace(base, regressor=learner,
+                              candidates=base.candidates if base.regressor == learner else None,
+                              constraints=(base.constraints or ConstraintNoise()) if constrained else None)
+    stage = None if denoise is None else DenoisingStage(denoise, config.imu_rate)
+    return MethodParts(Kf, stage, Hybrid(cfg, np.array(config.mount), config))
+
+
+def _factory(name: str):
+    return lambda config: method_parts(name, config)
+
+
+for _name in METHODS:
+    register(_name, _factory(_name))
