@@ -111,7 +111,8 @@ class ReplayResult:
 
 class Workers:
     """Forked processes that each open their ports, say so, work until done or stopped and answer with
-    what they did (``work_in_child`` on the child side). ``stop`` is shared by all."""
+    what they did (``work_in_child`` on the child side); ``stop_event`` is shared by all. Forked: start
+    them before the parent starts threads of its own (a fork copies locks other threads may hold)."""
 
     def __init__(self, target: Callable[..., None], args: Sequence[tuple], name: str,
                  error: type[Exception], realtime: int | None = None) -> None:
@@ -186,7 +187,7 @@ def _worker(realtime: int | None, target: Callable[..., None], *args: Any) -> No
     if realtime is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
-        except (PermissionError, OSError) as e:
+        except OSError as e:
             args[-1].send(("error", f"cannot take real-time priority {realtime} (SCHED_FIFO): {e.strerror}"))
             return
     target(*args)
