@@ -10,14 +10,13 @@ metadata says exactly what was synthesised (``firmware_sim.importers``).
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
-from firmware_sim.importers import rtklibexplorer, wid
-from firmware_sim.importers.reference import DatasetError
 from tools.errors import UserError
 from tools.simulate_cmd import write_capture
 
-LOADERS = {"rtklibexplorer": rtklibexplorer.load, "wid": wid.load}
+LOADERS = ("rtklibexplorer", "wid")  # modules of firmware_sim.importers, each with load(path, seed)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,9 +30,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    load = LOADERS.get(args.dataset)
-    if load is None:
+    if args.dataset not in LOADERS:
         raise UserError(f"unknown dataset {args.dataset!r} (known: {', '.join(LOADERS)})")
+    # Imported here: the importers' numerics (scipy) would slow the start-up of every navhil command.
+    from firmware_sim.importers.reference import DatasetError
+
+    load = importlib.import_module(f"firmware_sim.importers.{args.dataset}").load
     try:
         d = load(args.path, seed=args.seed)
     except (DatasetError, OSError) as e:

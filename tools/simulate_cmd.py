@@ -12,16 +12,18 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
 
 from drivers import registry
 from drivers.frames import SolutionFrame
-from firmware_sim.segments import ScenarioError
-from firmware_sim.streams import Drive, drive
 from tools.capture import CaptureWriter
 from tools.errors import UserError
+
+if TYPE_CHECKING:
+    from firmware_sim.streams import Drive
 
 TRUTH_RATE = 10.0  # Hz written to /truth/*
 
@@ -39,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError("--duration must be a positive number of seconds")
+    # Imported here: the simulation's models (scipy) would slow the start-up of every navhil command.
+    from firmware_sim.segments import ScenarioError
+    from firmware_sim.streams import drive
+
     try:
         d = drive(args.scenario, seed=args.seed, duration=args.duration)
     except (ScenarioError, ValueError) as e:
