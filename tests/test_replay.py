@@ -24,7 +24,7 @@ from hil import replay, timing
 from hil.canlink import SlcanHub
 from hil.replay import STOP_POLL
 from hil.timing import RIG_BAUDS, CanSource, SerialSource, rig_schedule
-from hil.vserial import PtyPair
+from hil.vserial import PtyPair, line_slices
 
 SCALE = 1.5 if os.environ.get("CI") else 1.0
 MARGIN = 0.02 * SCALE  # s: arrival against schedule; p99 here is 0.2-0.3 ms idle or real-time, 10 ms busy
@@ -208,6 +208,20 @@ def test_can_log_replays_onto_the_slcan_link(tmp_path: Path, suffix: str) -> Non
     report = timing.compare({"can": result.schedule("can")}, {"can": got})["devices"]["can"]
     assert (report["lost"], report["duplicated"], report["altered"]) == (0, 0, 0)
     assert report["error_us"]["p50"] < MARGIN * 1e6
+
+
+def test_line_slices_leave_when_a_uart_would_have_sent_them() -> None:
+    bt = 10 / 4800
+    hdm = rig_schedule(1.0)["kvh"][0][1]  # 19 bytes, 39.6 ms on the line
+    out = list(line_slices([(1.0, hdm), (1.01, hdm)], 4800))  # the second is due while the first is on
+    assert b"".join(piece for _, piece, _ in out) == hdm * 2
+    assert [len(piece) for _, piece, _ in out] == [1] * 38  # 2.1 ms a byte: longer than a slice
+    assert out[0] == (pytest.approx(1.0 + bt), hdm[:1], 1.0)  # written once its last bit is out
+    assert out[19][2] == pytest.approx(1.0 + 19 * bt)  # the second starts when the line is free
+    assert [w is None for _, _, w in out].count(False) == 2
+    fast = list(line_slices([(0.0, bytes(31))], 115200))
+    assert [len(p) for _, p, _ in fast] == [3] * 10 + [1]  # 0.3 ms slices at 115200
+    assert fast[-1][0] == pytest.approx(31 * 10 / 115200)
 
 
 def test_line_load() -> None:
