@@ -8,7 +8,8 @@ and the measurement updates of one second averaged over its 20 epochs: one GPS, 
 for KF1 and KF2) with the compiled kernels and with the same source run by the interpreter
 (``fusion._twin_kernels``), for the KF and the UKF. Part 2 simulates the scenario, puts 8 automatic 45 s
 outages in it and runs ``fusion.outages.evaluate`` for ``kf`` (the same ``Navigator.step`` as live),
-reporting recorded seconds per wall second and microseconds per IMU frame.
+reporting recorded seconds per wall second and microseconds per IMU frame, and the live path
+(``Navigator.step`` frame by frame, SolutionFrames built) over the same frames.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from fusion import _kf_kernels, _ukf_kernels
 from fusion._twin_kernels import interpreted
 from fusion.ins import IMU440_TO_BODY, nav_state
 from fusion.kf import ImuNoise, initial_covariance
-from fusion.navigator import NavConfig, frames_from_arrays
+from fusion.navigator import NavConfig, Navigator, frames_from_arrays
 from fusion.outages import auto_outages, evaluate
 
 DEG = math.pi / 180.0
@@ -93,6 +94,13 @@ def main() -> None:
           f"(simulating them: {t_frames:.1f} s)")
     print(f"evaluate kf with {len(starts)} outages: {t_eval:.2f} s = {truth.t[-1] / t_eval:.0f}x real time, "
           f"{t_eval / n_imu * 1e6:.1f} us per IMU frame")
+    nav = Navigator("kf", config)
+    t0 = time.perf_counter()
+    count = sum(len(nav.step(f)) for f in frames)
+    t_step = time.perf_counter() - t0
+    print(f"live path (Navigator.step, SolutionFrames, all GPS): {t_step:.2f} s = "
+          f"{truth.t[-1] / t_step:.0f}x real time, {t_step / n_imu * 1e6:.1f} us per IMU frame, "
+          f"{count} solutions")
     print(f"{'start s':>8s} {'max m':>7s} {'rms m':>7s}")
     for o in res["outages"]:
         print(f"{o['start']:8.0f} {o['methods']['kf']['max']:7.1f} {o['methods']['kf']['rms']:7.1f}")

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from drivers.frames import GPS_MODES, SOLUTION_DTYPE, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
-from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm
+from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm, nav_state
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
 from fusion.ukf import Ukf
 
@@ -116,6 +116,26 @@ def register(name: str, factory: Callable[[NavConfig], MethodParts]) -> None:
     METHODS[name] = factory
 
 
+_WARM: set[type] = set()
+
+
+def warm_up(filter_class: type[Kf]) -> None:
+    """Compile (or load from numba's cache) every kernel the flow calls with this filter, once per
+    process: the first-call compile is paid at start-up, never inside the live loop (DESIGN.md)."""
+    if filter_class in _WARM:
+        return
+    ins = Strapdown(nav_state(0.5, 2.0, 10.0, (1.0, 2.0, 0.0), 0.0, 0.0, 0.3), (0.0, 0.0, -9.8, 0, 0, 0))
+    samples = np.zeros((5, 7))
+    samples[:, 0], samples[:, 3] = 0.01, -9.8
+    f = filter_class(np.eye(15) * 1e-6)
+    f.propagate(ins, samples)
+    f.update_gps(ins.nav, ins.nav[0:6].copy(), np.ones(6))
+    f.update_heading(ins.nav, 0.3)
+    ins.correct(f.x)
+    attitude(ins.nav)
+    _WARM.add(filter_class)
+
+
 class Navigator:
     """The fusion flow for one method (``METHODS`` name)."""
 
@@ -125,6 +145,7 @@ class Navigator:
         self.method = method
         self.config = config
         self.parts = METHODS[method](config)
+        warm_up(self.parts.filter)
         self._mount = np.array(config.mount, dtype=np.float64)
         self._aligner = Aligner(config.align, self._mount, config.declination)
         self._aid: deque[tuple[float, int, object]] = deque()  # (t, kind, payload) in time order
