@@ -53,6 +53,8 @@ class _Line:
         self.lost = 0  # bytes nobody could take
 
     def set_baud(self, baud: int) -> None:
+        if baud == self.baud:
+            return  # pyserial reconfigures the port on every assignment
         self.baud = baud
         if self.port is not None:
             self.port.baudrate = baud
