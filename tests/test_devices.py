@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers import imu440, kvh, superstar2
 from drivers.frames import HeadingFrame, ImuDeltaFrame, ImuFrame, MessageFrame
@@ -214,3 +216,34 @@ def test_imu_s1_bytes_are_the_drivers_encoding():
         frame = ImuFrame("imu440", "S1", None, tuple(s.accel[k]), tuple(s.gyro[k]), float(s.temperature[k]),
                          tuple(s.rate_temperature[k]), None, 0, k)
         assert data == imu440.encode(frame)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([1, 2, 3, 5, 6, 7, 0x99]), st.integers(0, 0xFFFF)), min_size=1,
+                max_size=4))
+def test_imu_set_then_get_fields_property(pairs):
+    dev = Imu440(SAMPLES)
+    valid = {1: lambda v: v in (0, 1, 2, 4, 5, 10, 20, 25, 50), 2: lambda v: v <= 6,
+             3: lambda v: v in (0x5331, 0x5332), 5: lambda v: True, 6: lambda v: True, 7: lambda v: v == 0}
+    good = [(f, v) for f, v in pairs if f in valid and valid[f](v)]
+    sf = imu440.encode(MessageFrame("imu440", "SF", None, {"settings": tuple(pairs)}))
+    replies = frames("imu440", dev.handle(sf, 0.0))
+    expect = ([MessageFrame("imu440", "SF", None, {"ids": tuple(f for f, _ in good)})] if good else [])
+    expect += [MessageFrame("imu440", "NAK", None, {"type": "SF"})] if len(good) < len(pairs) else []
+    assert replies == expect
+    final = dict(good)
+    if final:
+        gf = imu440.encode(MessageFrame("imu440", "GF", None, {"ids": tuple(final)}))
+        (got,) = frames("imu440", dev.handle(gf, 0.0))
+        assert dict(got.fields["settings"]) == final
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 9999))
+def test_compass_any_rate_property(per_minute):
+    dev = Kvh(READINGS)
+    assert dev.handle(f"=r,{per_minute}\r".encode(), 0.0) == b">"
+    sent = dev.output(0.0, 30.0)
+    expected = 0 if per_minute == 0 else math.ceil(30.0 * min(per_minute / 60.0, 10.0) - 1e-9)
+    assert len(sent) == expected
+    assert np.all(np.diff([t for t, _ in sent]) >= 0.1 - 1e-9)
