@@ -59,7 +59,7 @@ class Drive:
 
     def rig(self) -> dict[str, SimDevice]:
         """Fresh devices at the rig's configuration over this drive's sensor values (for ``live``)."""
-        return rig_devices(self.imu, self.gps, self.compass, self.utc0)
+        return rig_devices(self.imu, self.gps, self.compass, self.utc0, _start(self.truth))
 
 
 def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None) -> Drive:
@@ -91,7 +91,7 @@ def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: Compass
              metadata: dict[str, Any], trajectory: Truth | None = None) -> Drive:
     """A drive from its sensor values: the devices at the rig's configuration stream them; ``utc0`` is the
     UTC (POSIX s) at t = 0. Raises ValueError if a device could not keep up with its line."""
-    devices = list(rig_devices(imu, gps, compass, utc0).values())
+    devices = list(rig_devices(imu, gps, compass, utc0, _start(truth)).values())
     end = max(imu.t[-1], gps.t[-1], compass.t[-1]) + 1.0
     streams = {d.name: d.output(0.0, end) for d in devices}
     slow = [d.name for d in devices if d.dropped]
@@ -102,11 +102,16 @@ def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: Compass
     return Drive(truth, imu, gps, compass, streams, info, {**metadata, "line": use}, utc0, trajectory)
 
 
-def rig_devices(imu: ImuSamples, gps: GpsFixes, compass: CompassReadings,
-                utc0: float) -> dict[str, SimDevice]:
-    """The three devices at the rig's configuration, by registry name."""
-    devices: list[SimDevice] = [Imu440(imu), Superstar2(gps, utc0), Kvh(compass)]
+def rig_devices(imu: ImuSamples, gps: GpsFixes, compass: CompassReadings, utc0: float,
+                start: tuple[float, float, float] | None = None) -> dict[str, SimDevice]:
+    """The three devices at the rig's configuration, by registry name; ``start`` (lat, lon rad, height m)
+    is the position the GPS receiver has stored at power-up."""
+    devices: list[SimDevice] = [Imu440(imu), Superstar2(gps, utc0, start), Kvh(compass)]
     return {d.name: d for d in devices}
+
+
+def _start(truth: np.ndarray) -> tuple[float, float, float]:
+    return float(truth["lat"][0]), float(truth["lon"][0]), float(truth["height"][0])
 
 
 def line_use(schedule: Schedule, baud: int) -> dict[str, float]:

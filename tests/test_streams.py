@@ -59,6 +59,11 @@ def test_gps_values_and_the_tunnel_outage():
     lost = [f for f, v in zip(frames, ok, strict=True) if not v]
     assert {f.mode for f in lost} == {"init", "none"} and {f.sats for f in lost} == {0}
     assert {f.extra["op_mode"] for f in lost} == {0} and {f.hfom for f in lost} == {9999.0}
+    # before the first fix the stored position (the start), after losing it the last fix
+    assert (lost[0].lat, lost[0].lon) == (DRIVE.truth["lat"][0], DRIVE.truth["lon"][0])
+    last = np.flatnonzero(ok)[np.flatnonzero(ok) < np.flatnonzero(~ok & (gps.t > 45))[0]][-1]
+    tunnel = [f for f, v, t in zip(frames, ok, gps.t, strict=True) if not v and t > 45]
+    assert {(f.lat, f.lon) for f in tunnel} == {(gps.lat[last], gps.lon[last])}
     in_tunnel = [t for t0, t1 in DRIVE.metadata["gps_outages"] if t0 > 45 for t in (t0, t1)]
     assert len(in_tunnel) == 2 and 60 < in_tunnel[0] < in_tunnel[1] < 80
 

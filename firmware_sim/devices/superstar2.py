@@ -42,20 +42,22 @@ VERSION_FIELDS = {"main_sw": "SS2-SIM 1.00", "hw_part": "navhil-sim", "boot_sw":
 
 class Superstar2(SimDevice):
     """A Superstar II reporting ``fixes`` (``t`` on the simulation clock), with UTC ``utc0`` (POSIX s) at
-    t = 0. ``model`` gives the DOP ratio for VDOP; ``outputs`` the power-up output intervals (message ID
-    -> s), by default #20 at 1 Hz, as the rig runs it."""
+    t = 0. ``stored``: the position (lat, lon rad, height m) in its memory at power-up (zeros if None).
+    ``model`` gives the DOP ratio for VDOP; ``outputs`` the power-up output intervals (message ID -> s),
+    by default #20 at 1 Hz, as the rig runs it."""
 
     name = "superstar2"
 
-    def __init__(self, fixes: GpsFixes, utc0: float, model: GpsModel = SUPERSTAR2,
-                 outputs: dict[int, int] | None = None, baud: int = BAUD) -> None:
+    def __init__(self, fixes: GpsFixes, utc0: float, stored: tuple[float, float, float] | None = None,
+                 model: GpsModel = SUPERSTAR2, outputs: dict[int, int] | None = None,
+                 baud: int = BAUD) -> None:
         super().__init__(baud, Decoder())
         self.fixes = fixes
         self.utc0 = utc0
         self.outputs = dict({NAV_LLA: DEFAULT_INTERVAL} if outputs is None else outputs)
         self._vdop_ratio = model.vdop[0] / model.hdop[0]
-        # The position a receiver without a fix reports: the last one it had (zeros before the first).
-        held = np.zeros((len(fixes.t), 3))
+        # The position a receiver without a fix reports: the last one it had, or the stored one.
+        held = np.tile(np.asarray(stored or (0.0, 0.0, 0.0), float), (len(fixes.t), 1))
         pos = np.stack([fixes.lat, fixes.lon, fixes.height], axis=1)
         last = np.maximum.accumulate(np.where(fixes.valid, np.arange(len(fixes.t)), -1))
         held[last >= 0] = pos[last[last >= 0]]
