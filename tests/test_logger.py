@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import multiprocessing as mp
 import os
 import random
@@ -22,16 +23,19 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from drivers import registry
+from drivers import j1939, registry
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from drivers.imu440.messages import FIELD_BAUD, FIELD_PACKET_TYPE, FIELD_RATE_DIVIDER
 from firmware_sim import live
 from firmware_sim.devices import Imu440, Kvh, Superstar2
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
+from fusion import navigator
+from hil.canlink import SlcanHub
 from hil.vserial import PtyPair, write_paced
 from tools.capture import Capture
 
@@ -427,6 +431,72 @@ def test_disk_full_stops_with_one_line_and_keeps_the_flushed_part(ports, small_d
         raw = b"".join(d for _, d in c.raw("imu440"))
     sent = b"".join(streams["imu440"][1])
     assert len(raw) > 31 * 50 and sent.startswith(raw)
+
+
+def _listen(bus, until: float, got: list) -> None:
+    while time.monotonic() < until:
+        msg = bus.recv(0.1)
+        if msg is not None:
+            got.append(msg)
+
+
+def test_live_fusion_to_nav_and_j1939_out_with_can_recorded(ports, tmp_path):
+    """Past the GPS's first fix: /nav/* at 20 Hz, the same solutions a batch run over the capture gives;
+    VP1 + VDS per solution and ARI + ACCS per IMU sample on the output bus; a J1939 IMU on the input
+    bus recorded to /can/raw and decoded, but not fused (the IMU-440 drives the INS)."""
+    out = tmp_path / "drive.mcap"
+    streams = {name: stream(name, 46.0, 50.0) for name in FLAGS}
+    samples = [ImuFrame("j1939:0x90", "ARI+ACCS", None, (0.1, 0.2 + 0.01 * k, 9.7), (0.01, 0.0, -0.02))
+               for k in range(50)]
+    can_sent = [m for f in samples for m in j1939.imu_messages(f, source=0x90)]
+    with SlcanHub(2) as bus_in, SlcanHub(2) as bus_out:
+        proc = start_logger(ports, out, "--method", "kf", "--can", f"slcan:{bus_in.paths[0]}@500000",
+                            "--can-out", f"slcan:{bus_out.paths[0]}@500000")
+        wait_open(proc, [os.ttyname(bus_in.ptys[0].slave), os.ttyname(bus_out.ptys[0].slave)])
+        time.sleep(3.0)  # python-can's slcan waits 2 s after opening before it opens the channel
+        listener, sender = bus_out.bus(1), bus_in.bus(1)
+        got: list = []
+        t0, writers = write_streams(ports, streams)
+        listening = threading.Thread(target=_listen, args=(listener, t0 + 5.0, got))
+        listening.start()
+        for k, m in enumerate(can_sent):
+            sender.send(m)
+            if k % 2:  # a unit sends its ARI + ACCS pair back to back, 100 pairs a second
+                time.sleep(0.01)
+        for w in writers:
+            w.join(10)
+        listening.join(10)
+        rc, err = stop_logger(proc)
+        listener.shutdown()
+        sender.shutdown()
+    assert rc == 0, err
+    with Capture(out) as c:
+        nav = c.solutions("kf")
+        frames = list(c.frames())
+        can_raw = list(c.raw("can"))
+        topics = c.topics()
+    assert 40 <= len(nav) and np.all(np.diff(nav["t"]) > 0)
+    assert np.median(np.diff(nav["t"])) == pytest.approx(0.05, abs=0.002)  # epochs of 5 stamped samples
+    # batch: the same Navigator.step over the capture's frames, as an evaluation runs it
+    fused = [f for f in frames if not (isinstance(f, ImuFrame) and f.device.startswith("j1939"))]
+    batch = navigator.run("kf", fused)
+    assert len(batch) == len(nav)
+    np.testing.assert_allclose(batch["lat"], nav["lat"], atol=1e-9)
+    np.testing.assert_allclose(batch["lon"], nav["lon"], atol=1e-9)
+    np.testing.assert_allclose(batch["heading"], nav["heading"], atol=1e-6)
+    # the input bus: every frame recorded, decoded into J1939 IMU samples
+    assert len(can_raw) == len(can_sent) and topics["/can/raw"][1] == len(can_sent)
+    assert sum(isinstance(f, ImuFrame) and f.device == "j1939:0x90" for f in frames) == 50
+    # the output bus: per solution VP1 + VDS, per IMU-440 sample ARI + ACCS
+    pgns: dict[int, int] = {}
+    for m in got:
+        pgn = (m.arbitration_id >> 8) & 0x3FFFF
+        pgns[pgn] = pgns.get(pgn, 0) + 1
+    n_imu = len(streams["imu440"][1])
+    assert pgns.get(0xFEF3) == pgns.get(0xFEE8) and len(nav) - 5 <= pgns[0xFEF3] <= len(nav)
+    assert pgns.get(0xF02A) == pgns.get(0xF02D) and n_imu - 5 <= pgns[0xF02A] <= n_imu
+    vp1 = [f for m in got for f in j1939.Decoder().feed_message(m) if f.kind == "VP1"]
+    np.testing.assert_allclose([f.lat for f in vp1], nav["lat"][:len(vp1)], atol=math.radians(2e-7))
 
 
 def test_bad_config_is_one_line(tmp_path):

@@ -14,6 +14,7 @@ flushes every second, reports a status line, and closes the capture when told to
 
 from __future__ import annotations
 
+import heapq
 import importlib
 import importlib.util
 import json
@@ -41,6 +42,10 @@ FLUSH_EVERY = 1.0  # s: what a crash may lose at most
 STATUS_EVERY = 1.0  # s
 JOIN_TIMEOUT = 2.0  # s a reader may take to leave its read
 BATCH = 256  # queue items handled between looks at the clock
+# Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
+# them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
+# beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
+FUSE_DELAY = 0.1
 NAVIGATOR_MODULE = "fusion.navigator"
 
 
@@ -135,6 +140,11 @@ class Recorder:
         self.frames: dict[str, int] = {}
         self.solutions = 0
         self.last_fix: GpsFrame | None = None
+        # One IMU drives the INS: the IMU-440 when it is logged, else a J1939 IMU on the CAN bus. The
+        # bus's other frames (another gateway's VP1, wheel speed) are logged, not fused.
+        self.can_imu = "imu440" not in self.decoders
+        self._to_fuse: list[tuple[float, int, Frame]] = []  # heap by first-byte time
+        self._n_fused = 0
 
     def raw(self, device: str, t: float, data: bytes) -> None:
         """One read of ``device``'s port, first byte at ``t`` (s)."""
@@ -153,14 +163,21 @@ class Recorder:
         """A decoded frame from port ``source``: logged, fused, the solutions logged and sent."""
         self.writer.frame(f)
         self.frames[source] = self.frames.get(source, 0) + 1
-        if isinstance(f, GpsFrame):
+        from_can = source == CAN_DEVICE
+        if isinstance(f, GpsFrame) and not from_can:
             self.last_fix = f
-        if self.can_out is not None and isinstance(f, ImuFrame) and source != CAN_DEVICE:
+        if self.can_out is not None and isinstance(f, ImuFrame) and not from_can:
             self.can_out.imu(f)
-        if self.navigator is None:
+        if self.navigator is None or (from_can and not (self.can_imu and isinstance(f, ImuFrame))):
             return
-        for s in _solutions(self.navigator.step(f)):
-            self._solution(s)
+        heapq.heappush(self._to_fuse, (f.t, self._n_fused, f))
+        self._n_fused += 1
+
+    def fuse(self, now: float) -> None:
+        """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order."""
+        while self._to_fuse and self._to_fuse[0][0] <= now - FUSE_DELAY:
+            for s in _solutions(self.navigator.step(heapq.heappop(self._to_fuse)[2])):
+                self._solution(s)
 
     def _solution(self, s: SolutionFrame) -> None:
         self.writer.solution(s)
@@ -176,6 +193,7 @@ class Recorder:
         for f in self.j1939.finish():
             self.frame(f, CAN_DEVICE)
         if self.navigator is not None:
+            self.fuse(math.inf)
             for s in _solutions(self.navigator.finish()):
                 self._solution(s)
 
@@ -402,6 +420,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 pass
             _drain(q, live.handle, BATCH)
             now = time.monotonic()
+            live.recorder.fuse(now)
             if now >= next_flush:
                 live.writer.flush()
                 next_flush = now + FLUSH_EVERY
