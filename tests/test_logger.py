@@ -37,7 +37,12 @@ from firmware_sim.streams import drive
 from fusion import navigator
 from hil.canlink import SlcanHub
 from hil.vserial import PtyPair, write_paced
+from tools import log_config
 from tools.capture import Capture
+from tools.cli import build_parser
+from tools.errors import UserError
+from tools.log_cmd import session_from
+from tools.recorder import PortSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 NAVHIL = [sys.executable, "-m", "tools.cli"]
@@ -346,7 +351,7 @@ def test_garbage_costs_only_the_packets_it_touched(ports, tmp_path):
     _, writers = write_streams(ports, {"imu440": (times, damaged)})
     writers[0].join(10)
     time.sleep(0.5)
-    rc, err = stop_logger(proc)
+    rc, err = stop_logger(proc, signal.SIGTERM)
     assert rc == 0, err
     sent = decoded_frames(b"".join(chunks), "imu440")
     with Capture(out) as c:
@@ -506,3 +511,64 @@ def test_bad_config_is_one_line(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "rate_hz must be a number" in r.stderr and str(cfg) in r.stderr
+
+
+def _session(tmp_path, *argv):
+    args = build_parser().parse_args(["log", *argv])
+    return session_from(args, log_config.load(args.config) if args.config else {})
+
+
+def test_config_file_and_options_over_it(tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(f"""
+output = "{tmp_path / 'from-config.mcap'}"
+duration = 600
+method = "ukf"
+declination_deg = -4.5
+mounting = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]
+[imu]
+port = "/dev/ttyUSB0"
+baud = 57600
+rate_hz = 50
+[gps]
+port = "/dev/ttyUSB1"
+[compass]
+port = "/dev/ttyUSB2"
+rate_hz = 1
+[can]
+bus = "virtual:rig"
+""")
+    session, method = _session(tmp_path, "--config", str(cfg), "--imu-baud", "115200", "--gps", "/dev/ttyS4",
+                               "-o", str(tmp_path / "cli.mcap"), "--duration", "5")
+    assert method == "ukf" and session.output == tmp_path / "cli.mcap" and session.duration == 5
+    assert session.devices["imu440"] == PortSpec("/dev/ttyUSB0", 115200, 50.0)
+    assert session.devices["superstar2"] == PortSpec("/dev/ttyS4", 19200, 1.0)
+    assert session.devices["kvh"] == PortSpec("/dev/ttyUSB2", 4800, 1.0)
+    assert session.can == "virtual:rig" and session.can_out is None and session.setup
+    assert session.metadata["fusion"] == {"method": "ukf", "mounting": [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
+                                          "declination_deg": -4.5}
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ('mounting = [[1, 0, 0], [0, 1, 0], [0, 0, -1]]\n', "3x3 rotation matrix"),  # a mirror
+    ("[imu]\nrate = 100\n", "unknown key 'rate'"),
+    ("[imu]\nport = 3\n", "port must be a string"),
+    ("[imu\nport = 'x'\n", "not valid TOML"),
+    ("[imu]\nport = '/dev/ttyUSB0'\nrate_hz = 30\n", "runs at 100, 50, 25"),
+])
+def test_bad_config_says_what_is_wrong(tmp_path, text, words):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(text)
+    with pytest.raises(UserError, match=words):
+        _session(tmp_path, "--config", str(cfg), "-o", str(tmp_path / "x.mcap"))
+
+
+def test_an_existing_drive_or_an_unrecovered_part_is_not_overwritten(tmp_path):
+    out = tmp_path / "drive.mcap"
+    out.write_bytes(b"a drive")
+    with pytest.raises(UserError, match="exists"):
+        _session(tmp_path, "--imu", "/dev/null", "-o", str(out))
+    out.unlink()
+    out.with_name("drive.mcap.part").write_bytes(b"half a drive")
+    with pytest.raises(UserError, match="navhil recover"):
+        _session(tmp_path, "--imu", "/dev/null", "-o", str(out))

@@ -22,6 +22,7 @@ from typing import Any
 
 from drivers import registry
 from tools import __version__, log_config
+from tools.capture import PART_SUFFIX
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
 from tools.recorder import PortSpec, Session, fusion_available, make_navigator, record
@@ -73,6 +74,7 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     output = _pick(args.output, cfg, "output")
     if output is None:
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
+    _check_output(Path(output))
     method = _pick(args.method, cfg, "method", "kf" if fusion_available() else "none")
     duration = _pick(args.duration, cfg, "duration")
     if duration is not None and duration <= 0:
@@ -83,6 +85,17 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
             "config": str(args.config) if args.config else None}
     setup = not args.no_setup and cfg.get("setup", True)
     return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
+
+
+def _check_output(path: Path) -> None:
+    """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made."""
+    part = path.with_name(path.name + PART_SUFFIX)
+    if path.exists():
+        raise UserError(f"{path} exists: give another name or remove it")
+    if part.exists():
+        raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
+    if not path.parent.is_dir():
+        raise UserError(f"cannot write {path}: {path.parent} is not a directory")
 
 
 class _Console:
