@@ -72,9 +72,10 @@ def test_evaluate_reports_known_errors_per_outage_and_their_mean(drive):
 
     def ramp(view):
         since = min((view.t - s for s in starts if s <= view.t <= s + 30.0), default=0.0)
-        lat = np.interp(view.t, ta["t"], ta["lat"])
+        i = round(view.t * 100.0)  # solution times are truth sample times
+        lat = ta["lat"][i]
         rn = earth.radii(lat)[1]
-        return lat, np.interp(view.t, ta["t"], ta["lon"]) + since / (rn * math.cos(lat)), 0.0
+        return lat, ta["lon"][i] + since / (rn * math.cos(lat)), 0.0
 
     register("ramp", lambda config: MethodParts(Kf, corrector=ramp))
     try:
