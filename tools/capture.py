@@ -52,6 +52,7 @@ RAW_ENCODING = "application/octet-stream"  # schema-less bytes, exactly as the p
 CAN_DEVICE = "can"
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 PART_SUFFIX = ".part"
+NO_FIX = ("none", "init")  # GPS modes without a fix: logged as messages, kept off the Map's /gps/fix
 MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -142,7 +143,8 @@ class CaptureWriter:
             self._proto("/imu", _imu_message(frame, t_ns), t_ns)
         elif isinstance(frame, HeadingFrame):
             self._proto("/compass/heading", _heading_message(frame, t_ns), t_ns)
-        elif isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None:
+        elif (isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None
+              and frame.mode not in NO_FIX):
             self._proto("/gps/fix", _gps_message(frame, t_ns), t_ns)
         elif isinstance(frame, SolutionFrame):
             self.solution(frame)

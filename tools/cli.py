@@ -17,16 +17,23 @@ COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "pl
             "simulate", "import")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """The parser. Only the command named in ``argv`` is imported (commands pull in numba, scipy, dask:
+    seconds of start-up that a logger or a decode must not pay); without one, all are, for the help."""
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     p = argparse.ArgumentParser(prog="navhil", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"tools.{name.replace('-', '_')}_cmd").add_parser(sub)
+        if chosen in COMMANDS and name != chosen:
+            sub.add_parser(name)
+        else:
+            importlib.import_module(f"tools.{name.replace('-', '_')}_cmd").add_parser(sub)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
