@@ -46,7 +46,8 @@ NO_FIX = ("none", "init")
 @dataclass(frozen=True)
 class NavConfig:
     """Navigator settings. ``imu_rate`` (Hz) and ``epoch_samples`` (INS epoch = 5 samples: 20 Hz);
-    ``mount``: C_s^b, sensor -> body; ``declination`` (rad, east positive) for magnetic compass headings;
+    ``mount``: C_s^b, sensor -> body; ``declination`` (rad, east positive) for magnetic compass headings
+    whose sentence carries no variation (the KVH's HDM);
     ``window``: KF2 / A-INS window (s); ``gps_timeout``: no accepted fix for this long = outage (s);
     ``gps_latency``: fix time = frame time minus this (s); filter and alignment settings."""
 
@@ -188,7 +189,7 @@ class Navigator:
                 for t, a, g in stage.push(frame.t, frame.accel, frame.gyro):
                     self._imu(t, a, g)
         elif type(frame) is GpsFrame:
-            if frame.mode in NO_FIX or frame.lat is None or frame.vel_enu is None:
+            if frame.mode in NO_FIX or frame.lat is None or frame.height is None or frame.vel_enu is None:
                 return
             aid = self.config.aiding
             sig_h = frame.hfom if aid.use_fom and frame.hfom else aid.gps_position
@@ -198,8 +199,11 @@ class Navigator:
             self._aid.append((frame.t - self.config.gps_latency, 0,
                               (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
         elif type(frame) is HeadingFrame:
-            true = frame.heading if frame.true else frame.heading + self.config.declination
-            self._aid.append((frame.t, 1, (true, frame.heading, frame.true)))
+            true = frame.heading
+            if not frame.true:  # magnetic: the sentence's own deviation and variation where it has them
+                true += (frame.deviation or 0.0) + (
+                    self.config.declination if frame.variation is None else frame.variation)
+            self._aid.append((frame.t, 1, (true,)))
 
     def _flush(self) -> None:
         if self.parts.imu_stage is not None:
@@ -221,7 +225,7 @@ class Navigator:
         while self._aid and self._aid[0][0] <= t:
             ta, kind, payload = self._aid.popleft()
             if kind == 1:
-                self._aligner.add_heading(ta, payload[1], payload[2])
+                self._aligner.add_heading(ta, payload[0], True)
                 continue
             fix = _forward(payload[0], t - ta)
             result = self._aligner.align(fix[0], fix[1], fix[2], fix[3:6])

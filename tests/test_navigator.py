@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from drivers.frames import SOLUTION_DTYPE, GpsFrame, ImuFrame, to_array
+from drivers.frames import SOLUTION_DTYPE, GpsFrame, HeadingFrame, ImuFrame, to_array
 from firmware_sim.compass_model import KVH_C100, compass_headings
 from firmware_sim.errors import IMU440, imu_output
 from firmware_sim.gps_model import SUPERSTAR2, gps_fixes
@@ -192,3 +192,20 @@ def test_a_compass_reading_between_epochs_is_brought_to_the_epoch_by_the_turn_ra
     samples = np.zeros((5, 7))
     samples[:, 6] = -0.5  # sensor z is down: turning left (counter-clockwise seen from above) at 0.5 rad/s
     assert nav._heading_forward(1.0, 0.1, samples) == pytest.approx(1.0 - 0.05)
+
+
+def test_magnetic_headings_use_the_sentence_variation_or_the_configured_declination(drive):
+    frames = drive.frames[:8000]
+    base = run("kf", frames, drive.config)
+    decl = drive.config.declination
+    # the same readings as HDG sentences carrying variation (and a deviation part) but a wrong
+    # configured declination, and as true headings (HDT): the solutions are the same
+    as_hdg = [dataclasses.replace(f, kind="HDG", heading=f.heading - 0.01, deviation=0.01, variation=decl)
+              if type(f) is HeadingFrame else f for f in frames]
+    as_hdt = [dataclasses.replace(f, kind="HDT", heading=f.heading + decl, true=True)
+              if type(f) is HeadingFrame else f for f in frames]
+    wrong = dataclasses.replace(drive.config, declination=decl + 0.2)
+    for other in (as_hdg, as_hdt):
+        sol = run("kf", other, wrong)
+        assert_allclose(sol["heading"], base["heading"], atol=1e-9)
+    assert np.abs(run("kf", frames, wrong)["heading"] - base["heading"]).max() > 0.05
