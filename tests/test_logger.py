@@ -245,15 +245,21 @@ def _baud_code(baud: int) -> int:
     return getattr(termios, f"B{baud}")
 
 
-def uart(device_fd: int, host_master: int, device_baud: int, stop: threading.Event) -> None:
-    """The wire between a device's pty and the host's: bytes cross only when the host's port is set to
-    the device's baud; at any other rate each byte arrives as a wrong one, as a UART mis-set reads it."""
+def uart(device_fd: int, host: Port, device_baud: int, stop: threading.Event) -> None:
+    """The wire between a device's pty and the host's port (whichever pty ``host`` has now: unplugged,
+    the bytes go nowhere): bytes cross only when the host's port is set to the device's baud; at any
+    other rate each byte arrives as a wrong one, as a UART mis-set reads it."""
     rng = random.Random(1)
-    for fd in (device_fd, host_master):
-        os.set_blocking(fd, False)
+    os.set_blocking(device_fd, False)
     while not stop.is_set():
-        ready, _, _ = select.select([device_fd, host_master], [], [], 0.02)
-        match = termios.tcgetattr(host_master)[4] == _baud_code(device_baud)
+        master = host.pty.master
+        try:
+            os.set_blocking(master, False)
+            ready, _, _ = select.select([device_fd, master], [], [], 0.02)
+            match = termios.tcgetattr(master)[4] == _baud_code(device_baud)
+        except (OSError, ValueError, termios.error):  # unplugged at this moment
+            time.sleep(0.01)
+            continue
         for fd in ready:
             try:
                 data = os.read(fd, 4096)
@@ -262,7 +268,7 @@ def uart(device_fd: int, host_master: int, device_baud: int, stop: threading.Eve
             if not match:
                 data = bytes(rng.randrange(256) for _ in data)
             try:
-                os.write(host_master if fd == device_fd else device_fd, data)
+                os.write(master if fd == device_fd else device_fd, data)
             except OSError:
                 pass
 
@@ -274,7 +280,7 @@ def test_baud_search_finds_a_device_at_another_rate(tmp_path):
     imu = Imu440(DRIVE.imu, {FIELD_BAUD: 3})  # code 3: 57600 (protocols.md 1.1)
     assert imu.baud == 57600
     stop = threading.Event()
-    wire = threading.Thread(target=uart, args=(dev.slave, host.pty.master, 57600, stop), daemon=True)
+    wire = threading.Thread(target=uart, args=(dev.slave, host, 57600, stop), daemon=True)
     wire.start()
     sim = live.start({"imu440": imu}, {"imu440": dev.master})
     out = tmp_path / "drive.mcap"
@@ -294,6 +300,45 @@ def test_baud_search_finds_a_device_at_another_rate(tmp_path):
         assert [s[0] for s in c.devices["imu440"]["setup"]["steps"]][:1] == ["set S1 at 100 Hz (SF)"]
         imu = [f for f in c.frames() if isinstance(f, ImuFrame)]
     assert len(imu) > 100
+
+
+def test_a_device_back_after_a_loss_is_configured_again_and_a_silent_one_is_recorded_as_such(tmp_path):
+    """The IMU-440's adapter is unplugged and plugged in again: the logger reopens it and sends its
+    configuration again (a unit may have restarted meanwhile). The compass port never says anything."""
+    dev = PtyPair()
+    sim = live.start({"imu440": Imu440(DRIVE.imu)}, {"imu440": dev.master})  # forked before the host ports
+    host, compass = Port(tmp_path / "imu440"), Port(tmp_path / "kvh")
+    stop = threading.Event()
+    wire = threading.Thread(target=uart, args=(dev.slave, host, 115200, stop), daemon=True)
+    wire.start()
+    out = tmp_path / "drive.mcap"
+    try:
+        proc = start_logger({"imu440": host, "kvh": compass}, out, "--method", "none")
+        time.sleep(4.0)
+        host.close()
+        time.sleep(1.0)
+        host.replace()
+        wait_open(proc, [host.pty.path])
+        time.sleep(2.0)
+        rc, err = stop_logger(proc)
+    finally:
+        sim.stop()
+        stop.set()
+        wire.join(2)
+        for p in (dev, host, compass):
+            p.close()
+    assert rc == 0, err
+    with Capture(out) as c:
+        diag = [(t, m.message) for t, m in c.decoded("/diagnostics")]
+        assert c.devices["kvh"]["setup"]["state"] == "silent"
+        assert list(c.raw("kvh")) == []
+        imu_t = [f.t for f in c.frames(["imu440"]) if isinstance(f, ImuFrame)]
+    configured = [t for t, m in diag if m.startswith("imu440: answered") and "; configured:" in m]
+    back = [t for t, m in diag if m.startswith("imu440: port") and "back after" in m]
+    assert len(back) == 1 and len(configured) == 2 and configured[1] > back[0]
+    assert any("kvh: no answer and no valid packets" in m for _, m in diag)
+    assert sum(t > configured[1] for t in imu_t) > 50  # streaming again
+    assert "kvh 0.0 Hz SILENT" in err
 
 
 def test_port_lost_and_back_records_the_gap_and_resumes(ports, tmp_path):
