@@ -232,7 +232,8 @@ class Hybrid:
     """The LSSVM-NARX/KF corrector (``fusion.navigator.Corrector``): module docstring.
 
     ``mount``: C_s^b of the IMU (the navigator's), to give the NARX body-axis means. After a run:
-    ``training`` (the rows held), ``fits`` (models trained), ``model`` (the latest, or None).
+    ``training`` (the rows held), ``fits`` (retrains), ``picks`` (retrains that chose a model), ``model``
+    (the latest, or None) and ``chosen`` (its candidate settings).
     """
 
     def __init__(self, config: HybridConfig, mount: Array, nav: NavConfig | None = None) -> None:
@@ -244,6 +245,7 @@ class Hybrid:
         self.model: Regressor | None = None
         self.chosen: dict[str, Any] | None = None  # the candidate settings of ``model``
         self.fits = 0
+        self.picks = 0  # retrains that chose a model over predicting nothing
         self._candidates = config.candidates or CANDIDATES[config.regressor]
         self._mean = SecondMean()
         self._u = np.zeros(6)  # the latest 1 Hz IMU mean
@@ -308,6 +310,7 @@ class Hybrid:
         self.model, self.chosen = select(self.training, self.config.regressor, self._candidates,
                                          self.config.layout.q, self.config.guard)
         self.fits += 1
+        self.picks += self.model is not None
 
     def _corrected(self, view: EpochView) -> tuple[float, float, float]:
         tau = view.t - view.window.start
