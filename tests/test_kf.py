@@ -12,7 +12,8 @@ from drivers.frames import GpsFrame, ImuFrame
 from firmware_sim.compass_model import KVH_C100
 from firmware_sim.errors import IMU440
 from firmware_sim.gps_model import SUPERSTAR2
-from fusion import _kf_kernels, earth
+from firmware_sim.trajectory import generate
+from fusion import _ins_kernels, _kf_kernels, earth
 from fusion._twin_kernels import interpreted
 from fusion.ins import IMU440_TO_BODY, nav_state
 from fusion.kf import AidingNoise, ImuNoise, Kf, initial_covariance
@@ -133,3 +134,32 @@ def test_gating_off_accepts_everything():
     nav, kf = level_filter(10.0)
     kf = Kf(kf.p, aiding=AidingNoise(gate=1.0))
     assert kf.update_heading(nav, 190.0 * DEG)  # 180 deg off, accepted when the gate is off
+
+
+def test_error_model_matches_the_mechanization():
+    # an INS started with a known error (position, velocity, attitude, biases) and the true INS run over
+    # the same perfect samples (1 s in a turn): their difference follows the KF's x -> Phi x
+    truth = generate("suburban")
+    f_s, w_s = truth.sensor_axes()
+    k0 = 17500
+    true = nav_state(truth.lat[k0], truth.lon[k0], truth.height[k0], truth.vel_enu[k0], truth.roll[k0],
+                     truth.pitch[k0], truth.heading[k0])
+    x = np.array([2e-7, -3e-7, 1.5, 0.1, -0.05, 0.08, 1e-3, -2e-3, 3e-3,
+                  2e-3, -1e-3, 3e-3, 2e-5, -1e-5, 3e-5])  # propagated in place to Phi x
+    wrong = true.copy()
+    wrong[0:6] += x[0:6]
+    wrong[6:10] = _ins_kernels.quat_mul(_ins_kernels.rotvec_quat(-x[6:9]), true[6:10])  # (I - [psi x]) C
+    wrong[10:16] -= x[9:15]  # the estimates miss the biases by x
+    p = np.eye(15) * 1e-6
+    prev = np.concatenate([f_s[k0], w_s[k0]])
+    for e in range(20):
+        sl = slice(k0 + 1 + 5 * e, k0 + 6 + 5 * e)
+        samples = np.column_stack([np.full(5, 0.01), f_s[sl], w_s[sl]])
+        _kf_kernels.propagate(true, x, p, samples, prev, IMU440_TO_BODY, np.zeros(15), 600.0, 800.0)
+        _ins_kernels.propagate(wrong, samples, prev, IMU440_TO_BODY)
+        prev = samples[-1, 1:7].copy()
+    m = _ins_kernels.quat_dcm(wrong[6:10]) @ _ins_kernels.quat_dcm(true[6:10]).T  # I - [psi x]
+    psi = -0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    actual = np.concatenate([wrong[0:6] - true[0:6], psi, true[10:16] - wrong[10:16]])
+    # biases: the model's Gauss-Markov decay over 1 s (1/600, 1/800) against the INS's fixed estimates
+    assert_allclose(x, actual, rtol=2e-3)
