@@ -40,7 +40,8 @@ def gps_fix_times(frames: Iterable[Frame]) -> Array:
 
 def auto_outages(duration: float, gps_valid_times: Array, length: float = 45.0, n: int = 8,
                  lead: float | None = None, earliest: float = 120.0, max_gap: float = 1.5) -> list[float]:
-    """Up to ``n`` outage starts (s from the start) spread over a recording of ``duration`` s.
+    """Up to ``n`` outage starts spread over a recording of ``duration`` s, given the times of its valid
+    GPS fixes (``gps_fix_times``); all times in s from the recording's start.
 
     Each outage has ``lead`` s of GPS before it (default two KF2 windows plus 5 s of slack: two full 45 s
     windows for the learning methods) and GPS all through itself (no fix gap over ``max_gap`` s from
