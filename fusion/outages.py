@@ -61,12 +61,27 @@ def auto_outages(duration: float, gps_valid_times: Array, length: float = 45.0, 
     cand = grid[ok]
     if len(cand) == 0:
         return []
+    # even targets over the admissible span; where gaps push outages later and the last ones no longer
+    # fit, tighten the spacing (never below one outage plus its lead) and place them again
     spacing = (cand[-1] - cand[0]) / (n - 1) if n > 1 else 0.0
+    best: list[float] = []
+    while True:
+        starts = _place(cand, n, spacing, length + lead)
+        if len(starts) > len(best):
+            best = starts
+        if len(best) == n or spacing <= length + lead:
+            return best
+        spacing = max(0.95 * spacing, length + lead)
+
+
+def _place(cand: Array, n: int, spacing: float, gap: float) -> list[float]:
+    """Starts from the admissible ``cand``: the first at or after each target, ``gap`` s after the one
+    before."""
     starts: list[float] = []
     for i in range(n):
         floor = cand[0] + i * spacing
         if starts:
-            floor = max(floor, starts[-1] + length + lead)
+            floor = max(floor, starts[-1] + gap)
         j = np.searchsorted(cand, floor - 1e-9)
         if j == len(cand):
             break
