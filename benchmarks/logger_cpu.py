@@ -7,7 +7,11 @@ IMU-440 S1 at 100 Hz (115200 baud), Superstar II #20 at 1 Hz (19200), KVH HDM at
 - ``bare``: the floor. A process with one ``TimedReader`` thread per port that only reads (and decodes
   the IMU for its stamps): what reading the ports costs at all.
 - ``log``: ``navhil log --method none`` (raw + decoded channels, flushed every second).
-- ``log+kf``: ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
+- ``kf``: ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
+
+A round runs its variants at the same time, each on ports of its own with the same schedule, so the
+machine's other load (it is shared) weighs on them alike; by default ``bare`` beside ``log``, then
+``bare`` beside ``kf``.
 
 CPU = process time (user + system, all threads) / wall time over the streaming window, as a share of
 one core; the goal is under 10 %. Stamp error = an IMU frame's ``t`` minus when its first byte was
@@ -15,7 +19,7 @@ scheduled onto the line (includes the writer's lateness); p50 / p99 / max in ms.
 logger's reader threads (a reader waiting for the decoding thread), its p99 would stand out from the
 bare reader's.
 
-    .venv/bin/python benchmarks/logger_cpu.py [--seconds 20]
+    .venv/bin/python benchmarks/logger_cpu.py [--seconds 20] [--rounds bare+log,bare+kf]
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from drivers import imu440, ports, registry  # noqa: E402
 from firmware_sim.segments import scenario_from_dict  # noqa: E402
-from firmware_sim.streams import drive  # noqa: E402
+from firmware_sim.streams import Drive, drive  # noqa: E402
 from hil.vserial import PtyPair, start_paced_writer  # noqa: E402
 from tools.capture import Capture  # noqa: E402
 
@@ -77,6 +81,8 @@ def bare_read(paths: dict[str, str], seconds: float, stamps_out: str) -> None:
 def wait_open(pid: int, paths: list[str], timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            raise RuntimeError(f"process {pid} ended before it opened its ports")
         held = set()
         for fd in Path(f"/proc/{pid}/fd").iterdir():
             try:
@@ -89,7 +95,7 @@ def wait_open(pid: int, paths: list[str], timeout: float = 60.0) -> None:
     raise RuntimeError(f"process {pid} did not open {paths}")
 
 
-def stream_window(d, seconds: float) -> dict[str, tuple[list[float], list[bytes]]]:
+def stream_window(d: Drive, seconds: float) -> dict[str, tuple[list[float], list[bytes]]]:
     out = {}
     for name in FLAGS:
         sel = [(t - START, b) for t, b in d.streams[name] if START <= t < START + seconds]
@@ -97,65 +103,85 @@ def stream_window(d, seconds: float) -> dict[str, tuple[list[float], list[bytes]
     return out
 
 
-def run_variant(kind: str, d, seconds: float, tmp: Path) -> dict[str, float]:
-    streams = stream_window(d, seconds)
-    ptys = {name: PtyPair() for name in FLAGS}
-    paths = {name: p.path for name, p in ptys.items()}
-    stamps_file = tmp / f"{kind}.npy"
-    out = tmp / f"{kind}.mcap"
-    try:
+class Variant:
+    """One reader (``bare``) or logger (``log``, ``kf``) process on ports of its own."""
+
+    def __init__(self, kind: str, tmp: Path, run: int, seconds: float) -> None:
+        self.kind = kind
+        self.ptys = {name: PtyPair() for name in FLAGS}
+        paths = {name: p.path for name, p in self.ptys.items()}
+        self.stamps_file = tmp / f"{run}-{kind}.npy"
+        self.out = tmp / f"{run}-{kind}.mcap"
         if kind == "bare":
-            proc = mp.get_context("fork").Process(target=bare_read,
-                                                  args=(paths, seconds + 2.0, str(stamps_file)))
-            proc.start()
-            pid = proc.pid
+            self.proc = mp.get_context("fork").Process(target=bare_read,
+                                                       args=(paths, seconds + 3.0, str(self.stamps_file)))
+            self.proc.start()
         else:
-            method = "kf" if kind == "log+kf" else "none"
+            method = "kf" if kind == "kf" else "none"
             args = [a for name, p in paths.items() for a in (FLAGS[name], p)]
-            proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "log", *args, "-o", str(out),
-                                     "--method", method, "--no-setup", "--quiet"], cwd=ROOT,
-                                    stderr=subprocess.PIPE, text=True)
-            pid = proc.pid
-        wait_open(pid, list(paths.values()))
-        time.sleep(0.5)
-        t0 = time.monotonic() + 0.2
-        writers = [start_paced_writer(ptys[n].master, times, chunks, registry.get(n).baud, t0)
-                   for n, (times, chunks) in streams.items()]
-        time.sleep(max(0.0, t0 - time.monotonic()))
-        c0, w0 = cpu_seconds(pid), time.monotonic()
-        time.sleep(seconds)
-        c1, w1 = cpu_seconds(pid), time.monotonic()
-        for w in writers:
-            w.join(5)
-        if kind == "bare":
-            proc.join(10)
-            seq_t = np.load(stamps_file)
-            solutions = 0
-        else:
-            time.sleep(0.5)
-            proc.send_signal(signal.SIGINT)
-            _, err = proc.communicate(timeout=30)
-            if proc.returncode != 0:
+            cmd = [sys.executable, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", method,
+                   "--no-setup", "--quiet"]
+            self.proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        self.pid = self.proc.pid
+        self.paths = list(paths.values())
+
+    def stream(self, streams: dict, t0: float) -> list:
+        return [start_paced_writer(self.ptys[n].master, times, chunks, registry.get(n).baud, t0)
+                for n, (times, chunks) in streams.items()]
+
+    def finish(self) -> tuple[np.ndarray, int]:
+        """(seq, t) of the IMU frames it stamped, and the solutions it logged."""
+        try:
+            if self.kind == "bare":
+                self.proc.join(15)
+                return np.load(self.stamps_file), 0
+            self.proc.send_signal(signal.SIGINT)
+            _, err = self.proc.communicate(timeout=30)
+            if self.proc.returncode != 0:
                 raise RuntimeError(f"navhil log failed: {err}")
-            with Capture(out) as c:
+            with Capture(self.out) as c:
                 seq_t = np.array([(m.seq, c.t(m.timestamp.seconds * 10**9 + m.timestamp.nanos))
                                   for _, m in c.decoded("/imu")], dtype=float).reshape(-1, 2)
-                solutions = c.topics().get("/nav/fix", ("", 0))[1]
-    finally:
-        for p in ptys.values():
-            p.close()
-    # the drive's S1 counter is the sample index; its first byte was scheduled at t0 + (t_k - START)
-    sample_t = d.imu.t
-    sched = t0 + sample_t[seq_t[:, 0].astype(int)] - START
-    err_ms = (seq_t[:, 1] - sched) * 1e3
-    return {"cpu": (c1 - c0) / (w1 - w0), "frames": len(seq_t), "p50": float(np.percentile(err_ms, 50)),
-            "p99": float(np.percentile(err_ms, 99)), "max": float(err_ms.max()), "solutions": solutions}
+                return seq_t, c.topics().get("/nav/fix", ("", 0))[1]
+        finally:
+            for p in self.ptys.values():
+                p.close()
+
+
+def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int) -> dict[str, dict[str, float]]:
+    """The variants at the same time, on the same schedule: whatever else loads the machine loads
+    them alike."""
+    streams = stream_window(d, seconds)
+    variants = [Variant(k, tmp, run, seconds) for k in kinds]
+    for v in variants:
+        wait_open(v.pid, v.paths)
+    time.sleep(0.5)
+    t0 = time.monotonic() + 0.2
+    writers = [w for v in variants for w in v.stream(streams, t0)]
+    time.sleep(max(0.0, t0 - time.monotonic()))
+    c0, w0 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
+    time.sleep(seconds)
+    c1, w1 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
+    for w in writers:
+        w.join(5)
+    time.sleep(0.5)
+    out = {}
+    for v, a, b in zip(variants, c0, c1, strict=True):
+        seq_t, solutions = v.finish()
+        # the drive's S1 counter is the sample index; its first byte was scheduled at t0 + (t_k - START)
+        sched = t0 + d.imu.t[seq_t[:, 0].astype(int)] - START
+        err_ms = (seq_t[:, 1] - sched) * 1e3
+        out[v.kind] = {"cpu": (b - a) / (w1 - w0), "frames": len(seq_t),
+                       "p50": float(np.percentile(err_ms, 50)), "p99": float(np.percentile(err_ms, 99)),
+                       "max": float(err_ms.max()), "solutions": solutions}
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="streaming window per variant (s)")
-    ap.add_argument("--variants", default="bare,log,log+kf")
+    ap.add_argument("--seconds", type=float, default=20.0, help="streaming window per round (s)")
+    ap.add_argument("--rounds", default="bare+log,bare+kf",
+                    help="comma-separated rounds; in a round, variants joined by + run at the same time")
     args = ap.parse_args()
     scenario = scenario_from_dict({
         "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
@@ -163,18 +189,18 @@ def main() -> None:
                      {"kind": "cruise", "duration": START + args.seconds}]})
     d = drive(scenario, seed=11)
     load = os.getloadavg()[0]
-    print(f"nominal rates over ptys for {args.seconds:g} s per variant (load average {load:.1f}, "
+    print(f"nominal rates over ptys for {args.seconds:g} s per round (load average {load:.1f}, "
           f"{os.cpu_count()} cores)")
-    print(f"{'variant':8} {'CPU % of a core':>16} {'x bare':>7} {'IMU frames':>10} "
+    print(f"{'round':6} {'variant':8} {'CPU % of a core':>16} {'x bare':>7} {'IMU frames':>10} "
           f"{'stamp p50 ms':>12} {'p99 ms':>7} {'max ms':>7} {'/nav/fix':>8}")
-    results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for kind in args.variants.split(","):
-            r = results[kind] = run_variant(kind, d, args.seconds, Path(tmp))
+        for run, spec in enumerate(args.rounds.split(",")):
+            results = run_round(spec.split("+"), d, args.seconds, Path(tmp), run)
             base = results.get("bare")
-            ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
-            print(f"{kind:8} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} {r['p50']:12.3f} "
-                  f"{r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
+            for kind, r in results.items():
+                ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
+                print(f"{run:<6d} {kind:8} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
+                      f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
 
 
 if __name__ == "__main__":
