@@ -1,7 +1,7 @@
 """navhil batch --run convert on a local Dask cluster with 2 workers against 1, and against a plain loop in
 this process (no Dask), side by side.
 
-    python benchmarks/batch_speedup.py [--files 8] [--minutes 10]
+    python benchmarks/batch_speedup.py [--files 8] [--minutes 5]
 
 Inputs: ``--files`` raw IMU-440 dumps (firmware_sim drives, ``--minutes`` each, different seeds). Each
 run's wall time includes starting and stopping its cluster; the start-up alone is measured too, so the
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -25,7 +26,7 @@ from tools.convert_cmd import convert
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--files", type=int, default=8)
-    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--minutes", type=float, default=5.0)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -38,11 +39,13 @@ def main() -> None:
         size = sum(p.stat().st_size for p in files) / 1e6
         print(f"{len(files)} IMU-440 dumps of {args.minutes:g} min ({size:.1f} MB), cores: {os.cpu_count()}")
         (d / "serial").mkdir()
-        start = time.perf_counter()
+        each = []
         for p in files:
+            start = time.perf_counter()
             convert([p], d / "serial" / f"{p.stem}.mcap")
-        serial = time.perf_counter() - start
-        print(f"plain loop in this process: {serial:.1f} s")
+            each.append(time.perf_counter() - start)
+        serial = sum(each)
+        print(f"plain loop in this process: {serial:.1f} s (median {statistics.median(each):.2f} s a file)")
         walls, work = {}, {}
         for workers in (1, 2):
             start = time.perf_counter()
@@ -57,9 +60,12 @@ def main() -> None:
             assert all(r["ok"] for r in rows), [r["error"] for r in rows if not r["ok"]]
             pids = len({r["worker_pid"] for r in rows})
             print(f"batch, {workers} worker(s): {walls[workers]:.1f} s wall (cluster start + stop alone "
-                  f"{startup:.1f} s; work {work[workers]:.1f} s), {pids} worker process(es) used")
+                  f"{startup:.1f} s; work {work[workers]:.1f} s; median "
+                  f"{statistics.median(r['seconds'] for r in rows):.2f} s a file), {pids} worker process(es)")
         print(f"speed-up 2 workers / 1: {walls[1] / walls[2]:.2f} wall, {work[1] / work[2]:.2f} work; "
               f"plain loop / 2 workers: {serial / walls[2]:.2f} wall")
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        print(f"load average at the end: {load} (other processes share the cores)")
 
 
 if __name__ == "__main__":

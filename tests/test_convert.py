@@ -250,7 +250,7 @@ def test_kvh_at_its_configured_rate(tmp_path: Path, capsys: pytest.CaptureFixtur
     dumps = make_dumps(tmp_path / "in", 3)
     out = tmp_path / "out.mcap"
     assert main(["convert", "--no-progress", str(dumps["kvh"]), "--rate", "kvh=10", "-o", str(out)]) == 0
-    assert capsys.readouterr().err.startswith(f"wrote {out}: kvh.bin (raw dump, kvh: guessed from content")
+    assert capsys.readouterr().err.startswith(f"wrote {out}: kvh.bin (raw dump, kvh, guessed from content")
     with Capture(out) as c:
         np.testing.assert_allclose([f.t for f in c.frames()], np.arange(30) / 10, atol=1e-9)
         assert "one heading every 0.1 s" in c.devices["kvh"]["time"]

@@ -62,26 +62,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    named = _pairs(args.device)
-    bauds = {name: _number(name, b, int) for name, b in split_device_args(args.baud).items()}
-    rates = {name: _number(name, r, float) for name, r in split_device_args(args.rate).items()}
+    named = split_device_args(args.device, "--device")
+    bauds = {name: _number(name, b, int) for name, b in split_device_args(args.baud, "--baud")}
+    rates = {name: _number(name, r, float) for name, r in split_device_args(args.rate, "--rate")}
     result = convert(list(args.inputs), args.output, named, bauds, rates, progress=not args.no_progress)
     print(f"wrote {result['output']}: " + "; ".join(
-        f"{s['file']} ({s['format']}{', ' + s['device'] if s['device'] else ''}: {s['chosen']}) "
+        f"{s['file']} ({', '.join(x for x in (s['format'], s['device'], s['chosen']) if x)}) "
         f"{s['frames']} frames" for s in result["inputs"]), file=sys.stderr)
     for w in result["warnings"]:
         print(f"navhil convert: warning: {w}", file=sys.stderr)
     return EXIT_INCOMPLETE if result["warnings"] else 0
-
-
-def _pairs(items: list[str]) -> list[tuple[str, str]]:
-    out = []
-    for item in items:
-        name, sep, path = item.partition("=")
-        if not sep or not name or not path:
-            raise InputError(f"--device wants NAME=FILE, got {item!r}")
-        out.append((name, path))
-    return out
 
 
 def _number(name: str, text: str, kind: type) -> Any:

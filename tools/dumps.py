@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -188,11 +188,10 @@ class Placement:
     tagged: int = 0
     clamped: int = 0
     counter_resets: int = 0
-    notes: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {"method": self.method, "frames": self.frames, "tagged": self.tagged, "clamped": self.clamped,
-                "counter_resets": self.counter_resets, "notes": self.notes}
+                "counter_resets": self.counter_resets}
 
 
 class Retimer:
@@ -364,12 +363,12 @@ def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
         raise InputError(f"cannot read {path}: {e.strerror}") from None
 
 
-def split_device_args(items: Iterable[str]) -> dict[str, str]:
-    """``NAME=VALUE`` options (``--device``, ``--baud``) to {NAME: VALUE}."""
-    out = {}
+def split_device_args(items: Iterable[str], option: str) -> list[tuple[str, str]]:
+    """``NAME=VALUE`` options (``--device``, ``--baud``, ``--rate``) as (NAME, VALUE) pairs."""
+    out = []
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name or not value:
-            raise InputError(f"expected NAME=VALUE, got {item!r}")
-        out[name] = value
+            raise InputError(f"{option} wants NAME=VALUE, got {item!r}")
+        out.append((name, value))
     return out
