@@ -14,7 +14,7 @@ EXIT_USAGE = 2
 
 # Subcommand NAME lives in tools/NAME_cmd.py (dashes as underscores) with add_parser(sub) and its run.
 COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate",
-            "simulate", "import")
+            "simulate", "import", "hil-test")
 
 
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:

@@ -1,0 +1,85 @@
+"""``navhil hil-test``: a simulated capture replayed over ptys into the real logger (both real processes)
+comes back whole and on time; a replay that damages packets on the way is caught packet by packet.
+Timing is asserted only with a wide margin (the machine is shared)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware_sim.segments import scenario_from_dict
+from firmware_sim.streams import drive
+from hil import timing
+from tools import hil_test_cmd
+from tools.cli import main
+from tools.simulate_cmd import write_capture
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = scenario_from_dict({
+    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
+    "segments": [{"kind": "standstill", "duration": 2}, {"kind": "accelerate", "speed": 8.0},
+                 {"kind": "cruise", "duration": 10}]})
+SECONDS = 6.0
+MARGIN_US = 250_000  # p99 of the arrival error: catches a wrong clock or a stuck reader, not a busy machine
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    d = drive(SCENARIO, seed=3, duration=SECONDS)
+    return write_capture(d, tmp_path_factory.mktemp("hil") / "short.mcap")
+
+
+def test_replay_through_the_logger_loses_nothing(capture: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil-test", str(capture), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(r.stdout)
+    plan, bauds = hil_test_cmd.schedules(capture)
+    expected = {d: len(timing.decode(d, s, bauds[d])) for d, s in plan.items()}
+    assert expected["imu440"] == 601 and expected["kvh"] == 61 and expected["superstar2"] >= 6
+    assert set(report) == {"devices"} and set(report["devices"]) == set(expected)
+    for device, got in report["devices"].items():
+        assert got["sent"] == got["received"] == expected[device], device
+        assert (got["lost"], got["duplicated"], got["altered"]) == (0, 0, 0), device
+        e = got["error_us"]
+        assert 0 <= e["p50"] <= e["p99"] <= e["max"] and e["p99"] < MARGIN_US, (device, e)
+
+
+def _drop_middle_byte(schedule: list[tuple[float, bytes]], every: int) -> tuple[list, set[int]]:
+    hit = set(range(every // 2, len(schedule), every))
+    return [(t, b[:len(b) // 2] + b[len(b) // 2 + 1:] if k in hit else b)
+            for k, (t, b) in enumerate(schedule)], hit
+
+
+def test_bytes_dropped_on_the_way_are_counted_lost(capture: Path, tmp_path: Path) -> None:
+    """The replay sends packets with a byte missing; compared with what should have been sent (the
+    intact payloads at the times the replay sent them), each damaged packet is one lost frame."""
+    plan, bauds = hil_test_cmd.schedules(capture, duration=3.0)
+    damaged, hits = {}, {}
+    for device, every in (("imu440", 25), ("kvh", 7)):
+        damaged[device], hits[device] = _drop_middle_byte(plan[device], every)
+    damaged["superstar2"] = plan["superstar2"]
+    result, got, _ = hil_test_cmd.replay_into_logger(damaged, bauds, 1.0, tmp_path)
+    sent = result.tracks
+    intended = {d: [(float(t), plan[d][i][1]) for t, i in zip(sent[d].planned, sent[d].index, strict=True)]
+                for d in plan}
+    report = timing.compare(intended, got, bauds)
+    assert hil_test_cmd.failed(report)
+    for device, d in report["devices"].items():
+        n_hit = len(hits.get(device, ()))
+        assert (d["lost"], d["duplicated"], d["altered"]) == (n_hit, 0, 0), (device, d)
+        assert d["received"] == d["sent"] - n_hit
+    assert len(hits["imu440"]) == 12 and len(hits["kvh"]) == 4
+    # and against what was really sent, the logger's record is whole
+    assert not hil_test_cmd.failed(hil_test_cmd.compare(result, got, bauds))
+
+
+def test_bad_input_is_one_line(tmp_path: Path, capture: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["hil-test", str(tmp_path / "none.mcap")]) == 2
+    assert main(["hil-test", str(capture), "--speed", "3"]) == 2  # the IMU's line could, not the compass's
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "cannot read" in err[0] and "kvh needs" in err[1] and "4800 baud" in err[1]

@@ -1,0 +1,209 @@
+"""``navhil hil-test CAPTURE [--json] [--speed X] [--duration S]``: replay a capture into the real logger and
+check what it recorded.
+
+The capture's raw serial channels (``Capture.raw``, at the bauds in its metadata) are replayed with their
+timing by ``hil.replay`` in a process of its own onto one pty per device; ``navhil log --no-setup
+--method none`` runs as a subprocess on the pty paths (a replay cannot answer the logger's commands, so it
+records the devices as they are), writes a temporary capture and is stopped with SIGINT. ``hil.timing``
+then decodes both sides and compares them per device: frames sent, received, lost, duplicated and altered
+(all three must be 0), and the arrival-time error of each frame's first byte against the schedule
+(|logger's stamp - scheduled time|, us: p50, p99, max). Exit 1 when anything was lost, duplicated or
+altered. A CAN channel is not replayed (the logger's slcan input is tested on its own).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from drivers import registry
+from tools.capture import PART_SUFFIX
+from tools.errors import UserError
+from tools.log_config import SENSORS
+
+LOGGER = [sys.executable, "-m", "tools.cli", "log"]
+FLAGS = {device: flag for flag, (device, _) in SENSORS.items()}  # imu440 -> imu (--imu, --imu-baud)
+OPEN_TIMEOUT = 30.0  # s the logger may take to start and open its ports (imports, a busy machine)
+RECORDING_SETTLE = 0.3  # s after the logger's capture appears before it is sent anything
+SETTLE = 0.5  # s after the replay's last byte before the logger is stopped: it has read everything
+STOP_TIMEOUT = 30.0  # s the logger may take to finish its capture after SIGINT
+BAD = ("lost", "duplicated", "altered")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("hil-test", help="replay a capture into the real logger over ptys and compare")
+    p.add_argument("capture", type=Path, help="the capture (.mcap) whose raw channels are replayed")
+    p.add_argument("--json", action="store_true", help='print {"devices": {...}} as JSON, not a table')
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1)")
+    p.add_argument("--duration", type=float, help="replay only the first S seconds of the capture")
+    p.set_defaults(run=run)
+
+
+class Logger:
+    """``navhil log`` as a subprocess on serial ports (device -> path), writing ``output``; its stderr goes
+    to ``stderr`` (a file: a pipe nobody reads would stall it). ``wait_open`` waits until it holds every
+    port; ``stop`` sends SIGINT and waits for the capture to be finished."""
+
+    def __init__(self, ports: Mapping[str, str | Path], bauds: Mapping[str, int], output: Path,
+                 extra: Sequence[str], stderr: IO[str]) -> None:
+        args = [a for d, path in ports.items()
+                for a in (f"--{FLAGS[d]}", str(path), f"--{FLAGS[d]}-baud", str(bauds[d]))]
+        self.ports = [os.path.realpath(p) for p in ports.values()]
+        self.part = output.with_name(output.name + PART_SUFFIX)
+        self.proc = subprocess.Popen([*LOGGER, *args, "-o", str(output), *extra], stdout=subprocess.DEVNULL,
+                                     stderr=stderr, stdin=subprocess.DEVNULL)
+
+    def wait_open(self, timeout: float = OPEN_TIMEOUT) -> None:
+        """Until the logger holds every port open (pyserial flushes a port's input when it opens it: bytes
+        sent before that are lost); UserError if it ends or takes longer than ``timeout`` s."""
+        self._wait(lambda: set(self.ports) <= _open_files(self.proc.pid), timeout, "open its ports")
+
+    def wait_recording(self, timeout: float = OPEN_TIMEOUT) -> None:
+        """Until the logger has its ports open and its capture (``.part``) too: set-up is over, and with
+        it the start-up work that holds its interpreter (the first ~0.2 s after opening the ports, where
+        reads were measured up to 0.13 s late)."""
+        self.wait_open(timeout)
+        self._wait(self.part.exists, timeout, "open its capture")
+        time.sleep(RECORDING_SETTLE)
+
+    def _wait(self, ready: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise UserError(f"the logger ended (exit {self.proc.returncode}) before it could {what}")
+            if ready():
+                return
+            time.sleep(0.02)
+        self.kill()
+        raise UserError(f"the logger did not {what} in {timeout:g} s")
+
+    def stop(self, timeout: float = STOP_TIMEOUT) -> int:
+        """SIGINT, then its exit code once it has finished its capture."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise UserError(f"the logger did not finish its capture in {timeout:g} s after SIGINT") from None
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _open_files(pid: int) -> set[str]:
+    held = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            held.add(os.readlink(fd))
+        except OSError:
+            continue
+    return held
+
+
+def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, bytes]]],
+                                                                     dict[str, int]]:
+    """The capture's serial raw channels as replay schedules ``(t s, bytes)`` (the first ``duration`` s of
+    the capture when given) and the baud each was read at."""
+    from tools.capture import CAN_DEVICE, Capture
+
+    out: dict[str, list[tuple[float, bytes]]] = {}
+    with Capture(capture) as c:
+        for device in c.raw_devices():
+            if device == CAN_DEVICE or device not in FLAGS:
+                continue
+            out[device] = [(t, data) for t, data in c.raw(device) if data]
+        bauds = {d: int(c.devices.get(d, {}).get("baud") or registry.get(d).baud) for d in out}
+    out = {d: s for d, s in out.items() if s}
+    if not out:
+        raise UserError(f"{capture} has no raw serial channel to replay")
+    if duration is not None:
+        first = min(s[0][0] for s in out.values())
+        out = {d: [(t, b) for t, b in s if t < first + duration] for d, s in out.items()}
+    return out, bauds
+
+
+def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, bytes]]], bauds: Mapping[str, int],
+                       speed: float, workdir: Path) -> tuple[Any, dict[str, list[tuple[float, bytes]]], str]:
+    """Replay ``plan`` (device -> schedule) at ``speed`` onto ptys read by a ``navhil log`` subprocess;
+    returns the replay's result (``hil.replay.ReplayResult``), what the logger recorded per device (its
+    capture's raw channels, ``(t, bytes)`` on the monotonic clock, the replay's) and the logger's stderr."""
+    from hil import replay
+    from hil.vserial import PtyPair
+    from tools.capture import Capture
+
+    output = workdir / "replayed.mcap"
+    ptys = {d: PtyPair() for d in plan}
+    err_path = workdir / "logger.txt"
+    try:
+        with open(err_path, "w") as err:
+            logger = Logger({d: p.path for d, p in ptys.items()}, bauds, output,
+                            ["--no-setup", "--method", "none", "--quiet"], err)
+            try:
+                logger.wait_recording()
+                tracks = [replay.SerialTrack(d, ptys[d].master, list(s), bauds[d]) for d, s in plan.items()]
+                run = replay.start(tracks, speed=speed, lead=0.3)
+                with run:
+                    result = run.wait(None if run.end is None else run.end - time.monotonic() + 30.0)
+                time.sleep(SETTLE)
+                rc = logger.stop()
+            finally:
+                logger.kill()
+        text = err_path.read_text()
+        if rc != 0:
+            raise UserError(f"the logger failed (exit {rc}): {text.strip().splitlines()[-1:]}")
+    finally:
+        for p in ptys.values():
+            p.close()
+    with Capture(output) as c:
+        got = {d: list(c.raw(d)) for d in plan}
+    return result, got, text
+
+
+def compare(result: Any, got: Mapping[str, Sequence[tuple[float, bytes]]],
+            bauds: Mapping[str, int]) -> dict[str, Any]:
+    """``hil.timing.compare`` of what the replay sent (planned times) with what the logger recorded."""
+    from hil import timing
+
+    return timing.compare({d: result.schedule(d) for d in got}, got, bauds)
+
+
+def failed(report: Mapping[str, Any]) -> bool:
+    """Whether any device lost, duplicated or altered a frame."""
+    return any(d[k] for d in report["devices"].values() for k in BAD)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.speed > 0:
+        raise UserError("--speed must be positive")
+    if args.duration is not None and not args.duration > 0:
+        raise UserError("--duration must be positive")
+    from hil import replay, timing
+
+    plan, bauds = schedules(args.capture, args.duration)
+    for d, s in plan.items():
+        load = replay.line_load(replay.SerialTrack(d, -1, s, bauds[d]), args.speed)
+        if load > 1:
+            raise UserError(f"at --speed {args.speed:g} {d} needs {load:.0%} of its {bauds[d]} baud line")
+    with tempfile.TemporaryDirectory(prefix="navhil-hil-") as tmp:
+        result, got, _ = replay_into_logger(plan, bauds, args.speed, Path(tmp))
+    report = compare(result, got, bauds)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        span = max(s[-1][0] for s in plan.values()) - min(s[0][0] for s in plan.values())
+        print(f"hil-test: {args.capture} ({span:.1f} s) replayed at {args.speed:g}x into navhil log")
+        print(timing.table(report))
+        print("hil-test: FAILED: frames lost, duplicated or altered" if failed(report) else "hil-test: OK")
+    return 1 if failed(report) else 0
