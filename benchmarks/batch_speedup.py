@@ -1,5 +1,5 @@
 """navhil batch --run convert on a local Dask cluster with 2 workers against 1, and against a plain loop in
-this process (no Dask), side by side.
+this process over the same per-file work (convert, then the summary of the capture written), side by side.
 
     python benchmarks/batch_speedup.py [--files 8] [--minutes 5]
 
@@ -19,8 +19,7 @@ import time
 from pathlib import Path
 
 from firmware_sim.streams import drive
-from tools.batch_cmd import batch, client
-from tools.convert_cmd import convert
+from tools.batch_cmd import batch, client, run_one
 
 
 def main() -> None:
@@ -38,11 +37,10 @@ def main() -> None:
             files.append(path)
         size = sum(p.stat().st_size for p in files) / 1e6
         print(f"{len(files)} IMU-440 dumps of {args.minutes:g} min ({size:.1f} MB), cores: {os.cpu_count()}")
-        (d / "serial").mkdir()
         each = []
-        for p in files:
+        for p in files:  # the same per-file work (convert, then the summary of what it wrote), no Dask
             start = time.perf_counter()
-            convert([p], d / "serial" / f"{p.stem}.mcap")
+            run_one("convert", str(p), {"out_dir": str(d / "serial")})
             each.append(time.perf_counter() - start)
         serial = sum(each)
         print(f"plain loop in this process: {serial:.1f} s (median {statistics.median(each):.2f} s a file)")

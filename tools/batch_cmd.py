@@ -95,6 +95,9 @@ def inputs(directory: str | Path, pattern: str) -> list[Path]:
 
 # -- the per-file work (runs on the workers: module-level functions, plain values in and out) ----------
 def _convert(path: Path, options: dict[str, Any]) -> dict[str, Any]:
+    """Convert one input; the row says what was written from the conversion's own account (the
+    decoders' counts), without reading the capture again (``--run info`` does that)."""
+    from tools.capture import Capture
     from tools.convert_cmd import convert
 
     out_dir = Path(options["out_dir"])
@@ -102,8 +105,11 @@ def _convert(path: Path, options: dict[str, Any]) -> dict[str, Any]:
     out = out_dir / f"{path.stem}.mcap"
     result = convert([path], out)
     done = result["inputs"][0]
+    with Capture(out) as c:
+        messages = sum(n for _, n in c.topics().values())
     return {"output": str(out), "format": done["format"], "device": done["device"], "frames": done["frames"],
-            "warnings": "; ".join(result["warnings"]), **_summary(out)}
+            "checksum_errors": done["stats"].get("checksum_errors", 0), "messages": messages,
+            "warnings": "; ".join(result["warnings"])}
 
 
 def _info(path: Path, options: dict[str, Any]) -> dict[str, Any]:
