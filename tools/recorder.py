@@ -145,6 +145,7 @@ class Recorder:
         self.can_imu = "imu440" not in self.decoders
         self._to_fuse: list[tuple[float, int, Frame]] = []  # heap by first-byte time
         self._n_fused = 0
+        self.fusion_failed: str | None = None
 
     def raw(self, device: str, t: float, data: bytes) -> None:
         """One read of ``device``'s port, first byte at ``t`` (s)."""
@@ -174,9 +175,19 @@ class Recorder:
         self._n_fused += 1
 
     def fuse(self, now: float) -> None:
-        """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order."""
-        while self._to_fuse and self._to_fuse[0][0] <= now - FUSE_DELAY:
-            for s in _solutions(self.navigator.step(heapq.heappop(self._to_fuse)[2])):
+        """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order.
+        A navigator that fails is switched off with one line in /diagnostics: recording goes on."""
+        while self.navigator is not None and self._to_fuse and self._to_fuse[0][0] <= now - FUSE_DELAY:
+            t, _, f = heapq.heappop(self._to_fuse)
+            try:
+                solutions = _solutions(self.navigator.step(f))
+            except Exception as e:  # a fusion bug must not cost the recording
+                self.fusion_failed = f"live fusion stopped at t = {t:.3f} s: {type(e).__name__}: {e}"
+                self.writer.log(t, "error", self.fusion_failed, "fusion")
+                self.navigator = None
+                self._to_fuse.clear()
+                return
+            for s in solutions:
                 self._solution(s)
 
     def _solution(self, s: SolutionFrame) -> None:
@@ -192,8 +203,8 @@ class Recorder:
                 self.frame(f, device)
         for f in self.j1939.finish():
             self.frame(f, CAN_DEVICE)
+        self.fuse(math.inf)
         if self.navigator is not None:
-            self.fuse(math.inf)
             for s in _solutions(self.navigator.finish()):
                 self._solution(s)
 
@@ -410,6 +421,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         end = math.inf if session.duration is None else t_start + session.duration
         next_flush = t_start + FLUSH_EVERY
         next_status = t_start + STATUS_EVERY
+        fusion_reported = False
         while not stop.is_set():
             now = time.monotonic()
             if now >= end:
@@ -421,6 +433,9 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             _drain(q, live.handle, BATCH)
             now = time.monotonic()
             live.recorder.fuse(now)
+            if live.recorder.fusion_failed and not fusion_reported:
+                report(live.recorder.fusion_failed)
+                fusion_reported = True
             if now >= next_flush:
                 live.writer.flush()
                 next_flush = now + FLUSH_EVERY
@@ -442,3 +457,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             live.can_out.close()
         raise CaptureError(f"{e}: logging stopped; {live.writer.part} keeps everything up to the last "
                            "flush (complete it with navhil recover)") from None
+    except BaseException:  # anything else (a bug, a second Ctrl-C): stop reading, keep the .part
+        _stop(readers, stop)
+        live.writer.abandon()
+        raise
