@@ -1,16 +1,26 @@
 """``navhil simulate SCENARIO -o capture.mcap [--seed N] [--duration S]``: a simulated drive as a capture.
+``navhil simulate SCENARIO --live [--speed X] [--start S] [--ports-dir DIR]``: the drive's devices live.
 
 The scenario (a shipped name such as ``suburban``, or a TOML file) goes through the trajectory, the sensor
 error models and the simulated firmware of the three devices (``firmware_sim.streams``). The capture holds
 what a logger on the rig would have recorded: one raw message per device write (log time = its first
 byte), the channels the drivers decode from those bytes, and the truth (``/truth/*``) at 10 Hz, with the
 metadata of what was simulated. Time 0 is the scenario's start UTC.
+
+With ``--live`` the three devices run in real time (``firmware_sim.live``), each on a pty reached through
+a stable symlink ``DIR/imu440``, ``DIR/superstar2``, ``DIR/kvh``: they stream at the rig's configuration
+and answer the logger's commands, until SIGINT / SIGTERM or the drive's end, so ``navhil log`` runs here
+as on the rig.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import tempfile
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -19,10 +29,14 @@ from tqdm import tqdm
 
 from drivers import registry
 from drivers.frames import SolutionFrame
+from hil.vserial import PtyPair
 from tools.capture import CaptureWriter
 from tools.errors import UserError
+from tools.log_config import SENSORS
 
 if TYPE_CHECKING:
+    from firmware_sim.devices import Schedule, SimDevice
+    from firmware_sim.live import LiveRig
     from firmware_sim.streams import Drive
 
 TRUTH_RATE = 10.0  # Hz written to /truth/*
@@ -31,16 +45,25 @@ TRUTH_RATE = 10.0  # Hz written to /truth/*
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="a simulated drive (scenario) as a capture: raw, decoded and truth")
     p.add_argument("scenario", help="a shipped scenario (suburban, urban-ring) or a scenario TOML file")
-    p.add_argument("-o", "--output", required=True, help="the capture (.mcap) to write")
+    p.add_argument("-o", "--output", help="the capture (.mcap) to write")
     p.add_argument("--seed", type=int, default=0, help="which simulated units (sensor errors; default 0)")
     p.add_argument("--duration", type=float, default=None, help="only the first S seconds of the drive")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--live", action="store_true",
+                   help="run the devices live on pty ports (until SIGINT or the drive's end), no capture")
+    p.add_argument("--speed", type=float, default=1.0, help="with --live: simulation speed (default 1)")
+    p.add_argument("--start", type=float, default=0.0,
+                   help="with --live: begin S s into the drive (the rig was powered up S s before)")
+    p.add_argument("--ports-dir", type=Path,
+                   help="with --live: where the port symlinks go (default: a new temporary directory)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError("--duration must be a positive number of seconds")
+    if args.live == (args.output is not None):
+        raise UserError("give either -o FILE.mcap (a capture) or --live (devices on ports)")
     # Imported here: the simulation's models (scipy) would slow the start-up of every navhil command.
     from firmware_sim.segments import ScenarioError
     from firmware_sim.streams import drive
@@ -49,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         d = drive(args.scenario, seed=args.seed, duration=args.duration)
     except (ScenarioError, ValueError) as e:
         raise UserError(str(e)) from None
+    if args.live:
+        return run_live(d, args.speed, args.start, args.ports_dir)
     path = write_capture(d, args.output, progress=not args.no_progress)
     print(f"wrote {path}: {d.metadata['source']}, {d.metadata['duration']:.0f} s, "
           + ", ".join(f"{n} {len(s)} writes" for n, s in d.streams.items()), file=sys.stderr)
@@ -88,3 +113,120 @@ def _truth_frames(truth: np.ndarray, rate: float | None) -> list[SolutionFrame]:
     return [SolutionFrame("truth", "truth", float(r["t"]), float(r["lat"]), float(r["lon"]),
                           float(r["height"]), tuple(float(v) for v in r["vel_enu"]), float(r["roll"]),
                           float(r["pitch"]), float(r["heading"])) for r in truth[::step]]
+
+
+class LiveSim:
+    """Drive ``d``'s devices on pty ports reached through symlinks ``ports_dir/<device>`` (made now, so a
+    logger can open them before the devices start), run from ``start`` s into the drive at ``speed``.
+    ``run()`` starts them; ``close()`` stops them and removes the links. A context manager."""
+
+    def __init__(self, d: Drive, ports_dir: Path, speed: float = 1.0, start: float = 0.0) -> None:
+        end = float(d.truth["t"][-1])
+        if not speed > 0:
+            raise UserError("--speed must be positive")
+        if not 0 <= start < end:
+            raise UserError(f"--start must be within the drive (0 to {end:.0f} s)")
+        for name, use in d.metadata["line"].items():
+            if use["worst"] * speed > 1:
+                raise UserError(f"at --speed {speed:g} {name}'s packets need {use['worst'] * speed:.0%} of "
+                                f"its {d.devices[name]['baud']} baud line")
+        self.drive, self.speed, self.start, self.seconds = d, speed, start, end - start
+        self.bauds = {name: int(info["baud"]) for name, info in d.devices.items()}
+        self.rig: LiveRig | None = None
+        self._ptys: dict[str, PtyPair] = {}
+        self.paths: dict[str, Path] = {}
+        try:
+            ports_dir.mkdir(parents=True, exist_ok=True)
+            for name in d.devices:
+                self._ptys[name] = PtyPair()
+                self.paths[name] = _link(ports_dir / name, self._ptys[name].path)
+        except BaseException:
+            self.close()
+            raise
+
+    def tty(self, name: str) -> str:
+        """The pty slave that ``paths[name]`` points to."""
+        return self._ptys[name].path
+
+    def run(self, lead: float = 0.1) -> LiveRig:
+        """Start the devices (a forked process each; simulation time 0 = ``start`` s into the drive)."""
+        from firmware_sim import live
+
+        devices = {name: _From(dev, self.start) for name, dev in self.drive.rig().items()}
+        targets = {name: pty.master for name, pty in self._ptys.items()}
+        self.rig = live.start(devices, targets, self.speed, until=self.seconds, lead=lead)
+        return self.rig
+
+    def close(self) -> None:
+        if self.rig is not None:
+            self.rig.stop()
+        for name, path in self.paths.items():
+            if path.is_symlink() and os.readlink(path) == self._ptys[name].path:
+                path.unlink()
+        for pty in self._ptys.values():
+            pty.close()
+
+    def __enter__(self) -> LiveSim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _link(path: Path, target: str) -> Path:
+    """``path`` -> ``target``, replacing an older link there (never a file that is not a link)."""
+    if path.exists() and not path.is_symlink():
+        raise UserError(f"{path} exists and is not a symlink: give another --ports-dir")
+    tmp = path.with_name(path.name + ".new")
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(target)
+    os.replace(tmp, path)
+    return path
+
+
+class _From:
+    """A simulated device whose clock starts ``offset`` s into its drive: simulation time t is the
+    device's t + offset (``firmware_sim.live.serve`` runs every device from its time 0)."""
+
+    def __init__(self, device: SimDevice, offset: float) -> None:
+        self.device, self.offset = device, offset
+
+    @property
+    def baud(self) -> int:
+        return self.device.baud
+
+    def output(self, t0: float, t1: float) -> Schedule:
+        return [(t - self.offset, data) for t, data in self.device.output(t0 + self.offset, t1 + self.offset)]
+
+    def handle(self, data: bytes, t: float) -> bytes:
+        return self.device.handle(data, t + self.offset)
+
+    def line_busy(self, t: float, data: bytes) -> None:
+        self.device.line_busy(t + self.offset, data)
+
+
+def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> int:
+    """``navhil simulate --live``: the ports are printed, then the devices run until SIGINT / SIGTERM or
+    the drive's end."""
+    made = ports_dir is None
+    folder = Path(tempfile.mkdtemp(prefix="navhil-sim-")) if made else ports_dir
+    try:
+        with LiveSim(d, folder, speed, start) as sim:
+            print(f"simulate: {d.metadata['source']} live at {speed:g}x from {start:g} s "
+                  f"({sim.seconds:.0f} s of drive); ports:")
+            for name, path in sim.paths.items():
+                print(f"  {name:<11} {path}  ({sim.bauds[name]} baud, {sim.tty(name)})")
+            flags = {device: flag for flag, (device, _) in SENSORS.items()}
+            print("log it with: navhil log " + " ".join(f"--{flags[n]} {p}" for n, p in sim.paths.items())
+                  + " -o drive.mcap", flush=True)
+            stop = threading.Event()
+            for sig in (signal.SIGINT, signal.SIGTERM):  # before the devices fork: they inherit it, so only
+                signal.signal(sig, lambda *_: stop.set())  # this process stops them
+            rig = sim.run()
+            while rig.running and not stop.wait(0.1):
+                pass
+            print("simulate: stopped" if stop.is_set() else "simulate: the drive has ended", flush=True)
+    finally:
+        if made:
+            os.rmdir(folder)
+    return 0
