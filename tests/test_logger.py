@@ -40,6 +40,7 @@ from hil.vserial import PtyPair, write_paced
 from tools import log_config
 from tools.capture import Capture, CaptureWriter
 from tools.cli import build_parser
+from tools.cli import main as cli_main
 from tools.errors import UserError
 from tools.log_cmd import session_from
 from tools.recorder import PortSpec, Recorder
@@ -550,13 +551,12 @@ def test_live_fusion_to_nav_and_j1939_out_with_can_recorded(ports, tmp_path):
     np.testing.assert_allclose([f.lat for f in vp1], nav["lat"][:len(vp1)], atol=math.radians(2e-7))
 
 
-def test_bad_config_is_one_line(tmp_path):
+def test_bad_config_is_one_line(tmp_path, capsys):
     cfg = tmp_path / "rig.toml"
     cfg.write_text('[imu]\nport = "/dev/null"\nrate_hz = "fast"\n')
-    r = subprocess.run([*NAVHIL, "log", "--config", str(cfg), "-o", str(tmp_path / "x.mcap")], cwd=ROOT,
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "rate_hz must be a number" in r.stderr and str(cfg) in r.stderr
+    assert cli_main(["log", "--config", str(cfg), "-o", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "rate_hz must be a number" in err and str(cfg) in err
 
 
 def _session(tmp_path, *argv):
