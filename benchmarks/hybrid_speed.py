@@ -25,21 +25,13 @@ import os
 import time
 
 import numpy as np
+from lssvm_speed import best_of as best  # the benchmark beside this one (run as a script from here)
 
 from firmware_sim.streams import drive
 from fusion import hybrid, navigator, outages
 from fusion.imu_stage import DenoisingStage
 from fusion.lssvm import LSSVM
 from fusion.narx import NarxTDL
-
-
-def best(fn, runs: int) -> float:
-    out = math.inf
-    for _ in range(runs):
-        t = time.perf_counter()
-        fn()
-        out = min(out, time.perf_counter() - t)
-    return out
 
 
 def hybrid_windows(seed: int) -> hybrid.TrainingSet:

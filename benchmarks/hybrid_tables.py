@@ -72,7 +72,7 @@ def main() -> None:
                         "(no fall-back to delta P_E = 0 when predicting nothing scores better)")
     args = p.parse_args()
     if args.unguarded:
-        paper = hybrid.HybridConfig(guard=False)
+        paper = hybrid.HybridConfig(guard=None)
         for name in hybrid.METHODS:
             navigator.register(name, lambda c, n=name: hybrid.method_parts(n, c, paper))
     methods = [m for m in args.methods.split(",") if m]

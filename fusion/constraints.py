@@ -38,15 +38,16 @@ N = 15
 class ConstraintNoise:
     """1-sigma noise of the constraints and how often they are applied.
 
-    ``nhc`` (m/s): what the lateral / vertical body velocity of a real car departs from zero by (side slip
-    in turns, suspension travel, a few tenths of a degree of IMU-to-body misalignment at speed)
-    [ASSUMPTION]; ``zupt`` (m/s): residual motion at a stop (engine rock) [ASSUMPTION]; ``interval`` (s):
+    ``nhc`` (m/s): what the lateral / vertical velocity of a real car departs from zero by (side slip
+    in turns, suspension travel, what is left of the IMU-to-vehicle misalignment) [ASSUMPTION; 0.3 did
+    better than 0.1 on both the real rtklibexplorer drive (15 vs 19 m mean outage RMS) and the simulated
+    suburban one (11.6 vs 12.4 m)]; ``zupt`` (m/s): residual motion at a stop (engine rock) [ASSUMPTION]; ``interval`` (s):
     at most one update of each kind per interval (their errors are correlated over the interval);
     ``gate``: chi-square probability beyond which an update is rejected (a turn with real side slip, a
     stop detected while creeping).
     """
 
-    nhc: float = 0.1
+    nhc: float = 0.3
     zupt: float = 0.02
     interval: float = 0.2
     gate: float = 0.9999
@@ -57,9 +58,15 @@ def skew(v: Array) -> Array:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def nhc_model(nav: Array) -> tuple[Array, Array]:
-    """NHC at navigation state ``nav``: z (2,) = computed body velocity (y, z) in m/s, and H (2, 15)."""
+def nhc_model(nav: Array, body_to_vehicle: Array | None = None) -> tuple[Array, Array]:
+    """NHC at navigation state ``nav``: z (2,) = computed vehicle-frame velocity (y, z) in m/s, and H (2, 15).
+
+    ``body_to_vehicle``: the rotation from the INS body axes (the configured IMU mount) to the vehicle's
+    own axes, where the constraint holds (``MountEstimator``); None: they coincide.
+    """
     c_nb = dcm(nav).T
+    if body_to_vehicle is not None:
+        c_nb = body_to_vehicle @ c_nb
     v_n = nav[3:6]
     h = np.zeros((2, N))
     h[:, 3:6] = c_nb[1:3]
@@ -106,19 +113,65 @@ class Constraints:
         self.accepted = {"nhc": 0, "zupt": 0}
         self.rejected = {"nhc": 0, "zupt": 0}
 
-    def apply(self, kf: Kf, nav: Array, t: float, still: bool) -> None:
-        """One epoch's constraint updates (none if the last was less than ``interval`` ago)."""
+    def apply(self, kf: Kf, nav: Array, t: float, still: bool, body_to_vehicle: Array | None = None,
+              nhc: bool = True) -> None:
+        """One epoch's constraint updates (none if the last was less than ``interval`` ago);
+        ``body_to_vehicle`` as ``nhc_model`` takes it; ``nhc`` False: ZUPT only."""
         if t - self._last < self.noise.interval - 1e-9:
             return
         self._last = t
         if still:
             z, h = zupt_model(nav)
             self._count("zupt", measurement_update(kf, z, h, self.noise.zupt, self.limits[3]))
-        z, h = nhc_model(nav)
-        self._count("nhc", measurement_update(kf, z, h, self.noise.nhc, self.limits[2]))
+        if nhc:
+            z, h = nhc_model(nav, body_to_vehicle)
+            self._count("nhc", measurement_update(kf, z, h, self.noise.nhc, self.limits[2]))
 
     def _count(self, kind: str, ok: bool) -> None:
         (self.accepted if ok else self.rejected)[kind] += 1
+
+
+class MountEstimator:
+    """The vehicle's forward axis in INS body axes, from GPS-aided velocity: a real installation is a few
+    degrees off the configured mount (rtklibexplorer's drive: about 5 deg yaw, 7 deg pitch), and at
+    15 m/s every degree is 0.26 m/s of apparent side or vertical velocity, which the NHC would then
+    force the INS to believe.
+
+    ``add(nav)`` with the GPS-corrected INS state (KF1 while fixes come in) sums the direction of the
+    body-axis velocity whenever the speed exceeds ``min_speed`` (m/s); ``body_to_vehicle`` is the
+    rotation whose first row is that mean direction (roll about it is not observable this way and is
+    taken as zero), or None before ``min_samples`` were summed.
+    """
+
+    def __init__(self, min_speed: float = 5.0, min_samples: int = 60) -> None:
+        self.min_speed = min_speed
+        self.min_samples = min_samples
+        self._sum = np.zeros(3)
+        self.samples = 0
+
+    def add(self, nav: Array) -> None:
+        v_b = dcm(nav).T @ nav[3:6]
+        speed = float(np.linalg.norm(v_b))
+        if speed > self.min_speed:
+            self._sum += v_b / speed
+            self.samples += 1
+
+    @property
+    def body_to_vehicle(self) -> Array | None:
+        if self.samples < self.min_samples:
+            return None
+        x = self._sum / np.linalg.norm(self._sum)
+        y = np.cross([0.0, 0.0, 1.0], x)
+        y /= np.linalg.norm(y)
+        return np.array([x, y, np.cross(x, y)])
+
+    @property
+    def angles(self) -> tuple[float, float] | None:
+        """(pitch, yaw) of the vehicle's forward axis in body axes (rad; nose up, to the left positive)."""
+        r = self.body_to_vehicle
+        if r is None:
+            return None
+        return math.asin(r[0, 2]), math.atan2(r[0, 1], r[0, 0])
 
 
 class StopDetector:

@@ -23,7 +23,9 @@ it with delta P_C = 0 and a prediction at tau <= 1.5 s that the model learned to
 returns the navigator's KF1 takes its first fix and the output is KF1's INS again.
 
 With ``HybridConfig.constraints`` the land vehicle's non-holonomic constraint and zero-velocity updates
-(``fusion.constraints``) aid KF1 (fed back) and KF2 (open loop) in both modes.
+(``fusion.constraints``) aid KF1 (fed back) and KF2 (open loop) in both modes; the NHC holds in the
+vehicle's axes, which ``MountEstimator`` finds from the GPS-aided velocity (epochs with a fix) before
+the NHC is first applied.
 
 Methods registered with ``fusion.navigator`` on import (``METHODS`` here): ``rbf-kf``, ``lssvm-narx-kf``,
 ``wavelet-lssvm-narx-kf``, ``eitf-lssvm-narx-kf`` (the paper's), ``lssvm-narx-kf-nhc`` and
@@ -42,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion import earth
-from fusion.constraints import ConstraintNoise, Constraints, StopDetector
+from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage
 from fusion.kf import Kf, metres_to_state
 from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
@@ -53,6 +55,7 @@ DT = 1.0  # s between the hybrid's rows: the paper's 1 Hz LSSVM-NARX/KF module
 SETTLE = 30.0  # s after alignment or an outage before a window's rows may train the model
 KEEP = 4  # windows in the training set
 MIN_ROWS = 10  # a window cut short by an outage trains the model if it has this many rows
+GUARD = 0.7  # a model must predict held-out windows with under this share of predicting nothing's error
 TOL = 1e-6  # s: epoch times are sums of 10 ms periods
 
 
@@ -162,8 +165,8 @@ class HybridConfig:
     """The hybrid's settings: the learner (``fusion.narx.regressor`` name) and its candidate settings
     (default ``CANDIDATES[regressor]``), the NARX layout, how many windows to train on (``keep``),
     ``min_rows`` of a window cut by an outage, ``settle`` (s), the vehicle constraints (None: none), and
-    ``guard``: predict nothing when no candidate beats that on the held-out windows (``select``); False
-    always predicts with the best candidate, as the paper does."""
+    ``guard``: predict nothing unless the best candidate's error on held-out windows is under this share
+    of predicting nothing's (``select``); None always predicts with the best candidate, as the paper."""
 
     regressor: str = "lssvm"
     candidates: tuple[dict[str, Any], ...] | None = None
@@ -172,7 +175,7 @@ class HybridConfig:
     min_rows: int = MIN_ROWS
     settle: float = SETTLE
     constraints: ConstraintNoise | None = None
-    guard: bool = True
+    guard: float | None = GUARD
 
 
 def free_run(model: Regressor, x: Array, q: int) -> Array:
@@ -189,11 +192,14 @@ def free_run(model: Regressor, x: Array, q: int) -> Array:
 
 
 def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
-           guard: bool = True) -> tuple[Regressor | None, dict[str, Any] | None]:
+           guard: float | None = GUARD) -> tuple[Regressor | None, dict[str, Any] | None]:
     """The model to predict with: the candidate whose recursive prediction of each held-out window
-    (leave one window out) has the least horizontal squared error, trained on all windows; with
-    ``guard``, None when predicting nothing (delta P_E = 0, the plain KF2 correction) does better.
-    Needs two windows.
+    (leave one window out) has the least horizontal squared error, trained on all windows; None when
+    that error is not under ``guard`` times the error of predicting nothing (delta P_E = 0: the plain
+    KF2 correction), or when there are fewer than two windows. ``guard`` None: always the best candidate.
+
+    The margin pays for the choice itself: the best of a dozen candidates scored on three or four
+    windows looks better on them than it will do in the next outage.
 
     One-step-ahead cross-validation (true past delta P_E as inner inputs) rewards a model that just
     extrapolates its inner inputs; in an outage those inputs are its own outputs, started from zero, and
@@ -202,7 +208,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
     windows = list(training.windows)
     if len(windows) < 2:
         return None, None
-    best = sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows) if guard else math.inf
+    best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
     for opts in candidates:
         sse = 0.0
@@ -256,6 +262,7 @@ class Hybrid:
         if config.constraints is not None:
             nav = nav or NavConfig()
             self.stops = StopDetector(nav.imu, nav.imu_rate)
+            self.mount_fit = MountEstimator()
             self.constraints = (Constraints(config.constraints), Constraints(config.constraints))
 
     def __call__(self, view: EpochView) -> tuple[float, float, float] | None:
@@ -281,11 +288,16 @@ class Hybrid:
     def _constrain(self, view: EpochView) -> None:
         kf1_rules, kf2_rules = self.constraints
         self.stops.add(view.samples)
-        kf1_rules.apply(view.kf1, view.ins.nav, view.t, self.stops.still(view.ins.nav))
+        if view.gps_used:
+            self.mount_fit.add(view.ins.nav)
+        # no NHC before the mount is known: a wrong one would be forced into the INS attitude, and the
+        # estimate, made from that attitude, would never see the misalignment again
+        r = self.mount_fit.body_to_vehicle
+        kf1_rules.apply(view.kf1, view.ins.nav, view.t, self.stops.still(view.ins.nav), r, r is not None)
         view.ins.correct(view.kf1.x)
         view.kf1.reset()
         w = view.window
-        kf2_rules.apply(w.kf, w.ains.nav, view.t, self.stops.still(w.ains.nav))
+        kf2_rules.apply(w.kf, w.ains.nav, view.t, self.stops.still(w.ains.nav), r, r is not None)
 
     def _tick(self, view: EpochView, tick: Tick) -> None:
         try:

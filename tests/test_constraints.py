@@ -16,6 +16,7 @@ from fusion import _ins_kernels
 from fusion.constraints import (
     ConstraintNoise,
     Constraints,
+    MountEstimator,
     StopDetector,
     innovation,
     measurement_update,
@@ -161,3 +162,28 @@ def test_stop_detector_interlock_on_the_filters_speed():
     assert det.quiet
     assert det.still(true_nav(0.0, 0.0, 0.0, 0.5))
     assert not det.still(true_nav(0.0, 0.0, 0.0, 5.0))
+
+
+def test_mount_estimator_finds_the_installations_misalignment_and_the_nhc_then_holds():
+    pitch, yaw = math.radians(7.0), math.radians(-5.0)  # vehicle forward axis seen in the IMU's body axes
+    forward = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
+    est = MountEstimator(min_samples=10)
+    rng = np.random.default_rng(2)
+    navs = []
+    for k in range(30):
+        nav = nav_state(LAT, LON, H, (0.0, 0.0, 0.0), rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05),
+                        rng.uniform(0, 2 * math.pi))
+        nav[3:6] = dcm(nav) @ forward * rng.uniform(6.0, 25.0)  # the car moves along its own axis
+        navs.append(nav)
+        assert (est.body_to_vehicle is None) == (k < 10)
+        est.add(nav)
+    slow = navs[0].copy()
+    slow[3:6] *= 0.1  # under min_speed: not counted
+    est.add(slow)
+    assert est.samples == 30
+    assert est.angles == pytest.approx((pitch, yaw), abs=1e-9)
+    r = est.body_to_vehicle
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    for nav in navs:
+        assert np.max(np.abs(nhc_model(nav)[0])) > 0.5  # the misalignment seen as side / vertical motion
+        np.testing.assert_allclose(nhc_model(nav, r)[0], 0.0, atol=1e-9)

@@ -235,7 +235,7 @@ def test_every_hybrid_method_is_registered_with_the_navigator():
 register("test-lssvm-narx-kf", lambda c: method_parts("lssvm-narx-kf", c, FAST))
 # unguarded: always predicts, so the perfect run exercises the prediction path whatever the learner says
 register("test-lssvm-narx-kf-always",
-         lambda c: method_parts("lssvm-narx-kf", c, dataclasses.replace(FAST, guard=False)))
+         lambda c: method_parts("lssvm-narx-kf", c, dataclasses.replace(FAST, guard=None)))
 register("test-lssvm-narx-kf-nhc", lambda c: method_parts("lssvm-narx-kf-nhc", c, FAST))
 
 OUTAGE = (335.0, 380.0)
