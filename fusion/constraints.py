@@ -41,10 +41,10 @@ class ConstraintNoise:
     ``nhc`` (m/s): what the lateral / vertical velocity of a real car departs from zero by (side slip
     in turns, suspension travel, what is left of the IMU-to-vehicle misalignment) [ASSUMPTION; 0.3 did
     better than 0.1 on both the real rtklibexplorer drive (15 vs 19 m mean outage RMS) and the simulated
-    suburban one (11.6 vs 12.4 m)]; ``zupt`` (m/s): residual motion at a stop (engine rock) [ASSUMPTION]; ``interval`` (s):
-    at most one update of each kind per interval (their errors are correlated over the interval);
-    ``gate``: chi-square probability beyond which an update is rejected (a turn with real side slip, a
-    stop detected while creeping).
+    suburban one (11.6 vs 12.4 m)]; ``zupt`` (m/s): residual motion at a stop (engine rock)
+    [ASSUMPTION]; ``interval`` (s): at most one update of each kind per interval (their errors are
+    correlated over the interval); ``gate``: chi-square probability beyond which an update is rejected
+    (a turn with real side slip, a stop detected while creeping).
     """
 
     nhc: float = 0.3
