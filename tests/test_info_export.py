@@ -74,6 +74,12 @@ def test_info_on_a_truncated_capture_says_so(converted: Path, tmp_path: Path,
     assert json.loads(out.out)["complete"] is False
     assert out.err.strip().startswith("navhil info:") and "truncated" in out.err
     assert main(["info", str(tmp_path / "none.mcap")]) == 2
+    csv_path = tmp_path / "cut.csv"
+    assert main(["export", str(cut), "--topic", "/imu440/raw", "--csv", "-o", str(csv_path)]) == 1
+    assert "truncated" in capsys.readouterr().err
+    with csv_path.open() as f:
+        data = b"".join(bytes.fromhex(r["hex"]) for r in csv.DictReader(f))
+    assert data and (tmp_path / "in" / "imu.bin").read_bytes().startswith(data)
 
 
 def test_convert_then_export_round_trip(converted: Path, tmp_path: Path) -> None:

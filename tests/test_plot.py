@@ -82,3 +82,12 @@ def test_a_capture_with_nothing_to_plot(tmp_path: Path, capsys: pytest.CaptureFi
         w.log(0.0, "info", "nothing here")
     assert main(["plot", str(path), "-o", str(tmp_path / "p")]) == 2
     assert "nothing to plot" in capsys.readouterr().err
+
+
+def test_a_truncated_capture_is_plotted_up_to_its_end(capture: Path, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(capture.read_bytes()[: capture.stat().st_size // 2])
+    assert main(["plot", str(cut), "-o", str(tmp_path / "p")]) == 1
+    assert "truncated" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert (tmp_path / "p" / "imu.png").read_bytes()[:8] == PNG

@@ -19,6 +19,7 @@ from tools.capture import Capture
 from tools.errors import UserError
 
 TIMESTAMP = "google.protobuf.Timestamp"
+EXIT_INCOMPLETE = 1  # written, but from a capture cut short
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,6 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    with Capture(args.file) as c:
+        complete = c.complete
     if args.output == "-":
         n = export_csv(args.file, args.topic, sys.stdout)
     else:
@@ -48,6 +51,10 @@ def run(args: argparse.Namespace) -> int:
             raise
         part.replace(out)
     print(f"exported {n} rows of {args.topic}", file=sys.stderr)
+    if not complete:
+        print(f"navhil export: warning: {args.file} is truncated (no MCAP summary): exported the rows up to "
+              "where it ends", file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0
 
 

@@ -17,6 +17,7 @@ from drivers.frames import ImuFrame
 from tools.capture import Capture
 from tools.errors import UserError
 
+EXIT_INCOMPLETE = 1  # drawn, but from a capture cut short
 MAX_POINTS = 20000  # per line: a one-hour 100 Hz channel is thinned to this for drawing
 COLORS = {"truth": "k", "fused": "tab:blue", "gps": "tab:orange"}
 
@@ -29,8 +30,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    written = plot(args.file, args.output)
+    written, complete = plot(args.file, args.output)
     print("wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
+    if not complete:
+        print(f"navhil plot: warning: {args.file} is truncated (no MCAP summary): plotted what it holds "
+              "up to where it ends", file=sys.stderr)
+        return EXIT_INCOMPLETE
     return 0
 
 
@@ -73,8 +78,9 @@ def _thin(a: np.ndarray) -> np.ndarray:
     return a[::step]
 
 
-def plot(path: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write track.png, errors.png (with a truth) and imu.png into ``out_dir``; returns their paths."""
+def plot(path: str | Path, out_dir: str | Path) -> tuple[list[Path], bool]:
+    """Write track.png, errors.png (with a truth) and imu.png into ``out_dir``; returns their paths and
+    whether the capture was complete."""
     plt = pyplot()
     from fusion.earth import llh_to_enu
 
@@ -111,7 +117,7 @@ def plot(path: str | Path, out_dir: str | Path) -> list[Path]:
             written += _errors(plt, path, truth, enu, gps, nav, out)
     if len(imu):
         written.append(_imu(plt, path, imu, out))
-    return written
+    return written, data["complete"]
 
 
 def horizontal_error(truth_t: np.ndarray, truth_en: np.ndarray, t: np.ndarray, en: np.ndarray
