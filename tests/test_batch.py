@@ -5,7 +5,6 @@ line."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import socket
 from collections.abc import Iterator
@@ -13,10 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from drivers.frames import SolutionFrame
 from tests.test_convert import make_dumps
 from tools.batch_cmd import batch, run_one
-from tools.capture import Capture, CaptureWriter
+from tools.capture import Capture
 from tools.cli import main
 
 distributed = pytest.importorskip("distributed")
@@ -97,27 +95,14 @@ def test_one_file_failing_is_a_row_not_an_exception(tmp_path: Path) -> None:
     assert "x.mcap" in run_one("info", str(tmp_path / "x.mcap"), {})["error"]
 
 
-def _simulated_capture(path: Path, seconds: float) -> None:
-    """A capture as the simulator writes one: the devices' byte streams and the truth."""
-    from firmware_sim.streams import drive
-
-    d = drive("suburban", seed=3, duration=seconds)
-    with CaptureWriter(path, {**d.metadata, "devices": d.devices}, origin_ns=round(d.utc0 * 1e9)) as w:
-        for device, writes in d.streams.items():
-            for t, data in writes:
-                w.raw(device, t, data)
-        for r in d.truth:
-            w.frame(SolutionFrame("truth", "truth", float(r["t"]), float(r["lat"]), float(r["lon"]),
-                                  float(r["height"]), tuple(map(float, r["vel_enu"])), float(r["roll"]),
-                                  float(r["pitch"]), float(r["heading"])))
-
-
 @pytest.mark.slow  # the navigator's numba kernels compile on a cold cache
-@pytest.mark.skipif(importlib.util.find_spec("tools.evaluate_cmd") is None, reason="evaluate not landed")
 def test_batch_evaluate(tmp_path: Path, scheduler: str) -> None:
+    from firmware_sim.streams import drive
+    from tools.simulate_cmd import write_capture
+
     d = tmp_path / "captures"
     d.mkdir()
-    _simulated_capture(d / "drive.mcap", 90.0)
+    write_capture(drive("suburban", seed=3, duration=90.0), d / "drive.mcap")
     (d / "no-truth.mcap").write_bytes((d / "drive.mcap").read_bytes()[:4000])  # cut: no truth in it
     rows = batch(sorted(d.iterdir()), "evaluate", {"methods": ["kf"], "outage_length": 15.0, "outages": 1,
                                                     "starts": [50.0]}, scheduler=scheduler)
