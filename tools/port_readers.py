@@ -8,9 +8,11 @@ Items on the queue are tuples ``(kind, device, t, payload)`` with ``t`` on the m
 - ``("setup", device, t, SetupResult)``: what ``device_setup`` found (again after each return);
 - ``("lost", device, t, reason)`` and ``("back", device, t, url)``: the port went away / came back.
 
-Threads are enough for stamping: the stamp is taken when the read returns, and a read returns as soon
-as the reader holds the GIL again; ``benchmarks/logger_cpu.py`` measures the stamp error under the
-logger's full load against a bare reader in a process of its own.
+Threads are enough for stamping: the stamp is taken when the read returns, and a reader waiting in
+``select`` needs the GIL only for that. ``benchmarks/logger_cpu.py`` measured it: beside a bare reader
+process (reads only) on the same schedule at the same time, the logger's IMU stamp error was no worse
+(p99 5.7 ms against 7.5 ms without fusion, 5.3 against 5.6 ms with it, on this shared 2-core machine at
+load 6), so the readers stay threads.
 """
 
 from __future__ import annotations
