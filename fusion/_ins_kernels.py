@@ -108,32 +108,31 @@ def increments(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np
     """Velocity and angle increments (body axes) over the samples, with coning and sculling.
 
     Each sample is trapezoid-integrated with the one before it (``prev``: the last sample of the previous
-    epoch, sensor axes), so a gap is bridged by linear interpolation over its real length. Biases are
-    removed first; the recursive coning / sculling sums are exact for rates linear within a sample.
+    epoch, sensor axes): the rates are taken as linear between samples, so a gap is bridged by linear
+    interpolation over its real length. Biases are removed first. The coning and sculling sums (the
+    recursive sums over the samples plus each sample's own h^2 / 12 terms) are exact for such rates.
     """
     alpha = np.zeros(3)
     vel = np.zeros(3)
     coning = np.zeros(3)
     sculling = np.zeros(3)
-    last = prev.copy()
+    f0 = mount @ prev[0:3] - nav[10:13]
+    w0 = mount @ prev[3:6] - nav[13:16]
     total = 0.0
-    f_b = np.empty(3)
-    w_b = np.empty(3)
     for k in range(samples.shape[0]):
         dt = samples[k, 0]
-        for i in range(3):
-            f_b[i] = mount[i, 0] * (samples[k, 1] + last[0]) + mount[i, 1] * (samples[k, 2] + last[1]) \
-                + mount[i, 2] * (samples[k, 3] + last[2])
-            w_b[i] = mount[i, 0] * (samples[k, 4] + last[3]) + mount[i, 1] * (samples[k, 5] + last[4]) \
-                + mount[i, 2] * (samples[k, 6] + last[5])
-        dv = (0.5 * f_b - nav[10:13]) * dt
-        dth = (0.5 * w_b - nav[13:16]) * dt
-        coning += 0.5 * cross(alpha, dth)
-        sculling += 0.5 * (cross(alpha, dv) + cross(vel, dth))
+        f1 = mount @ samples[k, 1:4] - nav[10:13]
+        w1 = mount @ samples[k, 4:7] - nav[13:16]
+        dv = 0.5 * (f0 + f1) * dt
+        dth = 0.5 * (w0 + w1) * dt
+        h12 = dt * dt / 12.0
+        coning += 0.5 * cross(alpha, dth) + h12 * cross(w0, w1)
+        sculling += 0.5 * (cross(alpha, dv) + cross(vel, dth)) + h12 * (cross(w0, f1) + cross(f0, w1))
         alpha += dth
         vel += dv
         total += dt
-        last[:] = samples[k, 1:7]
+        f0 = f1
+        w0 = w1
     return vel + 0.5 * cross(alpha, vel) + sculling, alpha + coning, total
 
 
@@ -142,8 +141,10 @@ def mechanize(nav: np.ndarray, dv_b: np.ndarray, dth_b: np.ndarray, dt: float) -
     """Advance ``nav`` in place by one epoch of increments; returns the mean specific force in ENU (m/s^2).
 
     Attitude: body rotation by the increment's rotation vector, navigation frame rotation by
-    (omega_ie + omega_en) dt. Velocity: the specific-force increment rotated to ENU at the epoch's middle
-    attitude, plus gravity and Coriolis at the middle velocity (predictor-corrector). Position: trapezoid.
+    (omega_ie + omega_en) dt. Velocity: the specific-force increment (in the epoch's starting body axes,
+    the body's turning within the epoch being in its rotation and sculling terms) rotated to ENU, less half
+    the navigation frame's rotation, plus gravity and Coriolis at the middle velocity (predictor-corrector).
+    Position: trapezoid.
     """
     lat, h = nav[0], nav[2]
     v0 = nav[3:6].copy()

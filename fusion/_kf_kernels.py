@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from fusion import _ins_kernels as ins
+from fusion._cache_kernels import refresh
 
 N = 15
 
@@ -188,3 +189,6 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float
     y = np.array([wrap(hdg - heading) - row @ x])
     r = np.array([[sigma * sigma]])
     return update(x, p, y, h, r, gate, 1)
+
+
+refresh(globals(), ins)

@@ -14,6 +14,7 @@ from numba import njit
 
 from fusion import _ins_kernels as ins
 from fusion import _kf_kernels as kf
+from fusion._cache_kernels import refresh
 
 N = 15
 M = 2 * N + 1
@@ -112,3 +113,6 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float
     zm, _ = moments(zs)
     y = np.array([kf.wrap(hdg - heading) - zm[0]])
     return correct(x, p, pts, zs, y, np.array([[sigma * sigma]]), gate, 1)
+
+
+refresh(globals(), ins, kf)

@@ -1,6 +1,10 @@
 """Strapdown INS: perfect IMU data integrate back to the truth; increments, gaps, mounting; kernels = twin."""
 
+import importlib
 import math
+import os
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -168,3 +172,43 @@ def test_epochs_count_whole_periods_whatever_the_jitter_and_the_gaps(steps):
         assert_allclose(e[:, 0] * 100.0, np.round(e[:, 0] * 100.0), atol=1e-12)
     emitted = sum(round(e[:, 0].sum() * 100.0) for e in epochs)
     assert emitted <= ticks < emitted + 5 + 4
+
+
+def test_a_kernel_calling_a_changed_kernel_in_another_file_is_not_served_stale(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    callee = tmp_path / "nbdep_callee.py"
+    header = "from numba import njit\n\n\n@njit(cache=True)\ndef value():\n"
+    caller = textwrap.dedent("""
+        from numba import njit
+        import nbdep_callee as c
+        from fusion._cache_kernels import refresh
+
+
+        @njit(cache=True)
+        def plain():
+            return c.value()
+
+
+        @njit(cache=True)
+        def guarded():
+            return c.value()
+
+
+        refresh({"guarded": guarded}, c)
+        """)
+    (tmp_path / "nbdep_caller.py").write_text(caller)
+
+    def load():
+        for name in ("nbdep_caller", "nbdep_callee"):
+            sys.modules.pop(name, None)
+        return importlib.import_module("nbdep_caller")
+
+    callee.write_text(header + "    return 1\n")
+    m = load()
+    assert (m.plain(), m.guarded()) == (1, 1)  # both compiled and written to the cache
+    callee.write_text(header + "    return 2\n")
+    later = os.stat(tmp_path / "nbdep_caller.py").st_mtime + 5
+    os.utime(callee, (later, later))
+    m = load()
+    assert m.guarded() == 2
+    assert m.plain() == 1  # what numba alone serves: the old callee compiled into the cached caller
