@@ -148,22 +148,19 @@ class MountEstimator:
         self.min_samples = min_samples
         self._sum = np.zeros(3)
         self.samples = 0
+        self.body_to_vehicle: Array | None = None
 
     def add(self, nav: Array) -> None:
         v_b = dcm(nav).T @ nav[3:6]
-        speed = float(np.linalg.norm(v_b))
-        if speed > self.min_speed:
-            self._sum += v_b / speed
-            self.samples += 1
-
-    @property
-    def body_to_vehicle(self) -> Array | None:
-        if self.samples < self.min_samples:
-            return None
-        x = self._sum / np.linalg.norm(self._sum)
-        y = np.cross([0.0, 0.0, 1.0], x)
-        y /= np.linalg.norm(y)
-        return np.array([x, y, np.cross(x, y)])
+        speed = math.sqrt(v_b @ v_b)
+        if speed <= self.min_speed:
+            return
+        self._sum += v_b / speed
+        self.samples += 1
+        if self.samples >= self.min_samples:
+            x = self._sum / math.sqrt(self._sum @ self._sum)
+            y = np.array([-x[1], x[0], 0.0]) / math.hypot(x[0], x[1])  # z_body x forward: level, left
+            self.body_to_vehicle = np.array([x, y, [-y[1] * x[2], y[0] * x[2], y[1] * x[0] - y[0] * x[1]]])
 
     @property
     def angles(self) -> tuple[float, float] | None:

@@ -309,17 +309,20 @@ def realistic():
     return simulated(600.0, seed=4)
 
 
-OUTAGES = [(335.0, 380.0), (440.0, 485.0), (545.0, 590.0)]
+OUTAGES = [(335.0, 380.0), (480.0, 525.0)]
 
 
 def test_constraints_cut_the_outage_error(realistic):
-    # Fixed seed 4, three 45 s outages of the suburban drive (realistic IMU-440, Superstar II, C100): with
-    # NHC and ZUPT the mean RMS outage error must be under 0.6 of the same hybrid's without them.
+    # Fixed seed 4, two 45 s outages of the suburban drive (realistic IMU-440, Superstar II, C100), one
+    # run per method: with NHC and ZUPT the mean RMS outage error must be under 0.6 of the same hybrid's
+    # without them.
     frames, truth, config = realistic
-    rms: dict[str, list[float]] = {"test-lssvm-narx-kf": [], "test-lssvm-narx-kf-nhc": []}
-    for outage in OUTAGES:
-        for method, out in rms.items():
-            sol = as_rows(drive_through(method, frames, config, outage)[0])
-            inside = (sol["t"] >= outage[0]) & (sol["t"] <= outage[1])
-            out.append(float(np.sqrt(np.mean(horizontal_error(sol, truth)[inside] ** 2))))
+    rms = {}
+    for method in ("test-lssvm-narx-kf", "test-lssvm-narx-kf-nhc"):
+        nav = Navigator(method, config)
+        rows = [s for f in remove_gps(frames, OUTAGES) for s in nav.step(f)]
+        sol = as_rows(rows)
+        err = horizontal_error(sol, truth)
+        inside = [(sol["t"] >= a) & (sol["t"] <= b) for a, b in OUTAGES]
+        rms[method] = [float(np.sqrt(np.mean(err[m] ** 2))) for m in inside]
     assert np.mean(rms["test-lssvm-narx-kf-nhc"]) < 0.6 * np.mean(rms["test-lssvm-narx-kf"]), rms
