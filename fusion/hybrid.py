@@ -15,6 +15,12 @@ open loop, compass alone). ``Hybrid`` is the method's corrector: it sees every e
   into the delay line, and reports the A-INS position corrected open loop by KF2's estimate plus the
   prediction (linearly extrapolated from the last two 1 Hz predictions to each 20 Hz epoch).
 
+The model: at each retrain every candidate setting (``CANDIDATES``: r and bandwidth of the LSSVM, the
+ridge of the RBF network) is scored by its recursive prediction of each held-out window (``select``);
+the best is trained on all windows. Unless it beats predicting nothing by the ``guard`` margin, the hybrid
+predicts nothing and reports KF1's INS (the KF method's solution); ``guard=None`` always predicts, as the
+paper does.
+
 ``Schedule`` is the bookkeeping as a small state machine: which window runs, its 1 Hz ticks, and whether
 its rows may train the model (a window that began less than ``settle`` s after alignment or after an
 outage starts from a KF1 still converging; the rows of a window cut by an outage count up to the last
