@@ -1,40 +1,181 @@
-"""``navhil demo``: the gateway's input path on the built-in demo drive.
+"""``navhil demo``: the whole rig end to end, here, without hardware.
 
-Sixty seconds of a real car's MEMS IMU (the rtklibexplorer drive 0708, BSD-3) are encoded as the
-IMU-440's S1 packets at 100 Hz, sent by a separate process over a pty at 115200 baud with the
-recording's own timing (sped up), read back through the same port reader and decoder the logger uses,
-and checked: every packet, bit-exact, and its arrival time against the schedule.
+The simulated rig (``navhil simulate --live``: IMU-440, Superstar II and KVH C100 firmware over the
+suburban drive) runs on pty ports for ``--seconds`` s of drive, from a minute into it (cruising, the
+receiver's fix long since there); ``navhil log`` records it as it would the real rig (the devices pinged
+and configured, raw and decoded channels, live fusion with ``--method kf``) into ``out/demo/drive.mcap``.
+Checked: every device answered and was configured, its frames came at its rate, no checksum error, and
+the live solution against the simulation's truth (horizontal error p50 / max).
+
+``navhil demo --real``: the gateway's input path on a real drive. Sixty seconds of a real car's MEMS IMU
+(the rtklibexplorer drive 0708, BSD-3) are encoded as the IMU-440's S1 packets at 100 Hz, sent by a
+separate process over a pty at 115200 baud with the recording's own timing (sped up), read back through
+the same port reader and decoder the logger uses, and checked: every packet, bit-exact, and its arrival
+time against the schedule.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import tempfile
 import time
+from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drivers import ports
-from drivers.frames import ImuFrame, frame_to_dict
+from drivers import ports, registry
+from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, frame_to_dict
 from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
 from hil.vserial import PtyPair, start_paced_writer
 from tools.errors import UserError
 
+if TYPE_CHECKING:
+    from firmware_sim.streams import Drive
+
 DEMO_IMU = Path(__file__).parent / "demo_data" / "rtklibexplorer_imu_60s.csv"
 BAUD = 115200
 # rtklibexplorer's IMU axes are x back, y right, z up; the IMU-440's are x forward, y right, z down.
 TO_440 = np.array([-1.0, 1.0, -1.0])
+SCENARIO = "suburban"
+START = 60.0  # s into the drive: cruising at 50 km/h, the receiver's first fix came at 45 s
+RATES = {"imu440": (ImuFrame, 100.0), "superstar2": (GpsFrame, 1.0), "kvh": (HeadingFrame, 10.0)}
+RATE_SHARE = 0.8  # of the nominal frame count a device must deliver over the run (set-up takes some)
+MAX_HORIZONTAL = 15.0  # m: the live solution's worst horizontal error allowed (GPS 3 m 1-sigma)
+# s navhil log may take to open its ports: its first run on a clone compiles the fusion kernels (numba,
+# cached after): 80 s measured on this 2-core machine under load, against 3-10 s once cached
+LOGGER_START = 300.0
+END_SETTLE = 0.5  # s after the devices' last byte before the logger is stopped
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the gateway's input path on the built-in demo drive")
-    p.add_argument("--speed", type=float, default=2.0,
-                   help="replay speed factor (default 2; the 115200 baud line carries at most about 3.5)")
-    p.add_argument("--seconds", type=float, default=20.0, help="how much of the 60 s drive (default 20)")
-    p.add_argument("--out", type=Path, default=Path("out/demo"), help="where to write what was read")
+    p = sub.add_parser("demo", help="the whole rig end to end: simulated devices on ptys, navhil log, fusion")
+    p.add_argument("--seconds", type=float, default=20.0, help="seconds of drive to run (default 20)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="speed factor (default 1; with --real 2: its 115200 baud line carries at most 3.5)")
+    p.add_argument("--seed", type=int, default=0, help="which simulated units (default 0)")
+    p.add_argument("--real", action="store_true",
+                   help="instead: a real drive's IMU through a paced pty, checked bit-exact")
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="where to write (default out/demo)")
     p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.seconds > 0:
+        raise UserError("--seconds must be positive")
+    if args.speed is not None and not args.speed > 0:
+        raise UserError("--speed must be positive")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.real:
+        return run_real(args.out, args.seconds, 2.0 if args.speed is None else args.speed)
+    return run_rig(args.out, args.seconds, 1.0 if args.speed is None else args.speed, args.seed)
+
+
+def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
+    """The simulated rig live on ptys, recorded by ``navhil log`` with live fusion, then checked."""
+    from firmware_sim.segments import load_scenario
+    from firmware_sim.streams import drive
+    from tools.capture import PART_SUFFIX
+    from tools.hil_test_cmd import Logger
+    from tools.simulate_cmd import LiveSim
+
+    output, log_text, config = out / "drive.mcap", out / "log.txt", out / "rig.toml"
+    for old in (output, output.with_name(output.name + PART_SUFFIX)):  # the previous demo's
+        old.unlink(missing_ok=True)
+    declination = math.degrees(load_scenario(SCENARIO).start.declination)
+    config.write_text(f'method = "kf"\ndeclination_deg = {declination:g}\n')
+    print(f"demo: the simulated rig ({SCENARIO} drive, seed {seed}, from {START:g} s) on pty ports for "
+          f"{seconds:g} s at {speed:g}x, recorded by navhil log with live fusion (kf)")
+    print("  starting navhil log (a clone's first run compiles the fusion kernels: about a minute, once)",
+          flush=True)
+    bauds = {d: registry.get(d).baud for d in RATES}
+    with tempfile.TemporaryDirectory(prefix="navhil-demo-") as tmp, LiveSim(Path(tmp)) as sim, \
+            open(log_text, "w") as err:
+        logger = Logger(sim.paths, bauds, output, ["--config", str(config)], err)
+        try:
+            d = drive(SCENARIO, seed=seed, duration=START + seconds)  # while the logger starts up
+            logger.wait_open(LOGGER_START)
+            rig = sim.run(d, speed, START)  # the logger pings at once: the devices answer when they start
+            while rig.running:
+                time.sleep(0.1)
+            time.sleep(END_SETTLE)
+            rc = logger.stop()
+        finally:
+            logger.kill()
+    lines = [ln.removeprefix("navhil log: ") for ln in log_text.read_text().splitlines()
+             if ln.startswith("navhil log: ")]
+    for ln in lines:
+        print(f"  log: {ln}")
+    if rc != 0:
+        print(f"demo: FAILED: navhil log exited {rc} (its output: {log_text})")
+        return 1
+    return _report_rig(output, d, rig.t0, speed, seconds, log_text)
+
+
+def _report_rig(output: Path, d: Drive, t0: float, speed: float, seconds: float, log_text: Path) -> int:
+    from tools.capture import NO_FIX, Capture
+
+    failures = []
+    with Capture(output) as c:
+        frames = list(c.frames())
+        stats = {name: c.decoder_stats(name) for name in RATES}
+        setup = {name: c.devices[name].get("setup") for name in RATES}
+        nav = c.solutions("kf")
+    counts = Counter((f.device, type(f)) for f in frames)
+    for name, (kind, rate) in RATES.items():
+        n, due, st = counts[(name, kind)], rate * seconds, stats[name]
+        s = setup[name] if isinstance(setup[name], dict) else {}
+        state = "answered, configured" if s.get("state") == "answered" and s.get("configured") else (
+            s.get("state") or str(setup[name]))
+        gaps = f", counter gaps {st['packets_lost']} (the unit answering set-up)" if (
+            st.get("packets_lost")) else ""
+        print(f"  {name:<11} {n:>5} {kind.__name__}s ({n / seconds:.1f} Hz), checksum errors "
+              f"{st['checksum_errors']}{gaps}; set-up: {state}")
+        if n < RATE_SHARE * due:
+            failures.append(f"{name} sent {n} frames, {due:.0f} due")
+        if st["checksum_errors"]:
+            failures.append(f"{name} had checksum errors")
+        if state != "answered, configured":
+            failures.append(f"{name} was not set up ({state})")
+
+    def drive_time(t: np.ndarray) -> np.ndarray:  # the logger's clock to the drive's
+        return START + (np.asarray(t) - t0) * speed
+
+    fixes = [f for f in frames if isinstance(f, GpsFrame) and f.lat is not None and f.mode not in NO_FIX]
+    if len(nav) == 0:
+        failures.append("no live solution")
+    else:
+        horizontal = horizontal_error(nav, d.truth, drive_time(nav["t"]))
+        print(f"  live solution: {len(nav)} epochs ({len(nav) / seconds:.1f} Hz) from "
+              f"{drive_time(nav['t'][0]):.1f} s of the drive; horizontal error against the truth p50 "
+              f"{np.percentile(horizontal, 50):.2f} m, max {horizontal.max():.2f} m")
+        if horizontal.max() > MAX_HORIZONTAL:
+            failures.append(f"horizontal error up to {horizontal.max():.1f} m (limit {MAX_HORIZONTAL:g} m)")
+    if fixes:
+        raw = {k: np.array([getattr(f, k) for f in fixes]) for k in ("lat", "lon", "height")}
+        gps = horizontal_error(raw, d.truth, drive_time([f.t for f in fixes]))
+        print(f"  (the receiver's own fixes, as they arrived: p50 {np.percentile(gps, 50):.2f} m, "
+              f"max {gps.max():.2f} m)")
+    print(f"  wrote {output} (navhil info / export / plot read it) and {log_text} (the logger's output)")
+    print("demo: OK" if not failures else "demo: FAILED: " + "; ".join(failures))
+    return 0 if not failures else 1
+
+
+def horizontal_error(pos: Mapping[str, np.ndarray], truth: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Horizontal distance (m) of each position in ``pos`` (``lat``, ``lon`` rad, ``height`` m: a
+    ``SOLUTION_DTYPE`` array or a dict of arrays) from the truth (``SOLUTION_DTYPE``) at the truth's times
+    ``t`` (s), interpolated linearly, in a local ENU frame."""
+    from fusion.earth import llh_to_enu
+
+    origin = tuple(float(truth[k][0]) for k in ("lat", "lon", "height"))
+    ref = llh_to_enu(*(np.interp(t, truth["t"], truth[k]) for k in ("lat", "lon", "height")), *origin)
+    est = llh_to_enu(pos["lat"], pos["lon"], pos["height"], *origin)
+    return np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
 
 
 def demo_frames() -> tuple[np.ndarray, list[ImuFrame]]:
@@ -50,27 +191,25 @@ def demo_frames() -> tuple[np.ndarray, list[ImuFrame]]:
     return t, frames
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.speed <= 0:
-        raise UserError("--speed must be positive")
-    args.out.mkdir(parents=True, exist_ok=True)
+def run_real(out: Path, seconds: float, speed: float) -> int:
+    """The real drive's IMU as IMU-440 packets through a paced pty, read back and checked bit-exact."""
     t_dev, sent = demo_frames()
-    keep = t_dev <= args.seconds
+    keep = t_dev <= seconds
     t_dev, sent = t_dev[keep], [f for f, k in zip(sent, keep, strict=True) if k]
     wire = [encode(f) for f in sent]
-    load = sum(map(len, wire)) * 10 / (t_dev[-1] + 0.01) * args.speed / BAUD
+    load = sum(map(len, wire)) * 10 / (t_dev[-1] + 0.01) * speed / BAUD
     if load > 0.95:
-        raise UserError(f"at --speed {args.speed:g} the packets need {load:.0%} of the {BAUD} baud line")
-    duration = t_dev[-1] / args.speed
+        raise UserError(f"at --speed {speed:g} the packets need {load:.0%} of the {BAUD} baud line")
+    duration = t_dev[-1] / speed
     print(f"demo: {len(sent)} IMU-440 S1 packets ({t_dev[-1]:.0f} s of a real drive) over a pty at "
-          f"{BAUD} baud, {args.speed:g}x speed ({duration:.1f} s)")
+          f"{BAUD} baud, {speed:g}x speed ({duration:.1f} s)")
     decoder = Decoder(BAUD)
     got: list[ImuFrame] = []
-    with PtyPair() as pty, open(args.out / "imu440.bin", "wb") as raw:
+    with PtyPair() as pty, open(out / "imu440.bin", "wb") as raw:
         port = ports.open_serial(pty.path, BAUD)
         reader = ports.TimedReader(port, BAUD)
         t0 = time.monotonic() + 0.2
-        writer = start_paced_writer(pty.master, t_dev, wire, BAUD, t0, args.speed)
+        writer = start_paced_writer(pty.master, t_dev, wire, BAUD, t0, speed)
         for data, t in reader.chunks(until=t0 + duration + 1.0):
             raw.write(data)
             got += decoder.feed(data, t)
@@ -78,10 +217,10 @@ def run(args: argparse.Namespace) -> int:
                 break
         writer.join(2.0)
         port.close()
-    with open(args.out / "imu.jsonl", "w") as f:
+    with open(out / "imu.jsonl", "w") as f:
         for fr in got:
             f.write(json.dumps(frame_to_dict(fr)) + "\n")
-    return _report(sent, got, t0 + t_dev / args.speed, decoder, args.out)
+    return _report(sent, got, t0 + t_dev / speed, decoder, out)
 
 
 def _report(sent: list[ImuFrame], got: list[ImuFrame], due: np.ndarray, decoder: Decoder, out: Path) -> int:

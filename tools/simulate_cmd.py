@@ -115,29 +115,36 @@ def _truth_frames(truth: np.ndarray, rate: float | None) -> list[SolutionFrame]:
                           float(r["pitch"]), float(r["heading"])) for r in truth[::step]]
 
 
-class LiveSim:
-    """Drive ``d``'s devices on pty ports reached through symlinks ``ports_dir/<device>`` (made now, so a
-    logger can open them before the devices start), run from ``start`` s into the drive at ``speed``.
-    ``run()`` starts them; ``close()`` stops them and removes the links. A context manager."""
+RIG = ("imu440", "superstar2", "kvh")  # the devices of a simulated rig (drivers.registry names)
 
-    def __init__(self, d: Drive, ports_dir: Path, speed: float = 1.0, start: float = 0.0) -> None:
-        end = float(d.truth["t"][-1])
-        if not speed > 0:
-            raise UserError("--speed must be positive")
-        if not 0 <= start < end:
-            raise UserError(f"--start must be within the drive (0 to {end:.0f} s)")
-        for name, use in d.metadata["line"].items():
-            if use["worst"] * speed > 1:
-                raise UserError(f"at --speed {speed:g} {name}'s packets need {use['worst'] * speed:.0%} of "
-                                f"its {d.devices[name]['baud']} baud line")
-        self.drive, self.speed, self.start, self.seconds = d, speed, start, end - start
-        self.bauds = {name: int(info["baud"]) for name, info in d.devices.items()}
+
+def check_live(d: Drive, speed: float, start: float) -> float:
+    """The seconds of drive ``d`` left from ``start`` (s); UserError when ``start`` is outside the drive
+    or a device's line cannot carry its stream at ``speed``."""
+    end = float(d.truth["t"][-1])
+    if not speed > 0:
+        raise UserError("--speed must be positive")
+    if not 0 <= start < end:
+        raise UserError(f"--start must be within the drive (0 to {end:.0f} s)")
+    for name, use in d.metadata["line"].items():
+        if use["worst"] * speed > 1:
+            raise UserError(f"at --speed {speed:g} {name}'s packets need {use['worst'] * speed:.0%} of "
+                            f"its {d.devices[name]['baud']} baud line")
+    return end - start
+
+
+class LiveSim:
+    """A pty port per device, reached through a symlink ``ports_dir/<device>``, made at once so that a
+    logger can open them before the devices run; ``run`` starts a drive's devices on them, ``close``
+    stops them and removes the links. A context manager."""
+
+    def __init__(self, ports_dir: Path, names: tuple[str, ...] = RIG) -> None:
         self.rig: LiveRig | None = None
         self._ptys: dict[str, PtyPair] = {}
         self.paths: dict[str, Path] = {}
         try:
             ports_dir.mkdir(parents=True, exist_ok=True)
-            for name in d.devices:
+            for name in names:
                 self._ptys[name] = PtyPair()
                 self.paths[name] = _link(ports_dir / name, self._ptys[name].path)
         except BaseException:
@@ -148,13 +155,15 @@ class LiveSim:
         """The pty slave that ``paths[name]`` points to."""
         return self._ptys[name].path
 
-    def run(self, lead: float = 0.1) -> LiveRig:
-        """Start the devices (a forked process each; simulation time 0 = ``start`` s into the drive)."""
+    def run(self, d: Drive, speed: float = 1.0, start: float = 0.0, lead: float = 0.1) -> LiveRig:
+        """Start ``d``'s devices (a forked process each), simulation time 0 = ``start`` s into the drive,
+        ``lead`` s from now, until the drive's end."""
         from firmware_sim import live
 
-        devices = {name: _From(dev, self.start) for name, dev in self.drive.rig().items()}
+        seconds = check_live(d, speed, start)
+        devices = {name: _From(dev, start) for name, dev in d.rig().items()}
         targets = {name: pty.master for name, pty in self._ptys.items()}
-        self.rig = live.start(devices, targets, self.speed, until=self.seconds, lead=lead)
+        self.rig = live.start(devices, targets, speed, until=seconds, lead=lead)
         return self.rig
 
     def close(self) -> None:
@@ -208,21 +217,22 @@ class _From:
 def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> int:
     """``navhil simulate --live``: the ports are printed, then the devices run until SIGINT / SIGTERM or
     the drive's end."""
+    seconds = check_live(d, speed, start)
     made = ports_dir is None
     folder = Path(tempfile.mkdtemp(prefix="navhil-sim-")) if made else ports_dir
     try:
-        with LiveSim(d, folder, speed, start) as sim:
+        with LiveSim(folder, tuple(d.devices)) as sim:
             print(f"simulate: {d.metadata['source']} live at {speed:g}x from {start:g} s "
-                  f"({sim.seconds:.0f} s of drive); ports:")
+                  f"({seconds:.0f} s of drive); ports:")
             for name, path in sim.paths.items():
-                print(f"  {name:<11} {path}  ({sim.bauds[name]} baud, {sim.tty(name)})")
+                print(f"  {name:<11} {path}  ({d.devices[name]['baud']} baud, {sim.tty(name)})")
             flags = {device: flag for flag, (device, _) in SENSORS.items()}
             print("log it with: navhil log " + " ".join(f"--{flags[n]} {p}" for n, p in sim.paths.items())
                   + " -o drive.mcap", flush=True)
             stop = threading.Event()
             for sig in (signal.SIGINT, signal.SIGTERM):  # before the devices fork: they inherit it, so only
                 signal.signal(sig, lambda *_: stop.set())  # this process stops them
-            rig = sim.run()
+            rig = sim.run(d, speed, start)
             while rig.running and not stop.wait(0.1):
                 pass
             print("simulate: stopped" if stop.is_set() else "simulate: the drive has ended", flush=True)
