@@ -76,11 +76,10 @@ def test_three_raw_dumps_into_one_capture_byte_exact_with_rebuilt_times(tmp_path
         gps = [f for f in frames if isinstance(f, GpsFrame)]
         np.testing.assert_allclose([f.t for f in gps], np.arange(10.0), atol=1e-9)  # UTC of each fix
         hdg = [f for f in frames if isinstance(f, HeadingFrame)]
-        offsets = np.cumsum([0] + [len(heading_sentence(k)) for k in range(99)])
-        np.testing.assert_allclose([f.t for f in hdg], offsets * 10 / 4800, atol=1e-9)  # by the baud
+        np.testing.assert_allclose([f.t for f in hdg], np.arange(100) / 10, atol=1e-9)  # the rig's =r rate
         dev = c.devices
         assert "counter" in dev["imu440"]["time"] and "UTC" in dev["superstar2"]["time"]
-        assert "byte offset * 10 / 4800" in dev["kvh"]["time"]
+        assert "one heading every 0.1 s" in dev["kvh"]["time"]
         assert dev["kvh"]["baud"] == 4800 and c.metadata["source"].startswith("convert imu.bin")
         assert {t for t, _ in c.topics().items()} >= {"/imu", "/gps/fix", "/compass/heading", "/diagnostics"}
 

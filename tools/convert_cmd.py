@@ -56,7 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="line rate of NAME's dump (default: the rig's)")
     p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
                    help=f"imu440: its packet counter's rate (default {IMU_RATE:g}, S1 at the rig's divider "
-                        "1); kvh: its heading sentences' rate (default: none, placed by the baud)")
+                        "1); kvh: its heading sentences' rate (default 10, the rig's =r)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 

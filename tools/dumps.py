@@ -35,6 +35,7 @@ CHUNK = 1 << 16
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
 CAN_SUFFIXES = (".log", ".asc", ".blf")
 IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (divider 1)
+KVH_RATE = 10.0  # Hz: the rig's compass output (=r): by the baud alone its 40 %-busy line runs 2.5x fast
 COUNTER_MODULUS = 1 << 16
 POSIX_SINCE = 1e9  # s: timestamps at least this large are POSIX times (after 2001), smaller ones relative
 _TIMED_LINE = re.compile(rb"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*,\s*([0-9A-Fa-f]*)\s*$")
@@ -200,8 +201,7 @@ class Retimer:
 
     ``t_start``: the time of the dump's first byte where no absolute time tag places it;
     ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``rate`` (Hz): the
-    IMU-440's packet counter rate (default ``IMU_RATE``), or the KVH's sentence rate (default: none, the
-    sentences go by the baud).
+    IMU-440's packet counter rate (default ``IMU_RATE``), or the KVH's sentence rate (default ``KVH_RATE``).
     """
 
     def __init__(self, device: str, baud: int, t_start: float = 0.0, utc_origin: float | None = None,
@@ -210,7 +210,7 @@ class Retimer:
         self.byte_time = 10.0 / baud
         self.t_start = t_start
         self.utc_origin = utc_origin
-        self.rate = rate if rate is not None or device != "imu440" else IMU_RATE
+        self.rate = rate if rate is not None else {"imu440": IMU_RATE, "kvh": KVH_RATE}.get(device)
         self._decoder = registry.get(device).decoder(OFFSET_BAUD)
         if device == "imu440":
             method = (f"S1/S2 packet counter at {self.rate:g} Hz, unwrapped at 65536; the dump's first byte "
