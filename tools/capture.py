@@ -452,7 +452,7 @@ class Capture:
         if device == CAN_DEVICE:
             dec = J1939Decoder()
             for t, data in self.raw(device):
-                dec.feed_message(_can_message(t, data))
+                dec.feed_message(can_message(t, data))
             return dec.stats.as_dict()
         dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
         for t, data in self.raw(device):
@@ -464,7 +464,7 @@ class Capture:
         if device == CAN_DEVICE:
             j1939 = J1939Decoder()
             for t, data in self.raw(device):
-                yield from j1939.feed_message(_can_message(t, data))
+                yield from j1939.feed_message(can_message(t, data))
             return
         try:
             dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
@@ -532,7 +532,7 @@ def _json_or_text(v: str) -> Any:
         return v
 
 
-def _can_message(t: float, data: bytes) -> can.Message:
+def can_message(t: float, data: bytes) -> can.Message:
     ident, _, body = data.decode("ascii").partition("#")
     remote = body == "R"
     return can.Message(timestamp=t, arbitration_id=int(ident, 16), is_extended_id=len(ident) > 3,

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from drivers import registry
 from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
-from tools.capture import LOG_LEVELS, Capture, CaptureWriter, _can_message
+from tools.capture import LOG_LEVELS, Capture, CaptureWriter, can_message
 from tools.dumps import (
     IMU_RATE,
     POSIX_SINCE,
@@ -287,7 +287,7 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
                 dec: Any = J1939Decoder()
                 for t, data in c.raw(device):
                     w.raw(device, t + shift, data)
-                    w.frames(dec.feed_message(_can_message(t + shift, data)))
+                    w.frames(dec.feed_message(can_message(t + shift, data)))
             else:
                 try:
                     dec = registry.get(device).decoder(c.devices.get(device, {}).get("baud"))
