@@ -7,7 +7,7 @@ IMU-440 S1 at 100 Hz (115200 baud), Superstar II #20 at 1 Hz (19200), KVH HDM at
 - ``bare``: the floor. A process with one ``TimedReader`` thread per port that only reads (and decodes
   the IMU for its stamps): what reading the ports costs at all.
 - ``log``: ``navhil log --method none`` (raw + decoded channels, flushed every second).
-- ``kf``: ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
+- ``kf`` (or any other fusion method's name): ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
 
 A round runs its variants at the same time, each on ports of its own with the same schedule, so the
 machine's other load (it is shared) weighs on them alike; by default ``bare`` beside ``log``, then
@@ -34,6 +34,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,17 +58,17 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICK
 
 
-def bare_read(paths: dict[str, str], seconds: float, stamps_out: str) -> None:
+def bare_read(paths: dict[str, str], stop: Any, stamps_out: str) -> None:
     """The floor: one reader thread per port, reads thrown away; IMU stamps as (seq, t) to a file."""
-    stop = time.monotonic() + seconds
     imu: list[tuple[int, float]] = []
 
     def read(name: str, path: str) -> None:
         baud = registry.get(name).baud
         reader = ports.TimedReader(ports.open_serial(path, baud), baud)
         dec = imu440.Decoder(baud) if name == "imu440" else None
-        for data, t in reader.chunks(until=stop):
-            if dec is not None:
+        while not stop.is_set():
+            data, t = reader.read()
+            if dec is not None and data:
                 imu.extend((f.seq, f.t) for f in dec.feed(data, t) if f.kind == "S1")
 
     threads = [threading.Thread(target=read, args=item) for item in paths.items()]
@@ -104,20 +105,22 @@ def stream_window(d: Drive, seconds: float) -> dict[str, tuple[list[float], list
 
 
 class Variant:
-    """One reader (``bare``) or logger (``log``, ``kf``) process on ports of its own."""
+    """One reader (``bare``) or logger (``log``: no fusion; else the method's name) process on ports of
+    its own."""
 
-    def __init__(self, kind: str, tmp: Path, run: int, seconds: float) -> None:
+    def __init__(self, kind: str, tmp: Path, run: int) -> None:
         self.kind = kind
         self.ptys = {name: PtyPair() for name in FLAGS}
         paths = {name: p.path for name, p in self.ptys.items()}
         self.stamps_file = tmp / f"{run}-{kind}.npy"
         self.out = tmp / f"{run}-{kind}.mcap"
         if kind == "bare":
-            self.proc = mp.get_context("fork").Process(target=bare_read,
-                                                       args=(paths, seconds + 3.0, str(self.stamps_file)))
+            ctx = mp.get_context("fork")
+            self.stop = ctx.Event()
+            self.proc = ctx.Process(target=bare_read, args=(paths, self.stop, str(self.stamps_file)))
             self.proc.start()
         else:
-            method = "kf" if kind == "kf" else "none"
+            method = "none" if kind == "log" else kind
             args = [a for name, p in paths.items() for a in (FLAGS[name], p)]
             cmd = [sys.executable, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", method,
                    "--no-setup", "--quiet"]
@@ -133,6 +136,7 @@ class Variant:
         """(seq, t) of the IMU frames it stamped, and the solutions it logged."""
         try:
             if self.kind == "bare":
+                self.stop.set()
                 self.proc.join(15)
                 return np.load(self.stamps_file), 0
             self.proc.send_signal(signal.SIGINT)
@@ -152,7 +156,7 @@ def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int) -
     """The variants at the same time, on the same schedule: whatever else loads the machine loads
     them alike."""
     streams = stream_window(d, seconds)
-    variants = [Variant(k, tmp, run, seconds) for k in kinds]
+    variants = [Variant(k, tmp, run) for k in kinds]
     for v in variants:
         wait_open(v.pid, v.paths)
     time.sleep(0.5)
@@ -191,7 +195,7 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"nominal rates over ptys for {args.seconds:g} s per round (load average {load:.1f}, "
           f"{os.cpu_count()} cores)")
-    print(f"{'round':6} {'variant':8} {'CPU % of a core':>16} {'x bare':>7} {'IMU frames':>10} "
+    print(f"{'round':6} {'variant':18} {'CPU % of a core':>16} {'x bare':>7} {'IMU frames':>10} "
           f"{'stamp p50 ms':>12} {'p99 ms':>7} {'max ms':>7} {'/nav/fix':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         for run, spec in enumerate(args.rounds.split(",")):
@@ -199,7 +203,7 @@ def main() -> None:
             base = results.get("bare")
             for kind, r in results.items():
                 ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
-                print(f"{run:<6d} {kind:8} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
+                print(f"{run:<6d} {kind:18} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
                       f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
 from drivers import j1939, ports, registry
 from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
@@ -47,6 +48,7 @@ BATCH = 256  # queue items handled between looks at the clock
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
 FUSE_DELAY = 0.1
 NAVIGATOR_MODULE = "fusion.navigator"
+HYBRID_MODULE = "fusion.hybrid"
 
 
 def fusion_available() -> bool:
@@ -64,6 +66,8 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
     if not fusion_available():
         raise UserError(f"live fusion needs {NAVIGATOR_MODULE}, which this version lacks: use --method none")
     nav = importlib.import_module(NAVIGATOR_MODULE)
+    if importlib.util.find_spec(HYBRID_MODULE) is not None:
+        importlib.import_module(HYBRID_MODULE)  # registers the LSSVM-NARX/KF methods with the navigator
     if method not in nav.METHODS:
         raise UserError(f"unknown method {method!r} (known: none, {', '.join(sorted(nav.METHODS))})")
     kwargs = {"declination": math.radians(declination_deg)}
@@ -71,17 +75,25 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
         kwargs["mount"] = tuple(tuple(float(x) for x in row) for row in mount)
     config = nav.NavConfig(**kwargs)
     warm = nav.Navigator(method, config)
-    for f in _warm_up_frames():
-        warm.step(f)
+    try:
+        for f in _warm_up_frames():
+            warm.step(f)
+        warm.finish()
+    except Exception as e:  # the method cannot run on a unit at rest: say so before any port is opened
+        raise UserError(f"method {method} failed on its start-up run: {type(e).__name__}: {e}") from None
     return nav.Navigator(method, config)
 
 
 def _warm_up_frames(seconds: float = 3.0) -> Iterator[Frame]:
-    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once."""
+    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once. The
+    samples carry a little white noise, as any sensor's do (a de-noiser has no Hurst exponent for a
+    constant signal)."""
     g = 9.80665
-    for k in range(int(seconds * 100)):
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 1.0, (int(seconds * 100), 6)) * [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3]
+    for k, n in enumerate(noise.tolist()):
         t = k / 100.0
-        yield ImuFrame("imu440", "S1", t, (0.0, 0.0, -g), (0.0, 0.0, 0.0))
+        yield ImuFrame("imu440", "S1", t, (n[0], n[1], n[2] - g), (n[3], n[4], n[5]))
         if k % 10 == 0:
             yield HeadingFrame("kvh", "HDM", t, 0.5)
         if k % 100 == 0:
