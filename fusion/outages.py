@@ -9,6 +9,7 @@ mean of those over the outages (the paper's tables 1-3).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
@@ -98,18 +99,40 @@ def horizontal_error(solution: np.ndarray, truth: np.ndarray) -> Array:
     return np.hypot((solution["lat"] - lat) * (rm + h), (solution["lon"] - lon) * (rn + h) * np.cos(lat))
 
 
+def real_outages(gps_valid_times: Array, length: float = 45.0, lead: float | None = None,
+                 max_gap: float = 1.5) -> list[tuple[float, float]]:
+    """The recording's own GPS outages as (start, length) in s, each stretched to at least ``length`` s
+    as the paper's tests 2 and 3 did; only those with ``lead`` s of unbroken GPS before them (default:
+    two KF2 windows and 5 s, as ``auto_outages``), after the outage before has been stretched."""
+    lead = 2.0 * length + 5.0 if lead is None else lead
+    fixes = np.sort(np.asarray(gps_valid_times, dtype=float))
+    out: list[tuple[float, float]] = []
+    since = fixes[0] if len(fixes) else 0.0  # start of the current unbroken GPS stretch
+    for a, b in itertools.pairwise(fixes):
+        if b - a <= max_gap:
+            continue
+        if a - since >= lead and (not out or a >= out[-1][0] + out[-1][1]):
+            out.append((float(a), float(max(length, b - a))))
+        since = b
+    return out
+
+
 def evaluate(frames: Sequence[Frame], truth: np.ndarray, outages: Sequence[float],
-             methods: Sequence[str] = ("kf",), length: float = 45.0, config: NavConfig | None = None,
-             keep_solutions: bool = False) -> dict[str, Any]:
-    """Run ``methods`` over ``frames`` with GPS removed in each outage (starts in s from the first frame);
-    returns {"outages": [{"start", "length", "methods": {m: {"max", "rms"}}}], "mean": {m: {"max", "rms"}}}
-    (s and m), the layout of ``navhil evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock.
-    ``keep_solutions`` adds "solutions": {m: SOLUTION_DTYPE array} (for plots)."""
+             methods: Sequence[str] = ("kf",), length: float | Sequence[float] = 45.0,
+             config: NavConfig | None = None, keep_solutions: bool = False) -> dict[str, Any]:
+    """Run ``methods`` over ``frames`` with GPS removed in each outage (starts in s from the first frame,
+    ``length`` s long: one for all, or one per outage); returns {"outages": [{"start", "length",
+    "methods": {m: {"max", "rms"}}}], "mean": {m: {"max", "rms"}}} (s and m), the layout of ``navhil
+    evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock. ``keep_solutions`` adds
+    "solutions": {m: SOLUTION_DTYPE array} (for plots)."""
     t0 = next(f.t for f in frames if f.t is not None)
-    windows = [(t0 + s, t0 + s + length) for s in outages]
+    lengths = [float(length)] * len(outages) if np.isscalar(length) else [float(x) for x in length]
+    if len(lengths) != len(outages):
+        raise ValueError(f"{len(outages)} outages but {len(lengths)} lengths")
+    windows = [(t0 + s, t0 + s + n) for s, n in zip(outages, lengths, strict=True)]
     cut = list(remove_gps(frames, windows))
-    rows: list[dict[str, Any]] = [{"start": float(s), "length": float(length), "methods": {}}
-                                  for s in outages]
+    rows: list[dict[str, Any]] = [{"start": float(s), "length": n, "methods": {}}
+                                  for s, n in zip(outages, lengths, strict=True)]
     mean: dict[str, dict[str, float]] = {}
     solutions: dict[str, np.ndarray] = {}
     for m in methods:

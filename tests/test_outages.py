@@ -100,3 +100,13 @@ def test_errors_grow_inside_an_outage_only(drive):
     with_gps = horizontal_error(sol[inside], drive.truth_array).max()
     assert with_gps < 10.0
     assert res["outages"][0]["methods"]["kf"]["max"] > 3 * with_gps
+
+
+def test_real_outages_are_the_gaps_with_gps_before_them_stretched_to_the_length() -> None:
+    from fusion.outages import real_outages
+
+    fixes = np.concatenate([np.arange(0, 200), np.arange(210, 300), np.arange(400, 500), np.arange(502, 700)])
+    # 200-210: 95 s of GPS before it (0..199): kept, stretched to 45 s; 300-400: only 89 s of GPS since 210:
+    # skipped; 500-502: 100 s since 400, and after 210 + 45: kept
+    assert real_outages(fixes, 45.0) == [(199.0, 45.0), (499.0, 45.0)]
+    assert real_outages(fixes, 5.0, lead=50.0) == [(199.0, 11.0), (299.0, 101.0), (499.0, 5.0)]

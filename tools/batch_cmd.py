@@ -16,7 +16,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -128,22 +128,13 @@ def _summary(path: Path) -> dict[str, Any]:
 
 
 def _evaluate(path: Path, options: dict[str, Any]) -> dict[str, Any]:
-    evaluate_capture = evaluator()
+    from tools.evaluate_cmd import evaluate_capture
+
     result = evaluate_capture(str(path), options["methods"], length=options["outage_length"],
-                              starts=options.get("starts"), count=options["outages"])
+                              starts=options.get("starts") or "auto", count=options["outages"])
     # one row: the mean Max/RMS per method and the scalars; the per-outage rows stay in navhil evaluate
     return {"outages": len(result.get("outages", [])),
             **_flat({k: v for k, v in result.items() if k not in ("outages", "capture", "truth")})}
-
-
-def evaluator() -> Callable[..., dict[str, Any]]:
-    """``tools.evaluate_cmd.evaluate_capture``, or one clear line while it does not exist."""
-    try:
-        from tools.evaluate_cmd import evaluate_capture
-    except ImportError:
-        raise UserError("batch --run evaluate needs tools.evaluate_cmd.evaluate_capture, which this "
-                        "version does not have") from None
-    return evaluate_capture
 
 
 def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
@@ -203,8 +194,6 @@ def batch(files: Sequence[str | Path], work: str, options: dict[str, Any] | None
 
     if work not in WORK:
         raise UserError(f"unknown batch work {work!r} (known: {', '.join(RUNS)})")
-    if work == "evaluate":
-        evaluator()  # say so once, before starting a cluster
     options = dict(options or {})
     if work == "convert":
         Path(options["out_dir"]).mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated, of: " + ", ".join(sorted(navigator.METHODS)))
     p.add_argument("--outage-length", type=float, default=45.0, help="seconds (default 45)")
     p.add_argument("--outages", default="auto",
-                   help="auto, or comma-separated outage starts in s from the capture's start")
+                   help="auto (spread over the drive), real (the capture's own GPS outages, each stretched "
+                        "to --outage-length), or comma-separated starts in s from the capture's start")
     p.add_argument("--count", type=int, default=8, help="with --outages auto: how many (default 8)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
@@ -43,15 +44,15 @@ def parse_methods(text: str) -> list[str]:
     return names
 
 
-def parse_starts(text: str) -> list[float] | None:
-    if text == "auto":
-        return None
+def parse_starts(text: str) -> list[float] | str:
+    if text in ("auto", "real"):
+        return text
     try:
         starts = [float(s) for s in text.split(",") if s.strip()]
     except ValueError:
-        raise UserError(f"--outages takes auto or comma-separated seconds, not {text!r}") from None
+        raise UserError(f"--outages takes auto, real or comma-separated seconds, not {text!r}") from None
     if not starts or any(not math.isfinite(s) or s < 0 for s in starts):
-        raise UserError(f"--outages takes auto or comma-separated seconds >= 0, not {text!r}")
+        raise UserError(f"--outages takes auto, real or comma-separated seconds >= 0, not {text!r}")
     return starts
 
 
@@ -84,18 +85,25 @@ def load(path: str | Path) -> tuple[list[Frame], np.ndarray, navigator.NavConfig
 
 
 def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), length: float = 45.0,
-                     starts: Sequence[float] | None = None, count: int = 8,
+                     starts: Sequence[float] | str = "auto", count: int = 8,
                      keep_solutions: bool = False) -> dict[str, Any]:
-    """The ``--json`` result for one capture (also what ``navhil batch --run evaluate`` gathers)."""
+    """The ``--json`` result for one capture (also what ``navhil batch --run evaluate`` gathers).
+    ``starts``: outage starts (s from the capture's start), or "auto" (``count`` spread over the drive)
+    or "real" (the capture's own GPS outages, each stretched to at least ``length`` s)."""
     frames, truth, config = load(path)
     t0 = next(f.t for f in frames if f.t is not None)
-    if starts is None:
+    lengths: float | list[float] = length
+    fix_times = outages.gps_fix_times(frames) - t0
+    if starts == "auto" or starts is None:
         t_end = max(f.t for f in frames if f.t is not None)
-        starts = outages.auto_outages(t_end - t0, outages.gps_fix_times(frames) - t0, length, count)
-        if not starts:
-            raise UserError(f"{path}: too short or too little GPS for a {length:g} s outage with GPS before "
-                            "it; give --outages explicitly")
-    result = outages.evaluate(frames, truth, list(starts), list(methods), length, config,
+        starts = outages.auto_outages(t_end - t0, fix_times, length, count)
+    elif starts == "real":
+        found = outages.real_outages(fix_times, length)
+        starts, lengths = [s for s, _ in found], [n for _, n in found]
+    if not starts:
+        raise UserError(f"{path}: no room for a {length:g} s outage with enough GPS before it "
+                        "(or no real outage); give --outages explicitly")
+    result = outages.evaluate(frames, truth, list(starts), list(methods), lengths, config,
                               keep_solutions=keep_solutions)
     result["capture"] = str(path)
     result["t0"] = t0
