@@ -182,7 +182,8 @@ PLANS = {p.device: p for p in (
 @dataclass
 class SetupResult:
     """What setup found: ``state`` is ``answered`` (takes commands), ``streaming`` (sends valid packets
-    but no reply) or ``silent``; ``steps`` (command, outcome) in order."""
+    but no reply), ``silent``, or ``interrupted`` (the port went away meanwhile); ``steps`` (command,
+    outcome) in order."""
 
     device: str
     baud: int
@@ -198,6 +199,8 @@ class SetupResult:
             return f"{self.device}: answered {where}; {done}: " + "; ".join(f"{w} {o}" for w, o in self.steps)
         if self.state == "streaming":
             return f"{self.device}: streams valid packets {where} but does not answer: recorded as it is"
+        if self.state == "interrupted":
+            return f"{self.device}: port lost during setup ({self.steps[-1][1]}): set up when it returns"
         tried = ", ".join(s for s, _ in self.steps)
         return f"{self.device}: no answer and no valid packets ({tried}): recorded raw at {self.baud} baud"
 

@@ -110,8 +110,9 @@ class SerialReader(threading.Thread):
                     self.out.put(("lost", self.device, self.clock(), str(e)))
                     self._reopen()
                     self.out.put(("back", self.device, self.clock(), self.url))
-                    if result is not None and result.state == "answered":
-                        result = self._set_up(search=False)  # the unit may have restarted
+                    if result is not None and result.state in ("answered", "interrupted"):
+                        # the unit may have restarted; one that was not found yet is searched for again
+                        result = self._set_up(search=result.state == "interrupted")
         except Stopped:
             pass
         finally:
@@ -127,8 +128,8 @@ class SerialReader(threading.Thread):
             else:
                 result = SetupResult(self.device, self.baud, "answered")
                 configure(self, self.plan, self.rate_hz, result)
-        except PortError as e:  # lost while being set up: recorded as silent, the loop reopens it
-            result = SetupResult(self.device, self.baud, "silent", steps=[("port", str(e))])
+        except PortError as e:  # lost while being set up: the loop reopens it and sets it up again
+            result = SetupResult(self.device, self.baud, "interrupted", steps=[("port", str(e))])
         self.out.put(("setup", self.device, self.clock(), result))
         return result
 
