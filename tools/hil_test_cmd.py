@@ -162,7 +162,8 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, bytes]]], bauds:
                 logger.kill()
         text = err_path.read_text()
         if rc != 0:
-            raise UserError(f"the logger failed (exit {rc}): {text.strip().splitlines()[-1:]}")
+            last = text.strip().splitlines()[-1] if text.strip() else "no output"
+            raise UserError(f"the logger failed (exit {rc}): {last}")
     finally:
         for p in ptys.values():
             p.close()
