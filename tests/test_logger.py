@@ -342,6 +342,30 @@ def test_a_device_back_after_a_loss_is_configured_again_and_a_silent_one_is_reco
     assert "kvh 0.0 Hz SILENT" in err
 
 
+def test_a_port_lost_during_setup_is_set_up_when_it_returns(tmp_path):
+    gps = Port(tmp_path / "superstar2")
+    out = tmp_path / "drive.mcap"
+    proc = start_logger({"superstar2": gps}, out, "--method", "none")
+    time.sleep(1.5)  # searching the bauds of a port that says nothing
+    gps.close()
+    time.sleep(0.5)
+    gps.replace()
+    times, chunks = stream("superstar2", 0.0, 6.0)
+    _, [writer] = write_streams({"superstar2": gps}, {"superstar2": (times, chunks)}, lead=0.5)
+    writer.join(15)
+    rc, err = stop_logger(proc)
+    gps.close()
+    assert rc == 0, err
+    with Capture(out) as c:
+        assert c.devices["superstar2"]["setup"]["state"] == "interrupted"
+        diag = [m.message for _, m in c.decoded("/diagnostics")]
+        fixes = [f for f in c.frames() if isinstance(f, GpsFrame)]
+    assert diag[0].startswith("superstar2: port lost during setup")
+    assert any(m.startswith("superstar2: streams valid packets at 19200 baud") for m in diag[1:])
+    assert log_metadata(out)["setup"]["superstar2"]["state"] == "streaming"
+    assert len(fixes) >= 4
+
+
 def test_port_lost_and_back_records_the_gap_and_resumes(ports, tmp_path):
     out = tmp_path / "drive.mcap"
     first, second = stream("imu440", 0.0, 1.5), stream("imu440", 3.0, 4.5)

@@ -60,6 +60,7 @@ class SerialReader(threading.Thread):
                  stop: threading.Event, setup: bool = True) -> None:
         super().__init__(name=f"read {device}", daemon=True)
         self.device, self.url, self.baud, self.rate_hz = device, url, baud, rate_hz
+        self.configured_baud = baud  # where a search starts, also after a loss in the middle of one
         self.out, self.stop, self.setup = out, stop, setup
         self.plan = PLANS[device]
         self._port = ports.open_serial(url, baud)
@@ -124,7 +125,7 @@ class SerialReader(threading.Thread):
             return None
         try:
             if search:
-                result = set_up(self, self.plan, self.baud, self.rate_hz)
+                result = set_up(self, self.plan, self.configured_baud, self.rate_hz)
             else:
                 result = SetupResult(self.device, self.baud, "answered")
                 configure(self, self.plan, self.rate_hz, result)

@@ -316,6 +316,7 @@ class _Live:
             self.recorder.can(t, payload)
         elif kind == "setup":
             if payload is not None:
+                self.results[device] = payload  # the latest (after a return) goes into the closing record
                 ok = payload.state == "answered" and payload.configured
                 self.writer.log(t, "info" if ok else "warning",
                                 payload.summary(self.session.devices[device].baud), device)
