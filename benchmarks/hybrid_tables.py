@@ -28,8 +28,9 @@ from firmware_sim.streams import Drive, drive
 from fusion import hybrid, navigator, outages
 from tools.evaluate_cmd import table
 
+# the paper's methods, the eitf-lssvm-narx-kf-nhc, and the constraints without the EITF beside it
 PAPER_METHODS = ("kf", "ukf", "rbf-kf", "lssvm-narx-kf", "wavelet-lssvm-narx-kf", "eitf-lssvm-narx-kf",
-                 "eitf-lssvm-narx-kf-nhc")
+                 "eitf-lssvm-narx-kf-nhc", "lssvm-narx-kf-nhc")
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "rtklibexplorer-drive0708"
 
 

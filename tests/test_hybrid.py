@@ -30,6 +30,7 @@ from fusion.hybrid import (
 )
 from fusion.imu_stage import DenoisingStage
 from fusion.kf import ImuNoise
+from fusion.narx import NarxLayout, training_rows
 from fusion.navigator import METHODS as NAV_METHODS
 from fusion.navigator import NavConfig, Navigator, frames_from_arrays, register
 from fusion.outages import horizontal_error, remove_gps
@@ -109,10 +110,12 @@ def test_training_set_keeps_the_most_recent_windows():
         TrainingSet(keep=0)
 
 
+METHODS_CANDIDATES = ({"r": 10.0, "bandwidth": 3 * math.sqrt(57)},
+                      {"r": 100.0, "bandwidth": 10 * math.sqrt(57)})
+
+
 def windows_of(f, n_windows: int = 3, n: int = 45, seed: int = 0) -> TrainingSet:
     """NARX rows of windows whose delta P_E follows ``f(tau, imu)`` (east, north, up)."""
-    from fusion.narx import NarxLayout, training_rows
-
     rng = np.random.default_rng(seed)
     ts = TrainingSet(keep=n_windows)
     for _ in range(n_windows):
@@ -142,10 +145,6 @@ def test_select_keeps_a_model_that_predicts_held_out_windows_and_refuses_noise()
         return np.outer(tau**2, rng.standard_normal(3) * 0.05)
 
     assert select(windows_of(random_drift, 4), "lssvm", METHODS_CANDIDATES, 5) == (None, None)
-
-
-METHODS_CANDIDATES = ({"r": 10.0, "bandwidth": 3 * math.sqrt(57)},
-                      {"r": 100.0, "bandwidth": 10 * math.sqrt(57)})
 
 
 def test_free_run_feeds_its_own_outputs_back():
