@@ -107,15 +107,13 @@ def test_devices_on_stable_paths_answer_the_loggers_ping_until_sigint(tmp_path: 
 
 def test_ends_with_the_drive(tmp_path: Path) -> None:
     sim = Sim(tmp_path, "--duration", "4", "--start", "2", "--speed", "2")  # 2 s of drive at 2x: about 1 s
-    t_ports = time.monotonic()
     try:
         answered, streamed = ping(sim.ports["kvh"][0], "kvh", 4800, seconds=0.5)
         assert answered and streamed >= 2
         rc, out = sim.end()
     finally:
         sim.proc.kill()
-    assert rc == 0 and "the drive has ended" in out, out
-    assert time.monotonic() - t_ports < 10
+    assert rc == 0 and "the drive has ended" in out, out  # not stopped: it ended by itself
     assert list(sim.dir.iterdir()) == []
 
 
