@@ -19,7 +19,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import tempfile
+import threading
 import time
 from collections import Counter
 from collections.abc import Mapping
@@ -51,6 +53,7 @@ MAX_HORIZONTAL = 15.0  # m: the live solution's worst horizontal error allowed (
 # cached after): 80 s measured on this 2-core machine under load, against 3-10 s once cached
 LOGGER_START = 300.0
 END_SETTLE = 0.5  # s after the devices' last byte before the logger is stopped
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -100,13 +103,25 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
         try:
             d = drive(SCENARIO, seed=seed, duration=START + seconds)  # while the logger starts up
             logger.wait_open(LOGGER_START)
-            rig = sim.run(d, speed, START)  # the logger pings at once: the devices answer when they start
-            while rig.running:
-                time.sleep(0.1)
-            time.sleep(END_SETTLE)
-            rc = logger.stop()
+            # Ctrl-C reaches the logger too (one process group), which finishes its file; the handler is in
+            # place before the devices fork, so they leave stopping to this process
+            stop = threading.Event()
+            before = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
+            try:
+                rig = sim.run(d, speed, START)  # the logger pings at once: the devices answer when they start
+                while rig.running and not stop.wait(0.1):
+                    pass
+                if not stop.is_set():
+                    time.sleep(END_SETTLE)
+                rc = logger.stop()
+            finally:
+                for sig, handler in before.items():
+                    signal.signal(sig, handler)
         finally:
             logger.kill()
+    if stop.is_set():
+        print(f"demo: interrupted; navhil log exited {rc} (its output: {log_text})")
+        return 130
     lines = [ln.removeprefix("navhil log: ") for ln in log_text.read_text().splitlines()
              if ln.startswith("navhil log: ")]
     for ln in lines:
