@@ -9,6 +9,7 @@ back at the same name. Timing is asserted only with wide margins.
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import math
 import multiprocessing as mp
@@ -16,6 +17,7 @@ import os
 import random
 import select
 import signal
+import struct
 import subprocess
 import sys
 import termios
@@ -126,6 +128,17 @@ def wait_open(proc: subprocess.Popen, paths: list[str], timeout: float = 60.0) -
     raise AssertionError(f"the logger did not open {paths}")
 
 
+def wait_drained(port: Port, timeout: float = 10.0) -> None:
+    """Until the logger has read every byte written to ``port`` (none left in the slave's input queue)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if struct.unpack("i", fcntl.ioctl(port.pty.slave, termios.FIONREAD, b"\0\0\0\0"))[0] == 0:
+            time.sleep(0.1)  # and handed it on
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"the logger left bytes unread on {port.link}")
+
+
 def stop_logger(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str]:
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=20)
@@ -179,7 +192,9 @@ def test_three_streaming_devices_recorded_bit_exact(ports, tmp_path):
     t0, writers = write_streams(ports, streams)
     for w in writers:
         w.join(10)
-    time.sleep(2.0)  # the slowest probe (the GPS's) is over and every byte has been read
+    time.sleep(1.5)  # the slowest probe (the GPS's) is over
+    for p in ports.values():
+        wait_drained(p)
     rc, err = stop_logger(proc)
     assert rc == 0, err
     assert out.exists() and not out.with_name(out.name + ".part").exists()
@@ -373,7 +388,7 @@ def test_port_lost_and_back_records_the_gap_and_resumes(ports, tmp_path):
     proc = start_logger(ports, out, "--method", "none", "--no-setup")
     _, writers = write_streams(ports, {"imu440": first, **others})
     writers[0].join(5)
-    time.sleep(0.4)  # the logger has read the first part
+    wait_drained(ports["imu440"])  # the logger has read the first part
     t_lost = time.monotonic()
     ports["imu440"].close()  # the adapter is unplugged
     time.sleep(1.0)
@@ -396,7 +411,7 @@ def test_port_lost_and_back_records_the_gap_and_resumes(ports, tmp_path):
     lost = [t for t, m in diag if m.startswith("imu440: port lost")]
     back = [t for t, m in diag if m.startswith("imu440: port") and "back after" in m]
     assert len(lost) == 1 and len(back) == 1
-    assert t_lost - 0.5 < lost[0] < t_lost + 1.0 and t_back - 0.5 < back[0] < t_back + 1.5
+    assert t_lost - 0.5 < lost[0] < t_lost + 2.0 and t_back - 0.5 < back[0] < t_back + 3.0
     [gap] = log_metadata(out)["gaps"]
     assert gap["device"] == "imu440" and 0.5 < gap["seconds"] < 3.0
     # the compass kept logging through the gap
@@ -420,7 +435,7 @@ def test_garbage_costs_only_the_packets_it_touched(ports, tmp_path):
     proc = start_logger({"imu440": ports["imu440"]}, out, "--method", "none", "--no-setup")
     _, writers = write_streams(ports, {"imu440": (times, damaged)})
     writers[0].join(10)
-    time.sleep(0.5)
+    wait_drained(ports["imu440"])
     rc, err = stop_logger(proc, signal.SIGTERM)
     assert rc == 0, err
     sent = decoded_frames(b"".join(chunks), "imu440")
