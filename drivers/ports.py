@@ -9,6 +9,7 @@ was found empty.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator
 
@@ -49,6 +50,7 @@ class TimedReader:
         self.clock = clock
         self.max_read = max_read
         self._last_empty = clock()
+        self._line_free = -math.inf  # when the previous read's bytes were through the line (s)
 
     def read(self) -> tuple[bytes, float]:
         """Block up to the port's timeout for data; return (bytes, arrival time of the first byte).
@@ -64,7 +66,10 @@ class TimedReader:
             raise PortError(f"{self.port.name}: {_reason(e)}") from None
         now = self.clock()
         data = first + rest
-        t_first = max(now - len(data) * self.byte_time, self._last_empty)
+        # A read that waited (a busy thread, the GIL) holds more bytes, and "read time minus line time"
+        # can then fall before the previous read's bytes were through; its first byte came after them.
+        t_first = max(now - len(data) * self.byte_time, self._last_empty, self._line_free)
+        self._line_free = t_first + len(data) * self.byte_time
         if not waiting:
             self._last_empty = now  # the port was drained by this read
         return data, t_first

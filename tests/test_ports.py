@@ -89,8 +89,11 @@ def test_socket_url_on_loopback() -> None:
     srv = socket.create_server(("127.0.0.1", 0))
     host, portno = srv.getsockname()
 
+    opened = threading.Event()
+
     def serve() -> None:
         conn, _ = srv.accept()
+        opened.wait(2.0)  # pyserial's socket:// open empties its input: bytes sent before are gone
         conn.sendall(packet("PK"))
         time.sleep(0.2)
         conn.close()
@@ -98,6 +101,7 @@ def test_socket_url_on_loopback() -> None:
     th = threading.Thread(target=serve, daemon=True)
     th.start()
     port = open_serial(f"socket://{host}:{portno}", 115200)
+    opened.set()
     data, _ = _read_until(TimedReader(port), 7)
     assert data == packet("PK")
     port.close()
@@ -128,3 +132,19 @@ def test_virtual_can_bus_round_trip() -> None:
 def test_bad_can_spec(spec: str, match: str) -> None:
     with pytest.raises(PortError, match=match):
         open_can(spec)
+
+
+def test_a_late_read_is_never_stamped_before_the_previous_reads_bytes_were_through() -> None:
+    import serial
+
+    from drivers.ports import TimedReader
+
+    port = serial.serial_for_url("loop://", baudrate=9600, timeout=0.2)
+    clock = iter([0.0, 1.0, 1.0015]).__next__  # start; first read at 1.0 s; second 1.5 ms later
+    reader = TimedReader(port, 9600, clock=clock)
+    port.write(b"x" * 10)
+    data, t1 = reader.read()
+    assert data == b"x" * 10 and t1 == pytest.approx(1.0 - 10 * 10 / 9600)
+    port.write(b"y" * 20)  # 20 bytes "arrived" within 1.5 ms: read minus line time would be 0.98 s
+    data, t2 = reader.read()
+    assert data == b"y" * 20 and t2 == pytest.approx(1.0)  # not before the first read's bytes were through

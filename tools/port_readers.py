@@ -17,7 +17,6 @@ load 6), so the readers stay threads.
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
 import time
@@ -65,7 +64,6 @@ class SerialReader(threading.Thread):
         self.plan = PLANS[device]
         self._port = ports.open_serial(url, baud)
         self._reader = TimedReader(self._port, baud)
-        self._line_free = -math.inf  # when the bytes of the previous read were through (s)
 
     # -- the Link that device_setup talks through ----------------------------------------------------
     def clock(self) -> float:
@@ -81,13 +79,8 @@ class SerialReader(threading.Thread):
     def read(self) -> tuple[bytes, float]:
         if self.stop.is_set():
             raise Stopped
-        data, t = self._reader.read()
+        data, t = self._reader.read()  # stamps in order: a raw channel is read back in time order
         if data:
-            # A read that waited (setup decoding, the GIL) holds more bytes, and "read time minus line
-            # time" can then fall before the previous read's bytes were through: its first byte came
-            # after them, and the raw channel is read back in time order, so keep the reads in order.
-            t = max(t, self._line_free)
-            self._line_free = t + len(data) * self._reader.byte_time
             self.out.put(("raw", self.device, t, data))
         return data, t
 
