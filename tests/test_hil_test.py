@@ -11,10 +11,13 @@ from pathlib import Path
 
 import pytest
 
+from drivers import j1939
+from drivers.frames import ImuFrame
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from hil import timing
 from tools import hil_test_cmd
+from tools.capture import CaptureWriter
 from tools.cli import main
 from tools.simulate_cmd import write_capture
 
@@ -47,6 +50,30 @@ def test_replay_through_the_logger_loses_nothing(capture: Path) -> None:
         assert (got["lost"], got["duplicated"], got["altered"]) == (0, 0, 0), device
         e = got["error_us"]
         assert 0 <= e["p50"] <= e["p99"] <= e["max"] and e["p99"] < MARGIN_US, (device, e)
+
+
+def test_can_frames_are_replayed_onto_the_loggers_slcan_bus(tmp_path: Path) -> None:
+    """A capture with a CAN channel: its frames go onto an slcan hub the logger records with --can."""
+    d = drive(SCENARIO, seed=3, duration=3.0)
+    samples = [ImuFrame("j1939:0x90", "ARI+ACCS", None, (0.1, 0.2 + 0.01 * k, 9.7), (0.01, 0.0, -0.02 * k))
+               for k in range(100)]
+    path = tmp_path / "can.mcap"
+    meta = {"devices": {"imu440": d.devices["imu440"], "can": {"bus": "slcan:/dev/ttyACM0@250000"}}}
+    with CaptureWriter(path, meta) as w:
+        for t, data in d.streams["imu440"]:
+            w.raw("imu440", t, data)
+        for k, f in enumerate(samples):  # an ARI + ACCS pair every 20 ms, back to back
+            for n, m in enumerate(j1939.imu_messages(f, source=0x90)):
+                w.can(0.02 * k + 0.0006 * n, m)
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil-test", str(path), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads(r.stdout)["devices"]
+    assert report["can"]["sent"] == report["can"]["received"] == 200
+    assert report["imu440"]["sent"] == report["imu440"]["received"] == len(d.streams["imu440"])
+    for got in report.values():
+        assert (got["lost"], got["duplicated"], got["altered"]) == (0, 0, 0), got
+        assert got["error_us"]["p99"] < MARGIN_US, got
 
 
 def _drop_middle_byte(schedule: list[tuple[float, bytes]], every: int) -> tuple[list, set[int]]:

@@ -2,13 +2,15 @@
 check what it recorded.
 
 The capture's raw serial channels (``Capture.raw``, at the bauds in its metadata) are replayed with their
-timing by ``hil.replay`` in a process of its own onto one pty per device; ``navhil log --no-setup
---method none`` runs as a subprocess on the pty paths (a replay cannot answer the logger's commands, so it
+timing by ``hil.replay`` in a process of its own onto one pty per device, and its CAN channel (``/can/raw``)
+onto an slcan adapter end of ``hil.canlink.SlcanHub``; ``navhil log --no-setup --method none`` runs as a
+subprocess on the pty paths and the hub's other end (a replay cannot answer the logger's commands, so it
 records the devices as they are), writes a temporary capture and is stopped with SIGINT. ``hil.timing``
 then decodes both sides and compares them per device: frames sent, received, lost, duplicated and altered
 (all three must be 0), and the arrival-time error of each frame's first byte against the schedule
 (|logger's stamp - scheduled time|, us: p50, p99, max). Exit 1 when anything was lost, duplicated or
-altered. A CAN channel is not replayed (the logger's slcan input is tested on its own).
+altered. CAN frames are compared by content; their error is the logger's receive time (it stamps a
+frame when python-can returns it) against the scheduled one.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ RECORDING_SETTLE = 0.3  # s after the logger's capture appears before it is sent
 SETTLE = 0.5  # s after the replay's last byte before the logger is stopped: it has read everything
 STOP_TIMEOUT = 30.0  # s the logger may take to finish its capture after SIGINT
 BAD = ("lost", "duplicated", "altered")
+CAN_BITRATE = 500_000  # bit/s of the replayed bus when the capture's metadata does not say
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,15 +52,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 class Logger:
-    """``navhil log`` as a subprocess on serial ports (device -> path), writing ``output``; its stderr goes
-    to ``stderr`` (a file: a pipe nobody reads would stall it). ``wait_open`` waits until it holds every
-    port; ``stop`` sends SIGINT and waits for the capture to be finished."""
+    """``navhil log`` as a subprocess on serial ports (device -> path) and optionally an slcan adapter
+    (``can``: its pty path, at ``bitrate``), writing ``output``; its stderr goes to ``stderr`` (a file: a
+    pipe nobody reads would stall it). ``wait_open`` waits until it holds every port; ``stop`` sends
+    SIGINT and waits for the capture to be finished."""
 
     def __init__(self, ports: Mapping[str, str | Path], bauds: Mapping[str, int], output: Path,
-                 extra: Sequence[str], stderr: IO[str]) -> None:
+                 extra: Sequence[str], stderr: IO[str], can: str | None = None,
+                 bitrate: int = CAN_BITRATE) -> None:
         args = [a for d, path in ports.items()
                 for a in (f"--{FLAGS[d]}", str(path), f"--{FLAGS[d]}-baud", str(bauds[d]))]
-        self.ports = [os.path.realpath(p) for p in ports.values()]
+        if can is not None:
+            args += ["--can", f"slcan:{can}@{bitrate}"]
+        self.ports = [os.path.realpath(p) for p in [*ports.values(), *([can] if can else [])]]
         self.part = output.with_name(output.name + PART_SUFFIX)
         self.proc = subprocess.Popen([*LOGGER, *args, "-o", str(output), *extra], stdout=subprocess.DEVNULL,
                                      stderr=stderr, stdin=subprocess.DEVNULL)
@@ -112,47 +119,61 @@ def _open_files(pid: int) -> set[str]:
     return held
 
 
-def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, bytes]]],
+def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, Any]]],
                                                                      dict[str, int]]:
-    """The capture's serial raw channels as replay schedules ``(t s, bytes)`` (the first ``duration`` s of
-    the capture when given) and the baud each was read at."""
-    from tools.capture import CAN_DEVICE, Capture
+    """The capture's raw channels as replay schedules (the first ``duration`` s of the capture when
+    given): ``(t s, bytes)`` per serial device and ``(t s, can.Message)`` for ``can``; and the line rate
+    of each (baud; bit/s for CAN)."""
+    from tools.capture import CAN_DEVICE, Capture, can_message
 
-    out: dict[str, list[tuple[float, bytes]]] = {}
+    out: dict[str, list[tuple[float, Any]]] = {}
     with Capture(capture) as c:
         for device in c.raw_devices():
-            if device == CAN_DEVICE or device not in FLAGS:
-                continue
-            out[device] = [(t, data) for t, data in c.raw(device) if data]
-        bauds = {d: int(c.devices.get(d, {}).get("baud") or registry.get(d).baud) for d in out}
+            if device == CAN_DEVICE:
+                out[device] = [(t, can_message(t, data)) for t, data in c.raw(device)]
+            elif device in FLAGS:
+                out[device] = [(t, data) for t, data in c.raw(device) if data]
+        rates = {d: int(c.devices.get(d, {}).get("baud") or registry.get(d).baud) for d in out if d in FLAGS}
+        if CAN_DEVICE in out:
+            _, _, bitrate = str(c.devices.get(CAN_DEVICE, {}).get("bus", "")).partition("@")
+            rates[CAN_DEVICE] = int(bitrate) if bitrate.isdigit() else CAN_BITRATE
     out = {d: s for d, s in out.items() if s}
     if not out:
-        raise UserError(f"{capture} has no raw serial channel to replay")
+        raise UserError(f"{capture} has no raw channel to replay")
     if duration is not None:
         first = min(s[0][0] for s in out.values())
         out = {d: [(t, b) for t, b in s if t < first + duration] for d, s in out.items()}
-    return out, bauds
+    return out, rates
 
 
-def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, bytes]]], bauds: Mapping[str, int],
-                       speed: float, workdir: Path) -> tuple[Any, dict[str, list[tuple[float, bytes]]], str]:
-    """Replay ``plan`` (device -> schedule) at ``speed`` onto ptys read by a ``navhil log`` subprocess;
-    returns the replay's result (``hil.replay.ReplayResult``), what the logger recorded per device (its
-    capture's raw channels, ``(t, bytes)`` on the monotonic clock, the replay's) and the logger's stderr."""
+def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: Mapping[str, int],
+                       speed: float, workdir: Path) -> tuple[Any, dict[str, list[tuple[float, Any]]], str]:
+    """Replay ``plan`` (device -> schedule, as ``schedules`` gives) at ``speed`` onto ptys (and an slcan
+    hub) read by a ``navhil log`` subprocess; returns the replay's result (``hil.replay.ReplayResult``),
+    what the logger recorded per device (its capture's raw channels, ``(t, bytes)`` or ``(t,
+    can.Message)`` on the monotonic clock, the replay's) and the logger's stderr."""
     from hil import replay
+    from hil.canlink import SlcanHub
     from hil.vserial import PtyPair
-    from tools.capture import Capture
+    from tools.capture import CAN_DEVICE, Capture, can_message
 
     output = workdir / "replayed.mcap"
-    ptys = {d: PtyPair() for d in plan}
+    serial = [d for d in plan if d != CAN_DEVICE]
+    hub = SlcanHub(2) if CAN_DEVICE in plan else None
+    ptys = {d: PtyPair() for d in serial}
     err_path = workdir / "logger.txt"
     try:
         with open(err_path, "w") as err:
-            logger = Logger({d: p.path for d, p in ptys.items()}, bauds, output,
-                            ["--no-setup", "--method", "none", "--quiet"], err)
+            logger = Logger({d: p.path for d, p in ptys.items()}, rates, output,
+                            ["--no-setup", "--method", "none", "--quiet"], err,
+                            can=hub.paths[0] if hub else None, bitrate=rates.get(CAN_DEVICE, CAN_BITRATE))
             try:
                 logger.wait_recording()
-                tracks = [replay.SerialTrack(d, ptys[d].master, list(s), bauds[d]) for d, s in plan.items()]
+                tracks: list[replay.Track] = [replay.SerialTrack(d, ptys[d].master, list(plan[d]), rates[d])
+                                              for d in serial]
+                if hub is not None:
+                    tracks.append(replay.CanTrack(CAN_DEVICE, hub.bus_kwargs(1, rates[CAN_DEVICE]),
+                                                  list(plan[CAN_DEVICE])))
                 run = replay.start(tracks, speed=speed, lead=0.3)
                 with run:
                     result = run.wait(None if run.end is None else run.end - time.monotonic() + 30.0)
@@ -167,17 +188,21 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, bytes]]], bauds:
     finally:
         for p in ptys.values():
             p.close()
+        if hub is not None:
+            hub.close()
     with Capture(output) as c:
-        got = {d: list(c.raw(d)) for d in plan}
+        got = {d: list(c.raw(d)) for d in serial}
+        if hub is not None:
+            got[CAN_DEVICE] = [(t, can_message(t, data)) for t, data in c.raw(CAN_DEVICE)]
     return result, got, text
 
 
-def compare(result: Any, got: Mapping[str, Sequence[tuple[float, bytes]]],
-            bauds: Mapping[str, int]) -> dict[str, Any]:
+def compare(result: Any, got: Mapping[str, Sequence[tuple[float, Any]]],
+            rates: Mapping[str, int]) -> dict[str, Any]:
     """``hil.timing.compare`` of what the replay sent (planned times) with what the logger recorded."""
     from hil import timing
 
-    return timing.compare({d: result.schedule(d) for d in got}, got, bauds)
+    return timing.compare({d: result.schedule(d) for d in got}, got, rates)
 
 
 def failed(report: Mapping[str, Any]) -> bool:
@@ -194,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
 
     plan, bauds = schedules(args.capture, args.duration)
     for d, s in plan.items():
+        if d not in FLAGS:
+            continue  # a CAN bus's load is the slcan hub's to keep
         load = replay.line_load(replay.SerialTrack(d, -1, s, bauds[d]), args.speed)
         if load > 1:
             raise UserError(f"at --speed {args.speed:g} {d} needs {load:.0%} of its {bauds[d]} baud line")
