@@ -12,6 +12,8 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# compile the fusion's numba kernels into their cache once, here, not in the logger's first minute
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from tools.recorder import make_navigator; make_navigator('kf')"
 	touch $(STAMP)
 
 demo: $(STAMP)

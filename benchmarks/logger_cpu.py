@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 from drivers import imu440, ports, registry  # noqa: E402
 from firmware_sim.segments import scenario_from_dict  # noqa: E402
 from firmware_sim.streams import Drive, drive  # noqa: E402
-from hil.vserial import PtyPair, start_paced_writer  # noqa: E402
+from hil.vserial import PtyPair, open_paths, start_paced_writer  # noqa: E402
 from tools.capture import Capture  # noqa: E402
 
 FLAGS = {"imu440": "--imu", "superstar2": "--gps", "kvh": "--compass"}
@@ -84,13 +84,7 @@ def wait_open(pid: int, paths: list[str], timeout: float = 60.0) -> None:
     while time.monotonic() < deadline:
         if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z":
             raise RuntimeError(f"process {pid} ended before it opened its ports")
-        held = set()
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            try:
-                held.add(os.readlink(fd))
-            except OSError:
-                continue
-        if set(paths) <= held:
+        if set(paths) <= open_paths(pid):
             return
         time.sleep(0.05)
     raise RuntimeError(f"process {pid} did not open {paths}")

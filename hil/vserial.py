@@ -15,6 +15,7 @@ import time
 import tty
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 SPIN = 0.0015  # sleep until this close to a deadline, then spin: removes most wake-up lateness
 SLICE = 0.0003  # line time per write slice (s): a pty hands a slice over at once, a UART byte by byte
@@ -48,6 +49,22 @@ class PtyPair:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def open_paths(pid: int) -> set[str]:
+    """The files process ``pid`` holds open (Linux /proc). A reader must hold a pty before anything is
+    written to it: pyserial empties a port's input when it opens it. Empty once the process has gone."""
+    held = set()
+    try:
+        fds = list(Path(f"/proc/{pid}/fd").iterdir())
+    except OSError:
+        return held
+    for fd in fds:
+        try:
+            held.add(os.readlink(fd))
+        except OSError:  # closed while we looked
+            continue
+    return held
 
 
 def wait_until(deadline: float) -> None:

@@ -38,7 +38,7 @@ from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from fusion import navigator
 from hil.canlink import SlcanHub
-from hil.vserial import PtyPair, write_paced
+from hil.vserial import PtyPair, open_paths, write_paced
 from tools import log_config
 from tools.capture import Capture, CaptureWriter
 from tools.cli import build_parser
@@ -115,13 +115,7 @@ def wait_open(proc: subprocess.Popen, paths: list[str], timeout: float = 60.0) -
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()[1]
-        held = set()
-        for fd in Path(f"/proc/{proc.pid}/fd").iterdir():
-            try:
-                held.add(os.readlink(fd))
-            except OSError:
-                continue
-        if set(paths) <= held:
+        if set(paths) <= open_paths(proc.pid):
             time.sleep(0.1)
             return
         time.sleep(0.05)

@@ -46,9 +46,11 @@ def test_decoded_channels_are_the_raw_channels_decoded(simulated):
         np.testing.assert_allclose([(m.accel.x, m.gyro.z) for _, m in stored],
                                    [(f.accel[0], f.gyro[2]) for f in imu])
         gps = [f for f in frames if isinstance(f, GpsFrame)]
-        fixes = list(c.decoded("/gps/fix"))
-        assert len(fixes) == len(gps) == 21
-        np.testing.assert_allclose([m.latitude for _, m in fixes], np.degrees([f.lat for f in gps]))
+        fixes = [f for f in gps if f.mode not in ("none", "init")]
+        stored = list(c.decoded("/gps/fix"))  # the Map's channel carries fixes only
+        no_fix = [m for _, m in c.decoded("/superstar2/messages") if m["type"] == "GpsFrame"]
+        assert len(gps) == 21 and len(stored) == len(fixes) and len(no_fix) == len(gps) - len(fixes)
+        np.testing.assert_allclose([m.latitude for _, m in stored], np.degrees([f.lat for f in fixes]))
         headings = [f for f in frames if isinstance(f, HeadingFrame)]
         stored = list(c.decoded("/compass/heading"))
         assert len(stored) == len(headings) == 201

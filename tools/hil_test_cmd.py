@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from drivers import registry
+from hil.vserial import open_paths
 from tools.capture import PART_SUFFIX
 from tools.errors import UserError
 from tools.log_config import SENSORS
@@ -72,7 +73,7 @@ class Logger:
     def wait_open(self, timeout: float = OPEN_TIMEOUT) -> None:
         """Until the logger holds every port open (pyserial flushes a port's input when it opens it: bytes
         sent before that are lost); UserError if it ends or takes longer than ``timeout`` s."""
-        self._wait(lambda: set(self.ports) <= _open_files(self.proc.pid), timeout, "open its ports")
+        self._wait(lambda: set(self.ports) <= open_paths(self.proc.pid), timeout, "open its ports")
 
     def wait_recording(self, timeout: float = OPEN_TIMEOUT) -> None:
         """Until the logger has its ports open and its capture (``.part``) too: set-up is over, and with
@@ -107,16 +108,6 @@ class Logger:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
-
-
-def _open_files(pid: int) -> set[str]:
-    held = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            held.add(os.readlink(fd))
-        except OSError:
-            continue
-    return held
 
 
 def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, Any]]],

@@ -25,7 +25,7 @@ from tools import __version__, log_config
 from tools.capture import PART_SUFFIX
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
-from tools.recorder import PortSpec, Session, fusion_available, make_navigator, record
+from tools.recorder import PortSpec, Session, make_navigator, record
 
 RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
 
@@ -75,7 +75,7 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     if output is None:
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
     _check_output(Path(output))
-    method = _pick(args.method, cfg, "method", "kf" if fusion_available() else "none")
+    method = _pick(args.method, cfg, "method", "kf")
     duration = _pick(args.duration, cfg, "duration")
     if duration is not None and duration <= 0:
         raise UserError("--duration must be positive")

@@ -15,8 +15,6 @@ flushes every second, reports a status line, and closes the capture when told to
 from __future__ import annotations
 
 import heapq
-import importlib
-import importlib.util
 import json
 import math
 import os
@@ -47,27 +45,17 @@ BATCH = 256  # queue items handled between looks at the clock
 # them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
 FUSE_DELAY = 0.1
-NAVIGATOR_MODULE = "fusion.navigator"
-HYBRID_MODULE = "fusion.hybrid"
-
-
-def fusion_available() -> bool:
-    """Whether the fusion core (``fusion.navigator``) is in this tree."""
-    return importlib.util.find_spec(NAVIGATOR_MODULE) is not None
 
 
 def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
                    declination_deg: float = 0.0) -> Any | None:
-    """``fusion.navigator.Navigator(method, NavConfig(mount, declination))``, its kernels loaded and run
-    once so that no compile or cache load lands in the live loop; None for ``method == "none"``.
+    """``Navigator(method, NavConfig(mount, declination))``, its kernels loaded and run once so that no
+    compile or cache load lands in the live loop; None for ``method == "none"``.
     ``mount``: C_s^b, sensor -> body (rows); None keeps the navigator's IMU-440 default."""
     if method == "none":
         return None
-    if not fusion_available():
-        raise UserError(f"live fusion needs {NAVIGATOR_MODULE}, which this version lacks: use --method none")
-    nav = importlib.import_module(NAVIGATOR_MODULE)
-    if importlib.util.find_spec(HYBRID_MODULE) is not None:
-        importlib.import_module(HYBRID_MODULE)  # registers the LSSVM-NARX/KF methods with the navigator
+    from fusion import methods as nav  # numba and scipy: loaded only when the logger fuses
+
     if method not in nav.METHODS:
         raise UserError(f"unknown method {method!r} (known: none, {', '.join(sorted(nav.METHODS))})")
     kwargs = {"declination": math.radians(declination_deg)}
