@@ -347,8 +347,10 @@ class Hybrid:
         return (nav[0] - dpc[0] - y[1] * s[0], nav[1] - dpc[1] - y[0] * s[1], nav[2] - dpc[2] - y[2])
 
 
-# name -> (regressor, de-noising method or None, vehicle constraints)
-METHODS: dict[str, tuple[str, str | None, bool]] = {
+# name -> (regressor, de-noising method or None, vehicle constraints). ``kf-nhc`` has no learner (its
+# output is never used): the constraints alone, so a table tells their share from the learner's.
+METHODS: dict[str, tuple[str | None, str | None, bool]] = {
+    "kf-nhc": (None, None, True),
     "rbf-kf": ("rbf", None, False),
     "lssvm-narx-kf": ("lssvm", None, False),
     "wavelet-lssvm-narx-kf": ("lssvm", "wavelet", False),
@@ -363,9 +365,11 @@ def method_parts(name: str, config: NavConfig, hybrid: HybridConfig | None = Non
     other than the learner and the constraints."""
     learner, denoise, constrained = METHODS[name]
     base = hybrid or HybridConfig()
-    cfg = dataclasses.replace(base, regressor=learner,
-                              candidates=base.candidates if base.regressor == learner else None,
-                              constraints=(base.constraints or ConstraintNoise()) if constrained else None)
+    cfg = dataclasses.replace(base, regressor=learner or base.regressor,
+                              candidates=base.candidates if base.regressor == (learner or base.regressor)
+                              else None,
+                              constraints=(base.constraints or ConstraintNoise()) if constrained else None,
+                              guard=base.guard if learner else 0.0)  # guard 0: no model is ever used
     stage = None if denoise is None else DenoisingStage(denoise, config.imu_rate)
     return MethodParts(Kf, stage, Hybrid(cfg, np.array(config.mount), config))
 

@@ -325,3 +325,21 @@ def test_constraints_cut_the_outage_error(realistic):
         inside = [(sol["t"] >= a) & (sol["t"] <= b) for a, b in OUTAGES]
         rms[method] = [float(np.sqrt(np.mean(err[m] ** 2))) for m in inside]
     assert np.mean(rms["test-lssvm-narx-kf-nhc"]) < 0.6 * np.mean(rms["test-lssvm-narx-kf"]), rms
+
+
+def test_kf_nhc_is_the_constraints_without_a_learner() -> None:
+    from fusion import hybrid
+
+    learner, denoise, constrained = hybrid.METHODS["kf-nhc"]
+    assert (learner, denoise, constrained) == (None, None, True)
+    parts = hybrid.method_parts("kf-nhc", NavConfig())
+    assert parts.corrector.config.guard == 0.0 and parts.corrector.config.constraints is not None
+    rng = np.random.default_rng(0)
+    training = hybrid.TrainingSet()
+    for _ in range(3):  # a target a linear model fits exactly: still no model at guard 0
+        x = rng.normal(size=(45, NarxLayout().width))
+        training.add(x, x[:, :3] * 0.5)
+    layout_q = NarxLayout().q
+    candidates = hybrid.CANDIDATES["lssvm"]
+    assert hybrid.select(training, "lssvm", candidates, layout_q, guard=0.0) == (None, None)
+    assert hybrid.select(training, "lssvm", candidates, layout_q, guard=None)[0] is not None
