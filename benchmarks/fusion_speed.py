@@ -2,14 +2,18 @@
 twin, and a one-hour urban-ring evaluation of ``kf`` as a multiple of real time.
 
     python benchmarks/fusion_speed.py [--scenario urban-ring] [--epochs 2000] [--twin-epochs 100]
+                                      [--ukf-minutes 10]
 
 Part 1 times the per-epoch numerical work (the INS and KF1 time update, the A-INS and KF2 time update,
 and the measurement updates of one second averaged over its 20 epochs: one GPS, one compass update each
 for KF1 and KF2) with the compiled kernels and with the same source run by the interpreter
-(``fusion._twin_kernels``), for the KF and the UKF. Part 2 simulates the scenario, puts 8 automatic 45 s
+(``fusion._twin_kernels``), for the KF and the UKF (whose time update runs the INS kernel for each of its
+31 sigma points and the nominal state, per filter: the UKF row also says its cost as a multiple of the
+KF's and per INS propagation). Part 2 simulates the scenario, puts 8 automatic 45 s
 outages in it and runs ``fusion.outages.evaluate`` for ``kf`` (the same ``Navigator.step`` as live),
 reporting recorded seconds per wall second and microseconds per IMU frame, and the live path
-(``Navigator.step`` frame by frame, SolutionFrames built) over the same frames.
+(``Navigator.step`` frame by frame, SolutionFrames built) over the same frames, for ``kf`` and for ``ukf``
+over the first ``--ukf-minutes`` of them.
 """
 
 from __future__ import annotations
@@ -66,15 +70,20 @@ def main() -> None:
     ap.add_argument("--scenario", default="urban-ring")
     ap.add_argument("--epochs", type=int, default=2000)
     ap.add_argument("--twin-epochs", type=int, default=100)
+    ap.add_argument("--ukf-minutes", type=float, default=10.0)
     args = ap.parse_args()
 
     print("per 20 Hz epoch: INS + KF1, A-INS + KF2, updates of one second / 20")
     print(f"{'filter':8s} {'numba us':>10s} {'numpy twin us':>14s} {'ratio':>7s}")
+    fast = {}
     for name, mod in (("kf", _kf_kernels), ("ukf", _ukf_kernels)):
         epoch_cost(mod, 5)  # compile (or load the cache) outside the timing
-        fast = min(epoch_cost(mod, args.epochs) for _ in range(3))
+        fast[name] = min(epoch_cost(mod, args.epochs) for _ in range(3))
         slow = epoch_cost(interpreted(mod.__name__), args.twin_epochs)
-        print(f"{name:8s} {fast:10.1f} {slow:14.1f} {slow / fast:7.1f}")
+        print(f"{name:8s} {fast[name]:10.1f} {slow:14.1f} {slow / fast[name]:7.1f}")
+    ins_runs = 2 * (_ukf_kernels.M + 1)  # KF1 and KF2: each sigma point and the nominal INS
+    print(f"ukf = {fast['ukf'] / fast['kf']:.1f} x kf; {fast['ukf'] / ins_runs:.1f} us per INS propagation "
+          f"({ins_runs} per epoch), {fast['ukf'] / 500:.2f} % of a core at 20 Hz")
 
     truth = generate(args.scenario)
     fixes = gps_fixes(truth, seed=1)
@@ -101,6 +110,14 @@ def main() -> None:
     print(f"live path (Navigator.step, SolutionFrames, all GPS): {t_step:.2f} s = "
           f"{truth.t[-1] / t_step:.0f}x real time, {t_step / n_imu * 1e6:.1f} us per IMU frame, "
           f"{count} solutions")
+    n_ukf = int(np.searchsorted([f.t for f in frames], frames[0].t + 60.0 * args.ukf_minutes))
+    nav = Navigator("ukf", config)
+    t0 = time.perf_counter()
+    count = sum(len(nav.step(f)) for f in frames[:n_ukf])
+    t_step = time.perf_counter() - t0
+    seconds = frames[n_ukf - 1].t - frames[0].t
+    print(f"live path, ukf, first {seconds / 60:.0f} min: {t_step:.2f} s = "
+          f"{seconds / t_step:.0f}x real time, {count} solutions")
     print(f"{'start s':>8s} {'max m':>7s} {'rms m':>7s}")
     for o in res["outages"]:
         print(f"{o['start']:8.0f} {o['methods']['kf']['max']:7.1f} {o['methods']['kf']['rms']:7.1f}")
