@@ -87,6 +87,7 @@ class AttitudeFrame:
 
 # Navigation modes of a GPS fix, in increasing order of quality (DESIGN.md).
 GPS_MODES = ("none", "init", "dead-reckoning", "2d", "3d", "dgps-2d", "dgps-3d", "base")
+NO_FIX = ("none", "init")  # the modes in which a receiver's position is not a fix
 
 
 @dataclass(frozen=True, slots=True)

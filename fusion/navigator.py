@@ -32,7 +32,16 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.frames import GPS_MODES, SOLUTION_DTYPE, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from drivers.frames import (
+    GPS_MODES,
+    NO_FIX,
+    SOLUTION_DTYPE,
+    Frame,
+    GpsFrame,
+    HeadingFrame,
+    ImuFrame,
+    SolutionFrame,
+)
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
 from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm, nav_state
@@ -40,7 +49,6 @@ from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covarian
 from fusion.ukf import Ukf
 
 Array = NDArray[np.float64]
-NO_FIX = ("none", "init")
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.frames import Frame, GpsFrame
+from drivers.frames import NO_FIX, Frame, GpsFrame
 from fusion import earth
-from fusion.navigator import NO_FIX, NavConfig, run
+from fusion.navigator import NavConfig, run
 
 Array = NDArray[np.float64]
 

@@ -35,6 +35,7 @@ from mcap.writer import CompressionType, Writer
 
 from drivers import registry
 from drivers.frames import (
+    NO_FIX,
     SOLUTION_DTYPE,
     Frame,
     GpsFrame,
@@ -52,7 +53,6 @@ RAW_ENCODING = "application/octet-stream"  # schema-less bytes, exactly as the p
 CAN_DEVICE = "can"
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 PART_SUFFIX = ".part"
-NO_FIX = ("none", "init")  # GPS modes without a fix: logged as messages, kept off the Map's /gps/fix
 MAGIC = b"\x89MCAP0\r\n"
 
 

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers import ports, registry
-from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, frame_to_dict
+from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, frame_to_dict
 from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
 from hil.vserial import PtyPair, start_paced_writer
@@ -133,7 +133,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
 
 
 def _report_rig(output: Path, d: Drive, t0: float, speed: float, seconds: float, log_text: Path) -> int:
-    from tools.capture import NO_FIX, Capture
+    from tools.capture import Capture
 
     failures = []
     with Capture(output) as c:
