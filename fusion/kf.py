@@ -137,7 +137,10 @@ def position_enu(x: Array, lat: float, height: float) -> Array:
 
 
 class Kf:
-    """The 15-state error-state KF. ``p0``: initial covariance (position block in rad^2, rad^2, m^2)."""
+    """The 15-state error-state KF. ``p0``: initial covariance (position block in rad^2, rad^2, m^2).
+    ``kernels``: the module whose numba kernels do the filter's arithmetic (``fusion.ukf`` swaps it)."""
+
+    kernels = _k
 
     def __init__(self, p0: Array, noise: ImuNoise = ImuNoise(), aiding: AidingNoise = AidingNoise()) -> None:
         self.x = np.zeros(N)
@@ -150,7 +153,7 @@ class Kf:
 
     def propagate(self, ins: Strapdown, samples: Array) -> float:
         """One INS epoch of ``samples`` and the filter's time update over it; returns dt (s)."""
-        ins.f_n, dt = _k.propagate(ins.nav, self.x, self.p, samples, ins.last, ins.mount, self.qc,
+        ins.f_n, dt = self.kernels.propagate(ins.nav, self.x, self.p, samples, ins.last, ins.mount, self.qc,
                                    self.noise.accel_bias_tau, self.noise.gyro_bias_tau)
         ins.last[:] = samples[-1, 1:7]
         return dt
@@ -159,12 +162,12 @@ class Kf:
         """GPS position (lat, lon rad, h m) and ENU velocity update; ``sigma`` (6): their 1-sigma in m
         and m/s (east, north, up). False when gated out."""
         limit = self.gps_gate.threshold
-        return self.gps_gate.record(_k.gps_update(self.x, self.p, nav, fix, sigma, limit), limit)
+        return self.gps_gate.record(self.kernels.gps_update(self.x, self.p, nav, fix, sigma, limit), limit)
 
     def update_heading(self, nav: Array, heading: float) -> bool:
         """Compass update with the true heading (rad, clockwise from north). False when gated out."""
         limit = self.heading_gate.threshold
-        chi = _k.heading_update(self.x, self.p, nav, heading, self.aiding.compass, limit)
+        chi = self.kernels.heading_update(self.x, self.p, nav, heading, self.aiding.compass, limit)
         return self.heading_gate.record(chi, limit)
 
     def reset(self) -> None:

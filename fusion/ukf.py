@@ -20,28 +20,11 @@ next accepted update.
 from __future__ import annotations
 
 from fusion import _ukf_kernels as _k
-from fusion.ins import Strapdown
-from fusion.kf import Array, Kf
+from fusion.kf import Kf
 
 
 class Ukf(Kf):
-    """The unscented filter; ``Kf``'s constructor, settings, ``reset`` and ``copy``."""
+    """The unscented filter: ``Kf``'s constructor, settings, ``reset`` and ``copy``; its time update and
+    measurement updates are ``_ukf_kernels``'."""
 
-    def propagate(self, ins: Strapdown, samples: Array) -> float:
-        """One epoch of the INS and of its sigma points, and the unscented time update; returns dt (s)."""
-        ins.f_n, dt = _k.propagate(ins.nav, self.x, self.p, samples, ins.last, ins.mount, self.qc,
-                                   self.noise.accel_bias_tau, self.noise.gyro_bias_tau)
-        ins.last[:] = samples[-1, 1:7]
-        return dt
-
-    def update_gps(self, nav: Array, fix: Array, sigma: Array) -> bool:
-        """GPS position (lat, lon rad, h m) and ENU velocity; ``sigma`` (6) their 1-sigma in m and m/s
-        (east, north, up). False when gated out."""
-        limit = self.gps_gate.threshold
-        return self.gps_gate.record(_k.gps_update(self.x, self.p, nav, fix, sigma, limit), limit)
-
-    def update_heading(self, nav: Array, heading: float) -> bool:
-        """Compass update with the true heading (rad, clockwise from north). False when gated out."""
-        limit = self.heading_gate.threshold
-        chi = _k.heading_update(self.x, self.p, nav, heading, self.aiding.compass, limit)
-        return self.heading_gate.record(chi, limit)
+    kernels = _k
