@@ -26,7 +26,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from fusion import _kf_kernels
 from fusion.ins import dcm
 from fusion.kf import ImuNoise, Kf
 
@@ -86,18 +85,6 @@ def innovation(z: Array, h: Array, x: Array) -> Array:
     return z - h @ x
 
 
-def measurement_update(kf: Kf, z: Array, h: Array, sigma: float, gate: float) -> bool:
-    """Update ``kf`` with measurement z = H x + v, v white with 1-sigma ``sigma`` per component; rejected
-    (False, the filter untouched) when the innovation's chi-square exceeds ``gate``.
-
-    The adapter to ``fusion.kf``'s private update kernel (Joseph form), until ``Kf`` offers a public
-    generic update.
-    """
-    r = np.eye(len(z)) * sigma * sigma
-    chi = _kf_kernels.update(kf.x, kf.p, innovation(z, h, kf.x), np.ascontiguousarray(h), r, gate, len(z))
-    return bool(chi <= gate)
-
-
 class Constraints:
     """Applies NHC always and ZUPT at detected stops to one filter, each at most once per interval.
 
@@ -122,10 +109,10 @@ class Constraints:
         self._last = t
         if still:
             z, h = zupt_model(nav)
-            self._count("zupt", measurement_update(kf, z, h, self.noise.zupt, self.limits[3]))
+            self._count("zupt", kf.update(z, h, self.noise.zupt, self.limits[3]))
         if nhc:
             z, h = nhc_model(nav, body_to_vehicle)
-            self._count("nhc", measurement_update(kf, z, h, self.noise.nhc, self.limits[2]))
+            self._count("nhc", kf.update(z, h, self.noise.nhc, self.limits[2]))
 
     def _count(self, kind: str, ok: bool) -> None:
         (self.accepted if ok else self.rejected)[kind] += 1

@@ -170,6 +170,15 @@ class Kf:
         chi = self.kernels.heading_update(self.x, self.p, nav, heading, self.aiding.compass, limit)
         return self.heading_gate.record(chi, limit)
 
+    def update(self, z: Array, h: Array, sigma: float, gate: float) -> bool:
+        """A linear measurement z = H x + v (v white, 1-sigma ``sigma`` per component), in Joseph form;
+        rejected (False, the filter untouched) when the innovation's chi-square exceeds ``gate``. For the
+        aids the filter does not know itself (vehicle constraints)."""
+        r = np.eye(len(z)) * sigma * sigma
+        h = np.ascontiguousarray(h, dtype=np.float64)
+        chi = _k.update(self.x, self.p, z - h @ self.x, h, r, gate, len(z))
+        return bool(chi <= gate)
+
     def reset(self) -> None:
         """Zero the error state (after it was fed back into the INS)."""
         self.x[:] = 0.0

@@ -19,7 +19,6 @@ from fusion.constraints import (
     MountEstimator,
     StopDetector,
     innovation,
-    measurement_update,
     nhc_model,
     zupt_model,
 )
@@ -96,7 +95,7 @@ def test_nhc_update_recovers_a_lateral_velocity_error():
     x_err[5] = -0.3
     kf = filter_with_uncertain_velocity(yaw_std=0.05 * DEG)  # else a yaw error explains it as well
     for _ in range(3):
-        assert measurement_update(kf, *nhc_model(with_error(nav, x_err)), 0.05, math.inf)
+        assert kf.update(*nhc_model(with_error(nav, x_err)), 0.05, math.inf)
     assert kf.x[3] == pytest.approx(0.6, abs=0.05)
     assert kf.x[5] == pytest.approx(-0.3, abs=0.05)
     assert abs(kf.x[4]) < 0.05  # along-track velocity is not observed by the NHC
@@ -107,11 +106,11 @@ def test_zupt_update_recovers_the_velocity_and_the_gate_rejects_a_moving_car():
     x_err = np.zeros(15)
     x_err[3:6] = (0.3, -0.2, 0.1)
     kf = filter_with_uncertain_velocity()
-    assert measurement_update(kf, *zupt_model(with_error(nav, x_err)), 0.02, math.inf)
+    assert kf.update(*zupt_model(with_error(nav, x_err)), 0.02, math.inf)
     np.testing.assert_allclose(kf.x[3:6], x_err[3:6], atol=0.01)
     p_before = kf.p.copy()
     moving = true_nav(2.0, 0.0, 0.0, 8.0)  # 8 m/s is no stop: far outside the 3-dof gate
-    assert not measurement_update(kf, *zupt_model(moving), 0.02, 30.0)
+    assert not kf.update(*zupt_model(moving), 0.02, 30.0)
     np.testing.assert_array_equal(kf.p, p_before)
 
 
