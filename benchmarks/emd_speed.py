@@ -16,16 +16,13 @@ the cache filled.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
-import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _cold_start import first_call  # benchmarks/ beside this script
 
 from fusion.emd import emd
 from fusion.sliding import SlidingDenoiser
@@ -85,11 +82,7 @@ def cold_start() -> tuple[float, float]:
         "import time, numpy as np; t = time.perf_counter(); from fusion.eitf import eitf; "
         "eitf(np.sin(np.arange(256) * 0.3)); print(time.perf_counter() - t)"
     )
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        runs = [float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                                     check=True).stdout) for _ in range(2)]
-    return runs[0], runs[1]
+    return first_call(code)
 
 
 def main() -> None:

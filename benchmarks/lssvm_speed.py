@@ -25,14 +25,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
-import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from _cold_start import first_call  # benchmarks/ beside this script
 from scipy.linalg import solve
 from scipy.spatial.distance import cdist
 
@@ -128,11 +126,7 @@ def cold_start() -> tuple[float, float]:
         "x = np.random.default_rng(0).standard_normal((45, 57)); t = time.perf_counter(); "
         "LSSVM(10.0, 8.0).fit(x, x[:, :3]).predict(x[0]); print(time.perf_counter() - t)"
     )
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        runs = [float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                                     check=True).stdout) for _ in range(2)]
-    return runs[0], runs[1]
+    return first_call(code)
 
 
 def measure(n: int, imu: np.ndarray, runs: int, predictions: int) -> str:

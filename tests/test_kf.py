@@ -108,26 +108,32 @@ def test_covariance_stays_symmetric_positive_definite(drive):
     assert checked > 20
 
 
-def test_kernels_agree_with_their_numpy_twin(drive):
-    twin = interpreted("fusion._kf_kernels")
-    nav, _ = level_filter(33.0)
-    nav[3:6] = (8.0, 12.0, 0.3)
-    p = initial_covariance(nav[0], nav[2], (3, 3, 3), (0.2, 0.2, 0.2), (1 * DEG, 1 * DEG, 3 * DEG),
-                           ImuNoise())
+def assert_filter_kernels_agree(kernels, nav: np.ndarray, p: np.ndarray, seed: int) -> None:
+    """One epoch's time update, a GPS and a compass update through a filter's numba kernels and through
+    the same code interpreted by numpy (``_twin_kernels``): the same numbers (KF and UKF tests use it)."""
+    twin = interpreted(kernels.__name__)
     x = np.linspace(-1e-3, 1e-3, 15) * np.sqrt(np.diag(p))
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     samples = np.column_stack([np.full(5, 0.01), rng.normal([0.3, 0.1, -9.8], 0.1, (5, 3)),
                                rng.normal(0.0, 0.02, (5, 3))])
     prev = samples[0, 1:].copy()
     qc = ImuNoise().qc()
     pairs = [(nav.copy(), x.copy(), p.copy()) for _ in range(2)]
-    for (n, xx, pp), mod in zip(pairs, (_kf_kernels, twin), strict=True):
+    for (n, xx, pp), mod in zip(pairs, (kernels, twin), strict=True):
         mod.propagate(n, xx, pp, samples, prev, IMU440_TO_BODY, qc, 600.0, 800.0)
         fix = n[0:6] + np.array([2e-7, -1e-7, 1.5, 0.05, -0.02, 0.1])
         mod.gps_update(xx, pp, n, fix, np.array([3, 3, 5, 0.05, 0.05, 0.1]), math.inf)
         mod.heading_update(xx, pp, n, 0.6, 1 * DEG, math.inf)
     for a, b in zip(pairs[0], pairs[1], strict=True):
         assert_allclose(a, b, rtol=1e-10, atol=1e-14 * np.abs(b).max())
+
+
+def test_kernels_agree_with_their_numpy_twin(drive):
+    nav, _ = level_filter(33.0)
+    nav[3:6] = (8.0, 12.0, 0.3)
+    p = initial_covariance(nav[0], nav[2], (3, 3, 3), (0.2, 0.2, 0.2), (1 * DEG, 1 * DEG, 3 * DEG),
+                           ImuNoise())
+    assert_filter_kernels_agree(_kf_kernels, nav, p, seed=3)
 
 
 def test_gating_off_accepts_everything():

@@ -12,12 +12,12 @@ from numpy.testing import assert_allclose
 
 from drivers.frames import ImuFrame, SolutionFrame, to_array
 from fusion import _ins_kernels, _kf_kernels, _ukf_kernels
-from fusion._twin_kernels import interpreted
 from fusion.ins import IMU440_TO_BODY, attitude, nav_state
 from fusion.kf import ImuNoise, Kf, initial_covariance
 from fusion.navigator import Navigator, run
 from fusion.outages import remove_gps
 from fusion.ukf import Ukf
+from tests.test_kf import assert_filter_kernels_agree
 from tests.test_navigator import errors_enu, simulate
 
 DEG = math.pi / 180.0
@@ -160,19 +160,5 @@ def test_gps_update_is_the_kf_update_where_the_measurement_is_linear():
 
 
 def test_kernels_agree_with_their_numpy_twin():
-    twin = interpreted("fusion._ukf_kernels")
     nav, p = prior()
-    x = np.linspace(-1e-3, 1e-3, 15) * np.sqrt(np.diag(p))
-    rng = np.random.default_rng(5)
-    samples = np.column_stack([np.full(5, 0.01), rng.normal([0.3, 0.1, -9.8], 0.1, (5, 3)),
-                               rng.normal(0.0, 0.02, (5, 3))])
-    prev = samples[0, 1:].copy()
-    qc = ImuNoise().qc()
-    pairs = [(nav.copy(), x.copy(), p.copy()) for _ in range(2)]
-    for (n, xx, pp), mod in zip(pairs, (_ukf_kernels, twin), strict=True):
-        mod.propagate(n, xx, pp, samples, prev, IMU440_TO_BODY, qc, 600.0, 800.0)
-        fix = n[0:6] + np.array([2e-7, -1e-7, 1.5, 0.05, -0.02, 0.1])
-        mod.gps_update(xx, pp, n, fix, np.array([3, 3, 5, 0.05, 0.05, 0.1]), math.inf)
-        mod.heading_update(xx, pp, n, 0.6, 1 * DEG, math.inf)
-    for a, b in zip(pairs[0], pairs[1], strict=True):
-        assert_allclose(a, b, rtol=1e-10, atol=1e-14 * np.abs(b).max())
+    assert_filter_kernels_agree(_ukf_kernels, nav, p, seed=5)
