@@ -8,7 +8,9 @@ default settings; the table gives milliseconds per window (best of ``--runs`` pa
 the ratios (reference time / ours), and on how many windows the IMF counts agree exactly and within
 one (on noise, PyEMD's rule of sifting on until at most two extrema are left usually adds an IMF or two).
 Then the live path: the six-channel ``SlidingDenoiser`` (EITF, default geometry) fed the drive in 0.1 s
-blocks, in samples per second (one sample = all six channels) and as a multiple of real time at 100 Hz.
+blocks, in samples per second (one sample = all six channels) and as a multiple of real time at 100 Hz,
+beside the rate the EMD of its windows alone would allow (the rest is Hurst fit, thresholds, shrinking
+and the window bookkeeping; before they were compiled into one call per window, 37-82x real time).
 Last, the cold start: the first call in a fresh process with an empty numba cache (compile) and with
 the cache filled.
 """
@@ -125,6 +127,14 @@ def main() -> None:
     print(f"\nEITF live path, 6 channels, window {stream.window}, hop {stream.hop}, guard {stream.guard} "
           f"(latency <= {stream.latency} samples = {stream.latency / RATE:.2f} s at {RATE:.0f} Hz):")
     print(f"  {rate:,.0f} samples/s over {seconds:.0f} s of the {source} = {rate / RATE:.0f}x real time")
+    starts = range(0, live.shape[0] - stream.window + 1, stream.hop)
+    cols = [np.ascontiguousarray(live[k : k + stream.window, c]) for k in starts for c in range(6)]
+    t = time.perf_counter()
+    for w in cols:
+        emd(w)
+    emd_rate = len(starts) * stream.hop / (time.perf_counter() - t)
+    print(f"  the EMD of the same windows alone: {emd_rate:,.0f} samples/s = {emd_rate / RATE:.0f}x real time"
+          f" (EMD {rate / emd_rate:.0%} of the live path's time)")
 
     cold, warm = cold_start()
     print(f"\nfirst EITF call in a new process: {cold:.1f} s with an empty numba cache, {warm:.2f} s cached")

@@ -313,10 +313,19 @@ def interval_shrink(d, th):
     g(e) / e, g the thresholding function of eq. (17), so the extremum goes to exactly g(e) and the
     run still starts and ends at zero.
     """
+    out = np.zeros(d.shape[0])
+    interval_shrink_add(d, th, out)
+    return out
+
+
+@njit(cache=True)
+def interval_shrink_add(d, th, out):
+    """``interval_shrink(d, th)`` added into ``out`` (the EITF's reconstruction sums the shrunk IMFs)."""
     n = d.shape[0]
-    out = np.zeros(n)
     if th <= 0.0:
-        return d.copy()
+        for k in range(n):
+            out[k] += d[k]
+        return
     i = 0
     while i < n:
         if d[i] == 0.0:
@@ -332,9 +341,8 @@ def interval_shrink(d, th):
         if abs(peak) >= th:
             gain = sigmoid_shrink(peak, th) / peak
             for k in range(i, j):
-                out[k] = d[k] * gain
+                out[k] += d[k] * gain
         i = j
-    return out
 
 
 @njit(cache=True)

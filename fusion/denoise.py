@@ -28,6 +28,7 @@ EMD_PR_DROP = 2  # IMFs 1-2 carry mostly noise (the paper's premise for eq. 13)
 MAD_TO_SIGMA = _eitf.MAD_TO_SIGMA
 
 Denoiser = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+ChannelsDenoiser = Callable[[NDArray[np.float64]], NDArray[np.float64]]  # samples x channels, each alone
 
 
 def sure_threshold(c: ArrayLike, sigma: float) -> float:
@@ -94,6 +95,10 @@ METHODS: dict[str, Denoiser] = {
     "emd-st": emd_st,
     "eitf": _eitf.eitf,
 }
+# Methods with a form that takes all channels of a window in one call (the same numbers, less overhead).
+CHANNEL_METHODS: dict[str, ChannelsDenoiser] = {
+    "eitf": _eitf.eitf_channels,
+}
 
 
 def denoiser(method: str, **options: float) -> Denoiser:
@@ -112,3 +117,19 @@ def denoiser(method: str, **options: float) -> Denoiser:
 def denoise(x: ArrayLike, method: str = "eitf", **options: float) -> NDArray[np.float64]:
     """``x`` (1-D) de-noised as one window by ``method``; an array of the same length."""
     return denoiser(method, **options)(as_signal(x))
+
+
+def _each_column(fn: Denoiser, block: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.empty_like(block)
+    for c in range(block.shape[1]):
+        out[:, c] = fn(np.ascontiguousarray(block[:, c]))
+    return out
+
+
+def channels_denoiser(method: str, **options: float) -> ChannelsDenoiser:
+    """``denoiser(method, **options)`` applied to each column of a samples x channels window alone."""
+    fn = denoiser(method, **options)
+    many = CHANNEL_METHODS.get(method)
+    if many is None:
+        return functools.partial(_each_column, fn)
+    return functools.partial(many, **options) if options else many

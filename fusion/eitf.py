@@ -16,11 +16,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fusion import _emd_kernels
-from fusion.emd import as_signal, emd
+from fusion import _eitf_kernels, _emd_kernels
+from fusion import emd as _emd
+from fusion.emd import as_signal
 
 MIN_BLOCKS = 64  # aggregation stops when fewer points than this are left (the paper's step 4)
 MAD_TO_SIGMA = 0.6745  # median |d| of a zero-mean Gaussian is 0.6745 sigma (eq. 13)
+CONSTANT_MESSAGE = "signal is constant at some aggregation level: no Hurst parameter"
 
 
 def aggregated_std(x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
@@ -30,18 +32,10 @@ def aggregated_std(x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float6
     (eq. 11), until fewer than 64 points remain.
     """
     a = as_signal(x)
-    sizes, stds, counts = [], [], []
-    s = 1
-    while True:
-        sizes.append(s)
-        stds.append(float(np.std(a)))
-        counts.append(a.shape[0])
-        half = a.shape[0] // 2
-        a = 0.5 * (a[0 : 2 * half : 2] + a[1 : 2 * half : 2])
-        s *= 2
-        if a.shape[0] < MIN_BLOCKS:
-            break
-    return np.array(sizes, dtype=np.float64), np.array(stds), np.array(counts, dtype=np.int64)
+    room = max(a.shape[0], 1).bit_length()  # levels at most: the point count halves each time
+    sizes, stds, counts = np.empty(room), np.empty(room), np.empty(room)
+    levels = _eitf_kernels.aggregated_std(a, MIN_BLOCKS, sizes, stds, counts)
+    return sizes[:levels], stds[:levels], counts[:levels].astype(np.int64)
 
 
 def hurst(x: ArrayLike, corrected: bool = False) -> float:
@@ -58,22 +52,15 @@ def hurst(x: ArrayLike, corrected: bool = False) -> float:
     if a.shape[0] < 2 * MIN_BLOCKS:
         need = 2 * MIN_BLOCKS
         raise ValueError(f"the aggregated-variance method needs >= {need} samples, got {a.shape[0]}")
-    sizes, stds, counts = aggregated_std(a)
-    if not np.all(stds > 0.0):
-        raise ValueError("signal is constant at some aggregation level: no Hurst parameter")
-    log_s = np.log10(sizes)
-    log_spread = np.log10(sizes * stds)
-    h = float(np.polyfit(log_s, log_spread, 1)[0])
-    if corrected:
-        for _ in range(6):
-            shrink = np.sqrt(1.0 - counts ** (2.0 * min(h, 0.99) - 2.0))
-            h = float(np.polyfit(log_s, log_spread - np.log10(shrink), 1)[0])
+    h = float(_eitf_kernels.hurst(a, MIN_BLOCKS, corrected))
+    if np.isnan(h):
+        raise ValueError(CONSTANT_MESSAGE)
     return h
 
 
 def rho(h: float) -> float:
     """The fGn IMF variance ratio rho_H of eq. (14) (Flandrin, Rilling and Goncalves 2004)."""
-    return 2.01 + 0.2 * (h - 0.5) + 0.12 * (h - 0.5) ** 2
+    return float(_eitf_kernels.rho(h))
 
 
 def imf_variances(imfs: ArrayLike, h: float) -> NDArray[np.float64]:
@@ -82,14 +69,10 @@ def imf_variances(imfs: ArrayLike, h: float) -> NDArray[np.float64]:
     IMF 1 and 2 by the robust estimate of eq. (13), (median |d_M| / 0.6745)^2; IMF M > 2 from the fGn
     relation of eqs. (14)-(15), V_M = rho_H^((2H - 2)(M - 1)) V_1.
     """
-    d = np.atleast_2d(np.asarray(imfs, dtype=np.float64))
+    d = np.ascontiguousarray(np.atleast_2d(np.asarray(imfs, dtype=np.float64)))
     count = d.shape[0] if d.size else 0
     v = np.empty(count)
-    for m in range(min(count, 2)):
-        v[m] = (np.median(np.abs(d[m])) / MAD_TO_SIGMA) ** 2
-    if count > 2:
-        order = np.arange(2, count)  # M - 1 for M = 3..l
-        v[2:] = rho(h) ** ((2.0 * h - 2.0) * order) * v[0]
+    _eitf_kernels.imf_variances(d, count, float(h), MAD_TO_SIGMA, v)
     return v
 
 
@@ -140,16 +123,24 @@ def eitf(x: ArrayLike, h: float | None = None, corrected_hurst: bool = False) ->
     the motion's IMFs are cut like noise (see benchmarks/denoise_quality.py). Windows shorter than 128
     samples, too short for the aggregated-variance method, take H = 0.5 (white noise).
     """
-    a = as_signal(x)
-    if h is None:
-        h = hurst(a, corrected=corrected_hurst) if a.shape[0] >= 2 * MIN_BLOCKS else 0.5
-    parts = emd(a)
-    imfs, residue = parts[:-1], parts[-1]
-    if imfs.shape[0] == 0:
-        return residue.copy()
-    out = residue.copy()
-    for d, th in zip(imfs, thresholds(imfs, h), strict=True):
-        out += _emd_kernels.interval_shrink(d, float(th))
+    return eitf_channels(as_signal(x)[:, None], h, corrected_hurst)[:, 0]
+
+
+def eitf_channels(x: ArrayLike, h: float | None = None, corrected_hurst: bool = False) -> NDArray[np.float64]:
+    """Each column of ``x`` (samples x channels) de-noised as one window by ``eitf``, in one compiled call
+    (the live path's six channels per window); returns an array of the same shape."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"expected samples x channels, got an array of shape {a.shape}")
+    out = np.empty_like(a)
+    status = _eitf_kernels.eitf_columns(
+        a, out, np.nan if h is None else float(h), corrected_hurst, MIN_BLOCKS, MAD_TO_SIGMA,
+        _emd.SD_THRESH, _emd.MAX_ITERS, _emd.ENERGY_THRESH, _emd.SIFT_THRESH, _emd.MIRRORED,
+    )
+    if status == _eitf_kernels.NOT_FINITE:
+        raise ValueError("signal contains NaN or infinite samples")
+    if status == _eitf_kernels.CONSTANT:
+        raise ValueError(CONSTANT_MESSAGE)
     return out
 
 

@@ -24,7 +24,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fusion.denoise import Denoiser, denoiser
+from fusion.denoise import channels_denoiser
 
 WINDOW = 256
 HOP = 16
@@ -46,13 +46,6 @@ def _as_channels(x: ArrayLike) -> NDArray[np.float64]:
     return a
 
 
-def _denoise_block(fn: Denoiser, block: NDArray[np.float64]) -> NDArray[np.float64]:
-    out = np.empty_like(block)
-    for c in range(block.shape[1]):
-        out[:, c] = fn(np.ascontiguousarray(block[:, c]))
-    return out
-
-
 def denoise_windows(
     x: ArrayLike,
     method: str = "eitf",
@@ -66,22 +59,22 @@ def denoise_windows(
     ``options`` go to the de-noiser (``fusion.denoise.denoiser``).
     """
     check_geometry(window, hop, guard)
-    fn = denoiser(method, **(options or {}))
+    fn = channels_denoiser(method, **(options or {}))
     a = _as_channels(x)
     n = a.shape[0]
     out = np.empty_like(a)
     if n <= window:
-        out[:] = _denoise_block(fn, a)
+        out[:] = fn(a)
         return out.reshape(np.shape(x))
     final = window - guard  # a window's samples up to here are final
-    out[:final] = _denoise_block(fn, a[:window])[:final]
+    out[:final] = fn(a[:window])[:final]
     done = final
     start = hop
     while start + window <= n:
-        out[done : done + hop] = _denoise_block(fn, a[start : start + window])[final - hop : final]
+        out[done : done + hop] = fn(a[start : start + window])[final - hop : final]
         done += hop
         start += hop
-    out[done:] = _denoise_block(fn, a[n - window :])[window - (n - done) :]
+    out[done:] = fn(a[n - window :])[window - (n - done) :]
     return out.reshape(np.shape(x))
 
 
@@ -109,7 +102,7 @@ class SlidingDenoiser:
         self.window = window
         self.hop = hop
         self.guard = guard
-        self._fn = denoiser(method, **(options or {}))
+        self._fn = channels_denoiser(method, **(options or {}))
         self._buf = np.empty((0, channels))  # samples from input index self._base on
         self._base = 0
         self._next_start = 0  # input index where the next window starts
@@ -131,7 +124,7 @@ class SlidingDenoiser:
         blocks = []
         while self._next_start + self.window <= self.received:
             lo = self._next_start - self._base
-            win = _denoise_block(self._fn, self._buf[lo : lo + self.window])
+            win = self._fn(self._buf[lo : lo + self.window])
             first = self.emitted - self._next_start  # 0 for the first window
             blocks.append(win[first : self.window - self.guard])
             self.emitted = self._next_start + self.window - self.guard
@@ -148,6 +141,6 @@ class SlidingDenoiser:
         if left == 0:
             return np.empty((0, self.channels))
         span = min(self.window, self.received)
-        win = _denoise_block(self._fn, self._buf[self._buf.shape[0] - span :])
+        win = self._fn(self._buf[self._buf.shape[0] - span :])
         self.emitted = self.received
         return win[span - left :]

@@ -10,10 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_sim.vibration import fgn, fgn_autocovariance
-from fusion import _emd_kernels
+from fusion import _eitf_kernels, _emd_kernels
+from fusion._twin_kernels import interpreted
+from fusion.denoise import channels_denoiser
 from fusion.eitf import (
+    MAD_TO_SIGMA,
+    MIN_BLOCKS,
     aggregated_std,
     eitf,
+    eitf_channels,
     hurst,
     imf_variances,
     interval_threshold,
@@ -185,3 +190,60 @@ def test_signal_dominated_window_reads_long_memory():
     t = np.arange(1024) / 100
     x = np.sin(2 * np.pi * 0.25 * t) + 0.1 * np.random.default_rng(2).standard_normal(1024)
     assert hurst(x) > 0.95
+
+
+def reference_hurst(x: np.ndarray, corrected: bool) -> float:
+    """Eqs. (9)-(12) in numpy: np.std per aggregation level, np.polyfit for the slope."""
+    sizes, stds, counts, a, s = [], [], [], x, 1
+    while a.shape[0] >= MIN_BLOCKS:
+        sizes.append(s)
+        stds.append(np.std(a))
+        counts.append(a.shape[0])
+        half = a.shape[0] // 2
+        a, s = 0.5 * (a[0 : 2 * half : 2] + a[1 : 2 * half : 2]), 2 * s
+    log_s, log_spread = np.log10(sizes), np.log10(np.multiply(sizes, stds))
+    h = np.polyfit(log_s, log_spread, 1)[0]
+    for _ in range(6 if corrected else 0):
+        shrink_ = np.sqrt(1.0 - np.array(counts, dtype=float) ** (2.0 * min(h, 0.99) - 2.0))
+        h = np.polyfit(log_s, log_spread - np.log10(shrink_), 1)[0]
+    return float(h)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(128, 2000), st.integers(0, 2**31), st.sampled_from([0.3, 0.5, 0.9]), st.booleans())
+def test_hurst_is_the_least_squares_fit_of_eq_12(n, seed, h, corrected):
+    x = fgn(n, h, np.random.default_rng(seed))[:, 0] * 3.0 + 1.0
+    assert hurst(x, corrected=corrected) == pytest.approx(reference_hurst(x, corrected), abs=1e-12)
+
+
+def test_eitf_kernels_equal_their_numpy_twin():
+    twin = interpreted(_eitf_kernels.__name__)
+    rng = np.random.default_rng(8)
+    x = np.cumsum(rng.standard_normal((140, 2)), axis=0) + np.sin(np.arange(140) * 0.9)[:, None]
+    for corrected in (False, True):
+        assert _eitf_kernels.hurst(x[:, 0].copy(), MIN_BLOCKS, corrected) == pytest.approx(
+            twin.hurst(x[:, 0].copy(), MIN_BLOCKS, corrected), abs=1e-12)
+    parts = emd(x[:, 1])
+    th, th_twin = np.empty(parts.shape[0]), np.empty(parts.shape[0])
+    _eitf_kernels.thresholds(parts, parts.shape[0] - 1, 0.7, MAD_TO_SIGMA, th)
+    twin.thresholds(parts, parts.shape[0] - 1, 0.7, MAD_TO_SIGMA, th_twin)
+    np.testing.assert_allclose(th[:-1], th_twin[:-1], rtol=1e-12)
+    fast, slow = np.empty_like(x), np.empty_like(x)
+    args = (True, MIN_BLOCKS, MAD_TO_SIGMA, 0.1, 1000, 50.0, 1e-8, 2)
+    assert _eitf_kernels.eitf_columns(x, fast, np.nan, *args) == _eitf_kernels.FINE
+    assert twin.eitf_columns(x, slow, np.nan, *args) == twin.FINE
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(x).max())
+
+
+def test_eitf_channels_is_eitf_of_each_column():
+    rng = np.random.default_rng(9)
+    x = np.sin(np.arange(300)[:, None] * [0.05, 0.2, 0.4]) + 0.1 * rng.standard_normal((300, 3))
+    x[:, 2] = np.round(x[:, 2] * 20) / 20  # quantised like sensor data
+    for options in ({}, {"h": 0.6}, {"corrected_hurst": True}):
+        got = eitf_channels(x, **options)
+        np.testing.assert_array_equal(got, np.column_stack([eitf(c, **options) for c in x.T]))
+        np.testing.assert_array_equal(channels_denoiser("eitf", **options)(x), got)
+    with pytest.raises(ValueError, match="NaN"):
+        eitf_channels(np.where(np.arange(300)[:, None] == 250, np.nan, x))
+    with pytest.raises(ValueError, match="constant"):
+        eitf_channels(np.column_stack([x[:, 0], np.full(300, 2.0)]))
