@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -67,6 +68,7 @@ class Logger:
             args += ["--can", f"slcan:{can}@{bitrate}"]
         self.ports = [os.path.realpath(p) for p in [*ports.values(), *([can] if can else [])]]
         self.part = output.with_name(output.name + PART_SUFFIX)
+        self.stderr = stderr
         self.proc = subprocess.Popen([*LOGGER, *args, "-o", str(output), *extra], stdout=subprocess.DEVNULL,
                                      stderr=stderr, stdin=subprocess.DEVNULL)
 
@@ -101,8 +103,14 @@ class Logger:
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
+            self.proc.send_signal(signal.SIGUSR1)  # the logger dumps its threads' stacks into its stderr
+            time.sleep(1.0)
             self.kill()
-            raise UserError(f"the logger did not finish its capture in {timeout:g} s after SIGINT") from None
+            dump = Path(tempfile.gettempdir()) / f"navhil-hil-logger-{self.proc.pid}.txt"
+            self.stderr.flush()
+            shutil.copyfile(self.stderr.name, dump)
+            raise UserError(f"the logger did not finish its capture in {timeout:g} s after SIGINT "
+                            f"(its threads' stacks: {dump})") from None
 
     def kill(self) -> None:
         if self.proc.poll() is None:

@@ -14,6 +14,7 @@ file complete up to the last flush (``navhil recover``).
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import sys
 import threading
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # SIGUSR1: every thread's stack to stderr
     console = _Console(args.quiet)
     try:
         path = record(session, stop, console.report, console.status)
