@@ -111,6 +111,9 @@ class SerialReader(threading.Thread):
             pass
         finally:
             self.close()
+            # wakes the recorder's blocking get: on CPython 3.11 a SimpleQueue.get(timeout) that a
+            # signal interrupted was seen never to return (a logger hung after SIGINT, in 1 run of 5)
+            self.out.put(("stopped", self.device, self.clock(), None))
 
     def _set_up(self, search: bool) -> SetupResult | None:
         if not self.setup:
@@ -165,6 +168,7 @@ class CanReader(threading.Thread):
             pass
         finally:
             self.close()
+            self.out.put(("stopped", "can", time.monotonic(), None))  # as SerialReader.run says
 
     def _reopen(self) -> None:
         self.close()
