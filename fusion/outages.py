@@ -15,7 +15,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from drivers.frames import NO_FIX, Frame, GpsFrame
 from fusion import earth
@@ -90,11 +90,14 @@ def _place(cand: Array, n: int, spacing: float, gap: float) -> list[float]:
     return starts
 
 
-def horizontal_error(solution: np.ndarray, truth: np.ndarray) -> Array:
-    """Horizontal distance (m) of each solution (SOLUTION_DTYPE) from the truth interpolated to its time."""
-    lat = np.interp(solution["t"], truth["t"], truth["lat"])
-    lon = np.interp(solution["t"], truth["t"], truth["lon"])
-    h = np.interp(solution["t"], truth["t"], truth["height"])
+def horizontal_error(solution: Any, truth: np.ndarray, t: ArrayLike | None = None) -> Array:
+    """Horizontal distance (m) of each solution (``lat``, ``lon`` rad, ``height`` m: SOLUTION_DTYPE or a dict
+    of arrays) from the truth interpolated to its time: ``t`` (s, on the truth's clock), default the
+    solution's own ``t``."""
+    t = solution["t"] if t is None else np.asarray(t, dtype=float)
+    lat = np.interp(t, truth["t"], truth["lat"])
+    lon = np.interp(t, truth["t"], truth["lon"])
+    h = np.interp(t, truth["t"], truth["height"])
     rm, rn = earth.radii(lat)
     return np.hypot((solution["lat"] - lat) * (rm + h), (solution["lon"] - lon) * (rn + h) * np.cos(lat))
 

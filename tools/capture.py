@@ -46,13 +46,13 @@ from drivers.frames import (
 )
 from drivers.j1939 import Decoder as J1939Decoder
 from tools import __version__
+from tools.atomic import part_path, replacing
 from tools.errors import UserError
 from tools.schemas import Heading, Imu, file_descriptor_set
 
 RAW_ENCODING = "application/octet-stream"  # schema-less bytes, exactly as the port delivered them
 CAN_DEVICE = "can"
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
-PART_SUFFIX = ".part"
 MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -75,7 +75,7 @@ class CaptureWriter:
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None, origin_ns: int = 0,
                  chunk_size: int = 1 << 20) -> None:
         self.path = Path(path)
-        self.part = self.path.with_name(self.path.name + PART_SUFFIX)
+        self.part = part_path(self.path)
         self.origin_ns = int(origin_ns)
         try:
             self._file: IO[bytes] = open(self.part, "wb")  # closed by close/discard/abandon
@@ -449,30 +449,33 @@ class Capture:
 
     def decoder_stats(self, device: str) -> dict[str, Any]:
         """Decode ``device``'s raw channel and return its decoder's statistics."""
-        if device == CAN_DEVICE:
-            dec = J1939Decoder()
-            for t, data in self.raw(device):
-                dec.feed_message(can_message(t, data))
-            return dec.stats.as_dict()
-        dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
-        for t, data in self.raw(device):
-            dec.feed(data, t)
-        dec.finish()
+        dec, frames = self._decoding(device)
+        for _ in frames:
+            pass
         return dec.stats.as_dict()
 
     def _decode(self, device: str) -> Iterator[Frame]:
-        if device == CAN_DEVICE:
-            j1939 = J1939Decoder()
-            for t, data in self.raw(device):
-                yield from j1939.feed_message(can_message(t, data))
-            return
         try:
-            dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
+            _, frames = self._decoding(device)
         except registry.UnknownDevice:
             return  # a raw channel of a device this version does not speak: kept, not decoded
-        for t, data in self.raw(device):
-            yield from dec.feed(data, t)
-        yield from dec.finish()
+        yield from frames
+
+    def _decoding(self, device: str) -> tuple[Any, Iterator[Frame]]:
+        """``device``'s decoder (at the recorded baud) and, lazily, the frames it gives from the raw
+        channel."""
+        if device == CAN_DEVICE:
+            j1939 = J1939Decoder()
+            return j1939, (f for t, data in self.raw(device)
+                           for f in j1939.feed_message(can_message(t, data)))
+        dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
+
+        def frames() -> Iterator[Frame]:
+            for t, data in self.raw(device):
+                yield from dec.feed(data, t)
+            yield from dec.finish()
+
+        return dec, frames()
 
     def solutions(self, kind: str = "truth") -> np.ndarray:
         """``/truth/*`` (``kind="truth"``) or ``/nav/*`` (any other) as a ``SOLUTION_DTYPE`` array."""
@@ -559,12 +562,10 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
         raise CaptureError("recover writes a new file: give an output path other than the input")
-    schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
     kept: dict[str, int] = {}
-    out = Path(dst).with_name(Path(dst).name + PART_SUFFIX)
     try:
-        with open(out, "wb") as f:
+        with replacing(dst) as out, open(out, "wb") as f:
             w = Writer(f, compression=CompressionType.ZSTD)
             w.start(library=f"navhil/{__version__} recover")
             ids: dict[int, int] = {}
@@ -573,7 +574,6 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
             for rec in _records(src):
                 seen_any = True
                 if _is(rec, "Schema"):
-                    schemas[rec.id] = rec
                     sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
                 elif _is(rec, "Channel"):
                     channels[rec.id] = rec
@@ -589,10 +589,5 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
                 raise CaptureError(f"{src} holds no MCAP records: nothing to recover")
             w.finish()
     except OSError as e:
-        out.unlink(missing_ok=True)
         raise CaptureError(f"cannot recover {src} into {dst}: {e.strerror}") from None
-    except CaptureError:
-        out.unlink(missing_ok=True)
-        raise
-    os.replace(out, dst)
     return kept

@@ -24,7 +24,6 @@ import tempfile
 import threading
 import time
 from collections import Counter
-from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -83,12 +82,12 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
     """The simulated rig live on ptys, recorded by ``navhil log`` with live fusion, then checked."""
     from firmware_sim.segments import load_scenario
     from firmware_sim.streams import drive
-    from tools.capture import PART_SUFFIX
+    from tools.atomic import part_path
     from tools.hil_test_cmd import Logger
     from tools.simulate_cmd import LiveSim
 
     output, log_text, config = out / "drive.mcap", out / "log.txt", out / "rig.toml"
-    for old in (output, output.with_name(output.name + PART_SUFFIX)):  # the previous demo's
+    for old in (output, part_path(output)):  # the previous demo's
         old.unlink(missing_ok=True)
     declination = math.degrees(load_scenario(SCENARIO).start.declination)
     config.write_text(f'method = "kf"\ndeclination_deg = {declination:g}\n')
@@ -133,6 +132,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
 
 
 def _report_rig(output: Path, d: Drive, t0: float, speed: float, seconds: float, log_text: Path) -> int:
+    from fusion.outages import horizontal_error
     from tools.capture import Capture
 
     failures = []
@@ -179,18 +179,6 @@ def _report_rig(output: Path, d: Drive, t0: float, speed: float, seconds: float,
     print(f"  wrote {output} (navhil info / export / plot read it) and {log_text} (the logger's output)")
     print("demo: OK" if not failures else "demo: FAILED: " + "; ".join(failures))
     return 0 if not failures else 1
-
-
-def horizontal_error(pos: Mapping[str, np.ndarray], truth: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Horizontal distance (m) of each position in ``pos`` (``lat``, ``lon`` rad, ``height`` m: a
-    ``SOLUTION_DTYPE`` array or a dict of arrays) from the truth (``SOLUTION_DTYPE``) at the truth's times
-    ``t`` (s), interpolated linearly, in a local ENU frame."""
-    from fusion.earth import llh_to_enu
-
-    origin = tuple(float(truth[k][0]) for k in ("lat", "lon", "height"))
-    ref = llh_to_enu(*(np.interp(t, truth["t"], truth[k]) for k in ("lat", "lon", "height")), *origin)
-    est = llh_to_enu(pos["lat"], pos["lon"], pos["height"], *origin)
-    return np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
 
 
 def demo_frames() -> tuple[np.ndarray, list[ImuFrame]]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from fusion import earth
 from fusion.outages import horizontal_error
-from tools.plot_cmd import pyplot
+from tools.plot_cmd import pyplot, save_png
 
 MARGIN = 10.0  # s of track shown before and after each outage
 
@@ -46,7 +46,7 @@ def write_plots(result: dict[str, Any], out_dir: Path) -> list[Path]:
                title=f"Outage {i}: {row['start']:.0f} s + {row['length']:g} s")
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(fontsize=8)
-        written.append(_save(plt, fig, out_dir / f"outage_{i}.png"))
+        written.append(save_png(fig, out_dir / f"outage_{i}.png", plt))
     fig, ax = plt.subplots(figsize=(10, 4))
     for m, sol in solutions.items():
         ax.plot(sol["t"] - t0, horizontal_error(sol, truth), lw=0.8, label=m)
@@ -55,12 +55,7 @@ def write_plots(result: dict[str, Any], out_dir: Path) -> list[Path]:
     ax.set(xlabel="time from start (s)", ylabel="horizontal error (m)", yscale="log",
            title="Horizontal error (shaded: GPS outages)")
     ax.legend(fontsize=8)
-    written.append(_save(plt, fig, out_dir / "error_vs_time.png"))
+    written.append(save_png(fig, out_dir / "error_vs_time.png", plt))
     return written
 
 
-def _save(plt: Any, fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

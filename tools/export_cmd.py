@@ -15,6 +15,7 @@ from typing import IO, Any
 
 from google.protobuf.message import Message
 
+from tools.atomic import replacing
 from tools.capture import Capture
 from tools.errors import UserError
 
@@ -39,17 +40,11 @@ def run(args: argparse.Namespace) -> int:
         n = export_csv(args.file, args.topic, sys.stdout)
     else:
         out = Path(args.output)
-        part = out.with_name(out.name + ".part")
         try:
-            with open(part, "w", newline="") as f:
+            with replacing(out) as part, open(part, "w", newline="") as f:
                 n = export_csv(args.file, args.topic, f)
         except OSError as e:
-            part.unlink(missing_ok=True)
             raise UserError(f"cannot write {out}: {e.strerror}") from None
-        except BaseException:
-            part.unlink(missing_ok=True)
-            raise
-        part.replace(out)
     print(f"exported {n} rows of {args.topic}", file=sys.stderr)
     if not complete:
         print(f"navhil export: warning: {args.file} is truncated (no MCAP summary): exported the rows up to "

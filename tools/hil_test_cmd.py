@@ -30,7 +30,7 @@ from typing import IO, Any
 
 from drivers import registry
 from hil.vserial import open_paths
-from tools.capture import PART_SUFFIX
+from tools.atomic import part_path
 from tools.errors import UserError
 from tools.log_config import SENSORS
 
@@ -67,7 +67,7 @@ class Logger:
         if can is not None:
             args += ["--can", f"slcan:{can}@{bitrate}"]
         self.ports = [os.path.realpath(p) for p in [*ports.values(), *([can] if can else [])]]
-        self.part = output.with_name(output.name + PART_SUFFIX)
+        self.part = part_path(output)
         self.stderr = stderr
         self.proc = subprocess.Popen([*LOGGER, *args, "-o", str(output), *extra], stdout=subprocess.DEVNULL,
                                      stderr=stderr, stdin=subprocess.DEVNULL)

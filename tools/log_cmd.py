@@ -23,7 +23,7 @@ from typing import Any
 
 from drivers import registry
 from tools import __version__, log_config
-from tools.capture import PART_SUFFIX
+from tools.atomic import part_path
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
 from tools.recorder import PortSpec, Session, make_navigator, record
@@ -90,7 +90,7 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
 
 def _check_output(path: Path) -> None:
     """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made."""
-    part = path.with_name(path.name + PART_SUFFIX)
+    part = part_path(path)
     if path.exists():
         raise UserError(f"{path} exists: give another name or remove it")
     if part.exists():

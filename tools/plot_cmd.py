@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from drivers.frames import ImuFrame
+from tools.atomic import replacing
 from tools.capture import Capture
 from tools.errors import UserError
 
@@ -112,7 +112,7 @@ def plot(path: str | Path, out_dir: str | Path) -> tuple[list[Path], bool]:
         ax.set(xlabel="east (m)", ylabel="north (m)", title=f"track: {Path(path).name}", aspect="equal")
         ax.grid(True, alpha=0.3)
         ax.legend()
-        written.append(_save(fig, out / "track.png", plt))
+        written.append(save_png(fig, out / "track.png", plt))
         if truth is not None and len(truth) > 1:
             written += _errors(plt, path, truth, enu, gps, nav, out)
     if len(imu):
@@ -144,7 +144,7 @@ def _errors(plt: Any, path: str | Path, truth: np.ndarray, enu: dict[str, np.nda
     ax.set(xlabel="t (s)", ylabel="horizontal error (m)", title=f"errors against truth: {Path(path).name}")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    return [_save(fig, out / "errors.png", plt)]
+    return [save_png(fig, out / "errors.png", plt)]
 
 
 def _imu(plt: Any, path: str | Path, imu: np.ndarray, out: Path) -> Path:
@@ -158,16 +158,15 @@ def _imu(plt: Any, path: str | Path, imu: np.ndarray, out: Path) -> Path:
     for ax in (acc, gyr):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right")
-    return _save(fig, out / "imu.png", plt)
+    return save_png(fig, out / "imu.png", plt)
 
 
-def _save(fig: Any, path: Path, plt: Any) -> Path:
-    part = path.with_name(path.name + ".part")
+def save_png(fig: Any, path: Path, plt: Any) -> Path:
+    """``fig`` as ``path`` (PNG, written whole or not at all), then closed."""
     try:
-        fig.savefig(part, format="png", dpi=110, bbox_inches="tight")
-        os.replace(part, path)
+        with replacing(path) as part:
+            fig.savefig(part, format="png", dpi=110, bbox_inches="tight")
     except OSError as e:
-        part.unlink(missing_ok=True)
         raise UserError(f"cannot write {path}: {e.strerror}") from None
     finally:
         plt.close(fig)
