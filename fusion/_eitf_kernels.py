@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from fusion import _emd_kernels
+from fusion._cache_kernels import refresh
 
 FINE = 0
 NOT_FINITE = 1  # a channel holds NaN or infinite samples
@@ -145,3 +146,6 @@ def eitf_columns(x, out, h, corrected, min_blocks, mad_to_sigma, sd_thresh, max_
         for i in range(n):
             out[i, c] = acc[i]
     return FINE
+
+
+refresh(globals(), _emd_kernels)  # eitf_columns compiles _emd_kernels.emd into itself

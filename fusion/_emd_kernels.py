@@ -44,12 +44,11 @@ def find_extrema(x, imax, imin):
 
 
 @njit(cache=True)
-def _reversed(a, lo, hi, extra, extra_first):
-    """a[lo:hi] reversed as a new array, with ``extra`` put in front (or at the back) when >= 0."""
+def _reversed_into(a, lo, hi, extra, extra_first, out):
+    """a[lo:hi] reversed into ``out``, with ``extra`` put in front (or at the back) when >= 0; returns
+    how many entries were written."""
     lo = max(lo, 0)
     hi = min(hi, a.shape[0])
-    count = max(hi - lo, 0)
-    out = np.empty(count + (1 if extra >= 0 else 0), dtype=np.int64)
     k = 0
     if extra >= 0 and extra_first:
         out[0] = extra
@@ -59,28 +58,91 @@ def _reversed(a, lo, hi, extra, extra_first):
         k += 1
     if extra >= 0 and not extra_first:
         out[k] = extra
-    return out
+        k += 1
+    return k
 
 
 @njit(cache=True)
-def _padded(x, left, sym_left, inner, right, sym_right):
-    """Positions and values: ``left`` mirrored about ``sym_left``, then ``inner``, then ``right``
-    mirrored about ``sym_right``."""
-    nl = left.shape[0]
+def _padded_into(x, left, nl, sym_left, inner, right, nr, sym_right, t, v):
+    """Positions ``t`` and values ``v``: ``left[:nl]`` mirrored about ``sym_left``, then ``inner``, then
+    ``right[:nr]`` mirrored about ``sym_right``; returns how many."""
     ni = inner.shape[0]
-    total = nl + ni + right.shape[0]
-    t = np.empty(total)
-    v = np.empty(total)
     for k in range(nl):
         t[k] = 2 * sym_left - left[k]
         v[k] = x[left[k]]
     for k in range(ni):
         t[nl + k] = inner[k]
         v[nl + k] = x[inner[k]]
-    for k in range(right.shape[0]):
+    for k in range(nr):
         t[nl + ni + k] = 2 * sym_right - right[k]
         v[nl + ni + k] = x[right[k]]
-    return t, v
+    return nl + ni + nr
+
+
+@njit(cache=True)
+def mirror_into(x, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin):
+    """``mirror_extrema`` into preallocated arrays: ``ends`` (4 x nbsym + 1 integers) holds the mirrored
+    index lists, ``tmax`` ... ``vmin`` (len(imax) + len(imin) + 2 nbsym + 2 at least) the padded points.
+    Returns how many padded maxima and minima were written."""
+    lx = x.shape[0] - 1
+    nmax = imax.shape[0]
+    nmin = imin.shape[0]
+    lmax = ends[0]
+    lmin = ends[1]
+    rmax = ends[2]
+    rmin = ends[3]
+    # Index lists nearest-first as in Rilling's boundary_conditions_emd.m; -1: no end sample added.
+    if imax[0] < imin[0]:
+        if x[0] > x[imin[0]]:
+            nlmax = _reversed_into(imax, 1, nbsym + 1, -1, False, lmax)
+            nlmin = _reversed_into(imin, 0, nbsym, -1, False, lmin)
+            lsym = imax[0]
+        else:
+            nlmax = _reversed_into(imax, 0, nbsym, -1, False, lmax)
+            nlmin = _reversed_into(imin, 0, nbsym - 1, 0, False, lmin)
+            lsym = 0
+    else:
+        if x[0] < x[imax[0]]:
+            nlmax = _reversed_into(imax, 0, nbsym, -1, False, lmax)
+            nlmin = _reversed_into(imin, 1, nbsym + 1, -1, False, lmin)
+            lsym = imin[0]
+        else:
+            nlmax = _reversed_into(imax, 0, nbsym - 1, 0, False, lmax)
+            nlmin = _reversed_into(imin, 0, nbsym, -1, False, lmin)
+            lsym = 0
+    if imax[nmax - 1] < imin[nmin - 1]:
+        if x[lx] < x[imax[nmax - 1]]:
+            nrmax = _reversed_into(imax, nmax - nbsym, nmax, -1, False, rmax)
+            nrmin = _reversed_into(imin, nmin - nbsym - 1, nmin - 1, -1, False, rmin)
+            rsym = imin[nmin - 1]
+        else:
+            nrmax = _reversed_into(imax, nmax - nbsym + 1, nmax, lx, True, rmax)
+            nrmin = _reversed_into(imin, nmin - nbsym, nmin, -1, False, rmin)
+            rsym = lx
+    else:
+        if x[lx] > x[imin[nmin - 1]]:
+            nrmax = _reversed_into(imax, nmax - nbsym - 1, nmax - 1, -1, False, rmax)
+            nrmin = _reversed_into(imin, nmin - nbsym, nmin, -1, False, rmin)
+            rsym = imax[nmax - 1]
+        else:
+            nrmax = _reversed_into(imax, nmax - nbsym, nmax, -1, False, rmax)
+            nrmin = _reversed_into(imin, nmin - nbsym + 1, nmin, lx, True, rmin)
+            rsym = lx
+    if 2 * lsym - lmin[0] > 0 or 2 * lsym - lmax[0] > 0:  # mirrored points fall short of the start
+        if lsym == imax[0]:
+            nlmax = _reversed_into(imax, 0, nbsym, -1, False, lmax)
+        else:
+            nlmin = _reversed_into(imin, 0, nbsym, -1, False, lmin)
+        lsym = 0
+    if 2 * rsym - rmin[nrmin - 1] < lx or 2 * rsym - rmax[nrmax - 1] < lx:  # ... or of the end
+        if rsym == imax[nmax - 1]:
+            nrmax = _reversed_into(imax, nmax - nbsym, nmax, -1, False, rmax)
+        else:
+            nrmin = _reversed_into(imin, nmin - nbsym, nmin, -1, False, rmin)
+        rsym = lx
+    cmax = _padded_into(x, lmax, nlmax, lsym, imax, rmax, nrmax, rsym, tmax, vmax)
+    cmin = _padded_into(x, lmin, nlmin, lsym, imin, rmin, nrmin, rsym, tmin, vmin)
+    return cmax, cmin
 
 
 @njit(cache=True)
@@ -92,61 +154,14 @@ def mirror_extrema(x, imax, imin, nbsym):
     the envelope it belongs to. If the mirrored points would not reach past the end, the axis moves to
     the end sample. Returns positions (samples, ascending) and values of the padded maxima and minima.
     """
-    lx = x.shape[0] - 1
-    nmax = imax.shape[0]
-    nmin = imin.shape[0]
-    # Index lists nearest-first as in Rilling's boundary_conditions_emd.m; -1: no end sample added.
-    if imax[0] < imin[0]:
-        if x[0] > x[imin[0]]:
-            lmax = _reversed(imax, 1, nbsym + 1, -1, False)
-            lmin = _reversed(imin, 0, nbsym, -1, False)
-            lsym = imax[0]
-        else:
-            lmax = _reversed(imax, 0, nbsym, -1, False)
-            lmin = _reversed(imin, 0, nbsym - 1, 0, False)
-            lsym = 0
-    else:
-        if x[0] < x[imax[0]]:
-            lmax = _reversed(imax, 0, nbsym, -1, False)
-            lmin = _reversed(imin, 1, nbsym + 1, -1, False)
-            lsym = imin[0]
-        else:
-            lmax = _reversed(imax, 0, nbsym - 1, 0, False)
-            lmin = _reversed(imin, 0, nbsym, -1, False)
-            lsym = 0
-    if imax[nmax - 1] < imin[nmin - 1]:
-        if x[lx] < x[imax[nmax - 1]]:
-            rmax = _reversed(imax, nmax - nbsym, nmax, -1, False)
-            rmin = _reversed(imin, nmin - nbsym - 1, nmin - 1, -1, False)
-            rsym = imin[nmin - 1]
-        else:
-            rmax = _reversed(imax, nmax - nbsym + 1, nmax, lx, True)
-            rmin = _reversed(imin, nmin - nbsym, nmin, -1, False)
-            rsym = lx
-    else:
-        if x[lx] > x[imin[nmin - 1]]:
-            rmax = _reversed(imax, nmax - nbsym - 1, nmax - 1, -1, False)
-            rmin = _reversed(imin, nmin - nbsym, nmin, -1, False)
-            rsym = imax[nmax - 1]
-        else:
-            rmax = _reversed(imax, nmax - nbsym, nmax, -1, False)
-            rmin = _reversed(imin, nmin - nbsym + 1, nmin, lx, True)
-            rsym = lx
-    if 2 * lsym - lmin[0] > 0 or 2 * lsym - lmax[0] > 0:  # mirrored points fall short of the start
-        if lsym == imax[0]:
-            lmax = _reversed(imax, 0, nbsym, -1, False)
-        else:
-            lmin = _reversed(imin, 0, nbsym, -1, False)
-        lsym = 0
-    if 2 * rsym - rmin[-1] < lx or 2 * rsym - rmax[-1] < lx:  # ... or of the end
-        if rsym == imax[nmax - 1]:
-            rmax = _reversed(imax, nmax - nbsym, nmax, -1, False)
-        else:
-            rmin = _reversed(imin, nmin - nbsym, nmin, -1, False)
-        rsym = lx
-    tmax, vmax = _padded(x, lmax, lsym, imax, rmax, rsym)
-    tmin, vmin = _padded(x, lmin, lsym, imin, rmin, rsym)
-    return tmax, vmax, tmin, vmin
+    cap = imax.shape[0] + imin.shape[0] + 2 * nbsym + 2
+    ends = np.empty((4, nbsym + 1), dtype=np.int64)
+    tmax = np.empty(cap)
+    vmax = np.empty(cap)
+    tmin = np.empty(cap)
+    vmin = np.empty(cap)
+    cmax, cmin = mirror_into(x, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin)
+    return tmax[:cmax], vmax[:cmax], tmin[:cmin], vmin[:cmin]
 
 
 @njit(cache=True)
@@ -155,10 +170,19 @@ def spline_on_grid(tk, yk, out):
 
     ``tk`` is strictly ascending and spans the grid. Not-a-knot (third derivative continuous at the
     second and the last-but-one knot) is what SciPy's ``CubicSpline`` and ``splrep`` use, so envelopes
-    match the reference libraries; the two end conditions are folded into the first and last rows, which
-    keeps the system tridiagonal (solved by the Thomas algorithm).
+    match the reference libraries.
     """
-    m = tk.shape[0]
+    spline_into(tk, yk, tk.shape[0], out, np.empty((5, tk.shape[0])))
+
+
+@njit(cache=True)
+def spline_into(tk, yk, m, out, work):
+    """``spline_on_grid`` through the first ``m`` knots, with ``work`` (5 x m or more) as scratch.
+
+    The two not-a-knot end conditions are folded into the first and last rows, which keeps the system
+    tridiagonal (solved by the Thomas algorithm). The grid is filled segment by segment: sample i
+    belongs to the first segment whose right knot is >= i (the last segment takes the rest).
+    """
     n = out.shape[0]
     if m == 2:
         for i in range(n):
@@ -172,67 +196,76 @@ def spline_on_grid(tk, yk, out):
         for i in range(n):
             out[i] = yk[0] + (i - tk[0]) * (s0 + c2 * (i - tk[1]))
         return
-    h = np.empty(m - 1)
+    h = work[0]
+    slope = work[1]
+    dia = work[2]
+    rhs = work[3]
+    mm = work[4]
     for k in range(m - 1):
         h[k] = tk[k + 1] - tk[k]
+        slope[k] = (yk[k + 1] - yk[k]) / h[k]
     # Unknowns: second derivatives M[1..m-2]; M[0] and M[m-1] follow from the not-a-knot conditions.
+    # Row k (knot k + 1) is h[k] M[k] + 2 (h[k] + h[k + 1]) M[k + 1] + h[k + 1] M[k + 2] = rhs[k], except
+    # the first and last rows; the forward elimination runs as the rows are built.
     k_in = m - 2
-    sub = np.zeros(k_in)
-    dia = np.empty(k_in)
-    sup = np.zeros(k_in)
-    rhs = np.empty(k_in)
-    for k in range(k_in):
-        i = k + 1
-        sub[k] = h[i - 1]
-        dia[k] = 2.0 * (h[i - 1] + h[i])
-        sup[k] = h[i]
-        rhs[k] = 6.0 * ((yk[i + 1] - yk[i]) / h[i] - (yk[i] - yk[i - 1]) / h[i - 1])
     a = h[0]
     b = h[1]
     dia[0] = (a + b) * (a + 2.0 * b) / b
-    sup[0] = (b * b - a * a) / b
-    a = h[m - 3]
-    b = h[m - 2]
-    sub[k_in - 1] = (a * a - b * b) / a
-    dia[k_in - 1] = (a + b) * (2.0 * a + b) / a
+    sup0 = (b * b - a * a) / b
+    rhs[0] = 6.0 * (slope[1] - slope[0])
     for k in range(1, k_in):
-        w = sub[k] / dia[k - 1]
-        dia[k] -= w * sup[k - 1]
-        rhs[k] -= w * rhs[k - 1]
-    mm = np.empty(m)
+        sub = h[k]
+        d = 2.0 * (h[k] + h[k + 1])
+        if k == k_in - 1:
+            a = h[m - 3]
+            b = h[m - 2]
+            sub = (a * a - b * b) / a
+            d = (a + b) * (2.0 * a + b) / a
+        w = sub / dia[k - 1]
+        dia[k] = d - w * (sup0 if k == 1 else h[k])
+        rhs[k] = 6.0 * (slope[k + 1] - slope[k]) - w * rhs[k - 1]
     mm[k_in] = rhs[k_in - 1] / dia[k_in - 1]
     for k in range(k_in - 2, -1, -1):
-        mm[k + 1] = (rhs[k] - sup[k] * mm[k + 2]) / dia[k]
+        mm[k + 1] = (rhs[k] - (sup0 if k == 0 else h[k + 1]) * mm[k + 2]) / dia[k]
     mm[0] = ((h[0] + h[1]) * mm[1] - h[0] * mm[2]) / h[1]
     mm[m - 1] = ((h[m - 2] + h[m - 3]) * mm[m - 2] - h[m - 2] * mm[m - 3]) / h[m - 3]
-    seg = 0
-    for i in range(n):
-        t = float(i)
-        while seg < m - 2 and t > tk[seg + 1]:
-            seg += 1
+    i = 0
+    for seg in range(m - 1):
+        end = n
+        if seg < m - 2:
+            end = min(max(int(np.floor(tk[seg + 1])) + 1, i), n)
+        left = tk[seg]
+        right = tk[seg + 1]
         hs = h[seg]
-        u = tk[seg + 1] - t
-        v = t - tk[seg]
-        out[i] = (mm[seg] * u * u * u + mm[seg + 1] * v * v * v) / (6.0 * hs) + (
-            yk[seg] / hs - mm[seg] * hs / 6.0
-        ) * u + (yk[seg + 1] / hs - mm[seg + 1] * hs / 6.0) * v
+        h6 = 6.0 * hs
+        m0 = mm[seg]
+        m1 = mm[seg + 1]
+        c0 = yk[seg] / hs - m0 * hs / 6.0
+        c1 = yk[seg + 1] / hs - m1 * hs / 6.0
+        for j in range(i, end):
+            t = float(j)
+            u = right - t
+            v = t - left
+            out[j] = (m0 * u * u * u + m1 * v * v * v) / h6 + c0 * u + c1 * v
+        i = end
 
 
 @njit(cache=True)
-def envelope_mean(h, imax, imin, upper, lower, mean, nbsym):
-    """Mean of the upper and lower cubic-spline envelopes of ``h`` into ``mean``.
+def envelope_mean(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, work, upper, mean):
+    """Mean of the upper and lower cubic-spline envelopes of ``h`` into ``mean``, given the ``nmax``
+    maxima and ``nmin`` minima of ``h`` in ``imax`` / ``imin`` (``find_extrema``); the rest are work
+    arrays (see ``mirror_into`` and ``spline_into``; ``upper`` as long as ``h``).
 
     Returns False (and leaves ``mean`` alone) when ``h`` has fewer than two maxima or two minima: then
     there is no envelope to take and ``h`` is a trend.
     """
-    nmax, nmin = find_extrema(h, imax, imin)
     if nmax < 2 or nmin < 2:
         return False
-    tmax, vmax, tmin, vmin = mirror_extrema(h, imax[:nmax], imin[:nmin], nbsym)
-    spline_on_grid(tmax, vmax, upper)
-    spline_on_grid(tmin, vmin, lower)
+    cmax, cmin = mirror_into(h, imax[:nmax], imin[:nmin], nbsym, ends, tmax, vmax, tmin, vmin)
+    spline_into(tmax, vmax, cmax, upper, work)
+    spline_into(tmin, vmin, cmin, mean, work)
     for i in range(h.shape[0]):
-        mean[i] = 0.5 * (upper[i] + lower[i])
+        mean[i] = 0.5 * (upper[i] + mean[i])
     return True
 
 
@@ -247,13 +280,21 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     ``sift_thresh``. These are the rules and defaults of the ``emd`` package's ``sift``.
     """
     n = x.shape[0]
+    # Work arrays for every sifting pass, allocated once: extrema, mirrored points, spline scratch.
     imax = np.empty(n, dtype=np.int64)
     imin = np.empty(n, dtype=np.int64)
+    ends = np.empty((4, nbsym + 1), dtype=np.int64)
+    cap = n + 2 * nbsym + 2  # extrema of both kinds plus the mirrored ones, at most
+    tmax = np.empty(cap)
+    vmax = np.empty(cap)
+    tmin = np.empty(cap)
+    vmin = np.empty(cap)
+    work = np.empty((5, cap))
     upper = np.empty(n)
-    lower = np.empty(n)
     mean = np.empty(n)
-    cap = 4
-    imfs = np.empty((cap, n))
+    h = np.empty(n)
+    rows = 8
+    imfs = np.empty((rows, n))
     count = 0
     rem = x.copy()
     energy_x = 0.0
@@ -262,9 +303,12 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     nmax, nmin = find_extrema(rem, imax, imin)
     going = nmax >= 2 and nmin >= 2
     while going:
-        h = rem.copy()
-        for _ in range(max_iters):
-            if not envelope_mean(h, imax, imin, upper, lower, mean, nbsym):
+        h[:] = rem
+        for it in range(max_iters):
+            if it > 0:  # the first pass sifts rem, whose extrema were just found
+                nmax, nmin = find_extrema(h, imax, imin)
+            if not envelope_mean(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, work,
+                                 upper, mean):
                 going = False
                 break
             num = 0.0
@@ -275,11 +319,11 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
                 den += h[i] * h[i]
             if num < sd_thresh * den:
                 break
-        if count == cap:
-            grown = np.empty((2 * cap, n))
-            grown[:cap] = imfs
+        if count == rows:
+            grown = np.empty((2 * rows, n))
+            grown[:rows] = imfs
             imfs = grown
-            cap *= 2
+            rows *= 2
         imfs[count] = h
         count += 1
         energy_r = 0.0
