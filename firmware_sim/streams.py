@@ -27,7 +27,7 @@ import numpy as np
 from drivers.frames import SOLUTION_DTYPE
 from firmware_sim.compass_model import KVH_C100, CompassReadings, compass_headings
 from firmware_sim.devices import Imu440, Kvh, Schedule, SimDevice, Superstar2
-from firmware_sim.errors import IMU440, ImuSamples, imu_output
+from firmware_sim.errors import IMU440, ImuModel, ImuSamples, imu_output
 from firmware_sim.gps_model import SUPERSTAR2, GpsFixes, gps_fixes
 from firmware_sim.segments import Scenario, load_scenario
 from firmware_sim.trajectory import Truth, generate
@@ -62,15 +62,17 @@ class Drive:
         return rig_devices(self.imu, self.gps, self.compass, self.utc0, _start(self.truth))
 
 
-def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None) -> Drive:
+def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None,
+          imu_model: ImuModel = IMU440) -> Drive:
     """The drive of ``scenario`` (object, shipped name or TOML path) with the sensors of unit ``seed``,
-    the first ``duration`` s of it (all of it when None)."""
+    the first ``duration`` s of it (all of it when None). ``imu_model``: the IMU's error model (another
+    one, e.g. ``IMU440.replace(...)`` with error sources switched off, keeps every other draw)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     truth = generate(sc, IMU_RATE)
     if duration is not None:
         truth = cut(truth, duration)
     s_imu, s_gps, s_cmp = (int(s) for s in np.random.SeedSequence(seed).generate_state(3))
-    imu = imu_output(truth, IMU440, seed=s_imu)
+    imu = imu_output(truth, imu_model, seed=s_imu)
     gps = gps_fixes(truth, SUPERSTAR2, seed=s_gps)
     compass = compass_headings(truth, KVH_C100, seed=s_cmp)
     metadata = {
@@ -84,6 +86,8 @@ def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None
         "gps_outages": outages(gps),
         "declination_deg": float(np.degrees(sc.start.declination)),
     }
+    if imu_model != IMU440:
+        metadata["imu_model"] = repr(imu_model)
     return assemble(solution(truth), imu, gps, compass, sc.start.utc, metadata, trajectory=truth)
 
 

@@ -5,8 +5,10 @@ The navigator runs the INS with KF1 (closed loop, GPS + compass) and the KF2 / A
 open loop, compass alone). ``Hybrid`` is the method's corrector: it sees every epoch and, at 1 Hz,
 
 - update mode (GPS up, a 45 s window running): computes the learning target
-  delta P_E = (A-INS position - GPS-corrected INS position) - delta P_C  (east, north, up, m),
-  delta P_C being KF2's estimate of the A-INS position error, and builds the NARX row g(t) of eq. (21)
+  delta P_E = (A-INS position - GPS-corrected INS position) - delta P_C  (m),
+  delta P_C being KF2's estimate of the A-INS position error, in the window's axes (along and left of
+  the vehicle's heading at the window's start, and up; ``to_window``; the paper's east, north, up with
+  ``HybridConfig(frame="enu")``), and builds the NARX row g(t) of eq. (21)
   (``fusion.narx.NarxTDL``: the last q = 5 delta P_E and u(t)...u(t-5), u = 1 Hz means of the body-axis
   accelerations and rates as the INS integrated them, and the time since the window began). When a
   window ends its rows join the training set (the ``keep`` most recent windows) and the model is
@@ -52,6 +54,7 @@ from numpy.typing import NDArray
 from fusion import earth
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage
+from fusion.ins import attitude
 from fusion.kf import Kf, metres_to_state
 from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
 from fusion.navigator import EpochView, MethodParts, NavConfig, register
@@ -61,8 +64,12 @@ DT = 1.0  # s between the hybrid's rows: the paper's 1 Hz LSSVM-NARX/KF module
 SETTLE = 30.0  # s after alignment or an outage before a window's rows may train the model
 KEEP = 4  # windows in the training set
 MIN_ROWS = 10  # a window cut short by an outage trains the model if it has this many rows
-GUARD = 0.7  # a model must predict held-out windows with under this share of predicting nothing's error
+# A model must predict held-out windows with under this share of predicting nothing's error. At 0.7,
+# models that passed by chance on three or four windows cost suburban 2.7 m with the constraints
+# (11.9 against 9.2 m); at 0.5 the learner is used less and the three drives' means are lower.
+GUARD = 0.5
 TOL = 1e-6  # s: epoch times are sums of 10 ms periods
+FRAMES = ("enu", "window")
 
 
 @dataclass(frozen=True)
@@ -172,7 +179,9 @@ class HybridConfig:
     (default ``CANDIDATES[regressor]``), the NARX layout, how many windows to train on (``keep``),
     ``min_rows`` of a window cut by an outage, ``settle`` (s), the vehicle constraints (None: none), and
     ``guard``: predict nothing unless the best candidate's error on held-out windows is under this share
-    of predicting nothing's (``select``); None always predicts with the best candidate, as the paper."""
+    of predicting nothing's (``select``); None always predicts with the best candidate, as the paper.
+    ``frame``: the axes delta P_E is learned in: "enu" (the paper's) or "window" (along, left, up of the
+    vehicle's heading at the window's start: ``to_window``)."""
 
     regressor: str = "lssvm"
     candidates: tuple[dict[str, Any], ...] | None = None
@@ -182,6 +191,11 @@ class HybridConfig:
     settle: float = SETTLE
     constraints: ConstraintNoise | None = None
     guard: float | None = GUARD
+    frame: str = "window"
+
+    def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {', '.join(FRAMES)}; got {self.frame!r}")
 
 
 def free_run(model: Regressor, x: Array, q: int) -> Array:
@@ -240,6 +254,31 @@ def delta_p_e(view: EpochView) -> Array:
     return diff - view.window.delta_p_c_enu
 
 
+def to_window(y: Array, heading: float) -> Array:
+    """ENU metres (..., 3) into the window's axes: along and left of ``heading`` (rad, clockwise from
+    north) and up.
+
+    Why: what KF2 cannot see is mostly a residual of the sensors' errors (bias, scale factor, tilt left by
+    KF1), fixed in the vehicle's axes. In east-north it points wherever the vehicle happened to head in
+    each window, which the body-frame inputs cannot tell; along and left of the heading at the window's
+    start it keeps its direction from window to window, so a model can learn it.
+    """
+    s, c = math.sin(heading), math.cos(heading)
+    out = np.array(y, dtype=np.float64, copy=True)
+    out[..., 0] = y[..., 0] * s + y[..., 1] * c
+    out[..., 1] = -y[..., 0] * c + y[..., 1] * s
+    return out
+
+
+def from_window(y: Array, heading: float) -> Array:
+    """``to_window``'s inverse: along, left, up of ``heading`` back to ENU metres."""
+    s, c = math.sin(heading), math.cos(heading)
+    out = np.array(y, dtype=np.float64, copy=True)
+    out[..., 0] = y[..., 0] * s - y[..., 1] * c
+    out[..., 1] = y[..., 0] * c + y[..., 1] * s
+    return out
+
+
 class Hybrid:
     """The LSSVM-NARX/KF corrector (``fusion.navigator.Corrector``): module docstring.
 
@@ -267,6 +306,7 @@ class Hybrid:
         self._u = np.zeros(6)  # the latest 1 Hz IMU mean
         self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window
         self._trusted = False
+        self._heading = 0.0  # rad: the vehicle's heading at the window's start (``HybridConfig.frame``)
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
         self.constraints = None
         if config.constraints is not None:
@@ -289,6 +329,7 @@ class Hybrid:
                 self._rows = []
                 self._pred.clear()
                 self._trusted = ev.trusted
+                self._heading = attitude(view.window.ains.nav)[2]
             elif not ev.outage:
                 self._commit(view.last_gps)
         if not view.outage or not self._pred:
@@ -317,6 +358,8 @@ class Hybrid:
         if not view.outage:
             g = self.tdl.step(self._u, tick.tau)
             y = delta_p_e(view)
+            if self.config.frame == "window":
+                y = to_window(y, self._heading)
             self.tdl.feed(y)
             self._rows.append((view.t, g, y))
         elif self.model is not None:
@@ -340,7 +383,7 @@ class Hybrid:
         if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch
             tau0, y0 = self._pred[0]
             y1 = y1 + (y1 - y0) * (tau - tau1) / (tau1 - tau0)
-        y = y1
+        y = from_window(y1, self._heading) if self.config.frame == "window" else y1
         nav = view.window.ains.nav
         dpc = view.window.delta_p_c
         s = metres_to_state(nav[0], nav[2])

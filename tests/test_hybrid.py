@@ -25,8 +25,10 @@ from fusion.hybrid import (
     Tick,
     TrainingSet,
     free_run,
+    from_window,
     method_parts,
     select,
+    to_window,
 )
 from fusion.imu_stage import DenoisingStage
 from fusion.kf import ImuNoise
@@ -145,6 +147,36 @@ def test_select_keeps_a_model_that_predicts_held_out_windows_and_refuses_noise()
         return np.outer(tau**2, rng.standard_normal(3) * 0.05)
 
     assert select(windows_of(random_drift, 4), "lssvm", METHODS_CANDIDATES, 5) == (None, None)
+
+
+def test_window_axes_are_along_left_up_of_the_start_heading():
+    east, north = np.array([1.0, 0.0, 5.0]), np.array([0.0, 1.0, 5.0])
+    # heading east (90 deg): east is along, north is to the left; heading north: east is to the right
+    np.testing.assert_allclose(to_window(east, math.pi / 2), [1.0, 0.0, 5.0], atol=1e-15)
+    np.testing.assert_allclose(to_window(north, math.pi / 2), [0.0, 1.0, 5.0], atol=1e-15)
+    np.testing.assert_allclose(to_window(east, 0.0), [0.0, -1.0, 5.0], atol=1e-15)
+    rng = np.random.default_rng(2)
+    y = rng.standard_normal((20, 3)) * 30.0
+    for heading in rng.uniform(0.0, 2 * math.pi, 5):
+        np.testing.assert_allclose(from_window(to_window(y, heading), heading), y, atol=1e-12)
+    with pytest.raises(ValueError):
+        HybridConfig(frame="ned")
+
+
+def test_an_error_fixed_in_the_vehicle_axes_is_learned_in_the_window_axes_only():
+    # The same residual in every window (a drift to the right growing with tau^2, as a residual tilt or
+    # bias fixed in the vehicle's axes gives), the vehicle heading another way in each window: in ENU the
+    # drift points elsewhere each time and the body-frame inputs cannot tell where, so no model passes.
+    headings = iter((0.3, 2.0, 4.1, 5.5))
+
+    def right_drift(tau, imu, frame):
+        y = np.column_stack([0.002 * tau**2 * (1 + 0.2 * imu[:, 0]), -0.01 * tau**2, 0.0 * tau])
+        return y if frame == "window" else from_window(y, next(headings))
+
+    model, _ = select(windows_of(lambda t, u: right_drift(t, u, "window"), 4), "lssvm", METHODS_CANDIDATES, 5)
+    assert model is not None
+    enu = windows_of(lambda t, u: right_drift(t, u, "enu"), 4)
+    assert select(enu, "lssvm", METHODS_CANDIDATES, 5) == (None, None)
 
 
 def test_free_run_feeds_its_own_outputs_back():
