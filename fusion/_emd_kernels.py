@@ -16,8 +16,32 @@ def find_extrema(x, imax, imin):
 
     A flat run entered by a rise and left by a fall (or the reverse) is one extremum at its middle, as in
     Rilling's EMD code; without this, quantised sensor data (equal neighbours) would lose extrema. Runs
-    touching either end of the signal are not extrema.
+    touching either end of the signal are not extrema. ``imax`` and ``imin`` need room for len(x) - 1
+    entries (the strict pass writes one past the last extremum).
     """
+    n = x.shape[0]
+    # Without equal neighbours every extremum is strict: one pass without branches (on noise, the
+    # rise-or-fall branches below are mispredicted about every other sample).
+    flat = n >= 2 and x[0] == x[1]
+    nmax = 0
+    nmin = 0
+    for i in range(1, n - 1):
+        a = x[i - 1]
+        b = x[i]
+        c = x[i + 1]
+        imax[nmax] = i
+        imin[nmin] = i
+        nmax += (b > a) & (b > c)
+        nmin += (b < a) & (b < c)
+        flat |= b == c
+    if not flat:
+        return nmax, nmin
+    return _find_extrema_flat(x, imax, imin)
+
+
+@njit(cache=True)
+def _find_extrema_flat(x, imax, imin):
+    """``find_extrema`` for signals with equal neighbours."""
     n = x.shape[0]
     nmax = 0
     nmin = 0
@@ -177,12 +201,7 @@ def spline_on_grid(tk, yk, out):
 
 @njit(cache=True)
 def spline_into(tk, yk, m, out, work):
-    """``spline_on_grid`` through the first ``m`` knots, with ``work`` (5 x m or more) as scratch.
-
-    The two not-a-knot end conditions are folded into the first and last rows, which keeps the system
-    tridiagonal (solved by the Thomas algorithm). The grid is filled segment by segment: sample i
-    belongs to the first segment whose right knot is >= i (the last segment takes the rest).
-    """
+    """``spline_on_grid`` through the first ``m`` knots, with ``work`` (5 x m or more) as scratch."""
     n = out.shape[0]
     if m == 2:
         for i in range(n):
@@ -196,77 +215,150 @@ def spline_into(tk, yk, m, out, work):
         for i in range(n):
             out[i] = yk[0] + (i - tk[0]) * (s0 + c2 * (i - tk[1]))
         return
-    h = work[0]
-    slope = work[1]
-    dia = work[2]
-    rhs = work[3]
-    mm = work[4]
-    for k in range(m - 1):
-        h[k] = tk[k + 1] - tk[k]
-        slope[k] = (yk[k + 1] - yk[k]) / h[k]
-    # Unknowns: second derivatives M[1..m-2]; M[0] and M[m-1] follow from the not-a-knot conditions.
-    # Row k (knot k + 1) is h[k] M[k] + 2 (h[k] + h[k + 1]) M[k + 1] + h[k + 1] M[k + 2] = rhs[k], except
-    # the first and last rows; the forward elimination runs as the rows are built.
-    k_in = m - 2
-    a = h[0]
-    b = h[1]
-    dia[0] = (a + b) * (a + 2.0 * b) / b
-    sup0 = (b * b - a * a) / b
-    rhs[0] = 6.0 * (slope[1] - slope[0])
-    for k in range(1, k_in):
-        sub = h[k]
-        d = 2.0 * (h[k] + h[k + 1])
-        if k == k_in - 1:
-            a = h[m - 3]
-            b = h[m - 2]
-            sub = (a * a - b * b) / a
-            d = (a + b) * (2.0 * a + b) / a
-        w = sub / dia[k - 1]
-        dia[k] = d - w * (sup0 if k == 1 else h[k])
-        rhs[k] = 6.0 * (slope[k + 1] - slope[k]) - w * rhs[k - 1]
-    mm[k_in] = rhs[k_in - 1] / dia[k_in - 1]
-    for k in range(k_in - 2, -1, -1):
-        mm[k + 1] = (rhs[k] - (sup0 if k == 0 else h[k + 1]) * mm[k + 2]) / dia[k]
-    mm[0] = ((h[0] + h[1]) * mm[1] - h[0] * mm[2]) / h[1]
-    mm[m - 1] = ((h[m - 2] + h[m - 3]) * mm[m - 2] - h[m - 2] * mm[m - 3]) / h[m - 3]
-    i = 0
-    for seg in range(m - 1):
-        end = n
-        if seg < m - 2:
-            end = min(max(int(np.floor(tk[seg + 1])) + 1, i), n)
-        left = tk[seg]
-        right = tk[seg + 1]
-        hs = h[seg]
-        h6 = 6.0 * hs
-        m0 = mm[seg]
-        m1 = mm[seg + 1]
-        c0 = yk[seg] / hs - m0 * hs / 6.0
-        c1 = yk[seg + 1] / hs - m1 * hs / 6.0
-        for j in range(i, end):
-            t = float(j)
-            u = right - t
-            v = t - left
-            out[j] = (m0 * u * u * u + m1 * v * v * v) / h6 + c0 * u + c1 * v
-        i = end
+    h, slope, dia, rhs, mm = work[0], work[1], work[2], work[3], work[4]
+    sup0 = _first_row(tk, yk, m, h, slope, dia, rhs)
+    for k in range(1, m - 2):
+        _eliminate(h, slope, dia, rhs, k, m, sup0)
+    mm[m - 2] = rhs[m - 3] / dia[m - 3]
+    for k in range(m - 4, -1, -1):
+        _substitute(h, dia, rhs, mm, k, sup0)
+    _end_curvatures(h, mm, m)
+    _evaluate(tk, yk, m, h, mm, out)
+
+
+# The not-a-knot spline through m >= 4 knots in steps, so that the two envelopes' solves can run
+# interleaved (``sift_pass``): each Thomas solve is one chain of dependent divisions, and two side by side
+# take about the time of one. Unknowns are the second derivatives M[1..m-2]; M[0] and M[m-1] follow from
+# the not-a-knot conditions, which are folded into the first and last rows to keep the system
+# tridiagonal. Row k (knot k + 1) is h[k] M[k] + 2 (h[k] + h[k + 1]) M[k + 1] + h[k + 1] M[k + 2] =
+# 6 (slope[k + 1] - slope[k]), but for the first and the last; ``dia`` and ``rhs`` are eliminated as
+# the rows are built.
 
 
 @njit(cache=True)
-def envelope_mean(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, work, upper, mean):
-    """Mean of the upper and lower cubic-spline envelopes of ``h`` into ``mean``, given the ``nmax``
-    maxima and ``nmin`` minima of ``h`` in ``imax`` / ``imin`` (``find_extrema``); the rest are work
-    arrays (see ``mirror_into`` and ``spline_into``; ``upper`` as long as ``h``).
+def _first_row(tk, yk, m, h, slope, dia, rhs):
+    """Spacings, slopes and the first row; returns that row's super-diagonal entry (the other rows'
+    are spacings)."""
+    for k in range(m - 1):
+        h[k] = tk[k + 1] - tk[k]
+        slope[k] = (yk[k + 1] - yk[k]) / h[k]
+    a = h[0]
+    b = h[1]
+    dia[0] = (a + b) * (a + 2.0 * b) / b
+    rhs[0] = 6.0 * (slope[1] - slope[0])
+    return (b * b - a * a) / b
 
-    Returns False (and leaves ``mean`` alone) when ``h`` has fewer than two maxima or two minima: then
-    there is no envelope to take and ``h`` is a trend.
+
+@njit(cache=True)
+def _eliminate(h, slope, dia, rhs, k, m, sup0):
+    """Forward elimination of row k, 1 <= k <= m - 3 (the last row: k = m - 3)."""
+    sub = h[k]
+    d = 2.0 * (h[k] + h[k + 1])
+    if k == m - 3:
+        a = h[m - 3]
+        b = h[m - 2]
+        sub = (a * a - b * b) / a
+        d = (a + b) * (2.0 * a + b) / a
+    f = sub / dia[k - 1]
+    dia[k] = d - f * (sup0 if k == 1 else h[k])
+    rhs[k] = 6.0 * (slope[k + 1] - slope[k]) - f * rhs[k - 1]
+
+
+@njit(cache=True)
+def _substitute(h, dia, rhs, mm, k, sup0):
+    """Back substitution of row k: M[k + 1] from M[k + 2]."""
+    mm[k + 1] = (rhs[k] - (sup0 if k == 0 else h[k + 1]) * mm[k + 2]) / dia[k]
+
+
+@njit(cache=True)
+def _end_curvatures(h, mm, m):
+    """M[0] and M[m - 1] by the not-a-knot conditions."""
+    mm[0] = ((h[0] + h[1]) * mm[1] - h[0] * mm[2]) / h[1]
+    mm[m - 1] = ((h[m - 2] + h[m - 3]) * mm[m - 2] - h[m - 2] * mm[m - 3]) / h[m - 3]
+
+
+@njit(cache=True)
+def _segment(tk, m, seg, n):
+    """The grid samples (first, end) of segment ``seg``: a sample belongs to the first segment whose
+    right knot is at or after it, the last segment takes the rest."""
+    first = 0 if seg == 0 else min(max(int(np.floor(tk[seg])) + 1, 0), n)
+    end = n if seg == m - 2 else min(max(int(np.floor(tk[seg + 1])) + 1, first), n)
+    return first, end
+
+
+@njit(cache=True)
+def _coefficients(tk, yk, h, mm, seg):
+    """What the spline on segment ``seg`` needs, for ``_cubic``."""
+    hs = h[seg]
+    m0 = mm[seg]
+    m1 = mm[seg + 1]
+    c0 = yk[seg] / hs - m0 * hs / 6.0
+    c1 = yk[seg + 1] / hs - m1 * hs / 6.0
+    return tk[seg], tk[seg + 1], 6.0 * hs, m0, m1, c0, c1
+
+
+@njit(cache=True)
+def _cubic(c, j):
+    """The spline at grid sample ``j`` of the segment with ``_coefficients`` ``c``."""
+    left, right, h6, m0, m1, c0, c1 = c
+    t = float(j)
+    u = right - t
+    v = t - left
+    return (m0 * u * u * u + m1 * v * v * v) / h6 + c0 * u + c1 * v
+
+
+@njit(cache=True)
+def _evaluate(tk, yk, m, h, mm, out):
+    """The spline with spacings ``h`` and second derivatives ``mm`` on the grid ``out``."""
+    for seg in range(m - 1):
+        first, end = _segment(tk, m, seg, out.shape[0])
+        c = _coefficients(tk, yk, h, mm, seg)
+        for j in range(first, end):
+            out[j] = _cubic(c, j)
+
+
+@njit(cache=True)
+def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wmax, wmin, upper):
+    """One sifting pass: the mean of the upper and lower envelopes of ``h`` subtracted from ``h``.
+
+    ``imax`` / ``imin`` hold the ``nmax`` maxima and ``nmin`` minima of ``h`` (two of each at least);
+    the rest are work arrays (``mirror_into``; ``wmax``, ``wmin`` 5 x as long as ``tmax``; ``upper`` as
+    long as ``h``). The lower envelope is evaluated straight into the update of ``h``. Returns the sums
+    of the squared mean and of the squared new ``h`` (the sifting stop criterion's).
     """
-    if nmax < 2 or nmin < 2:
-        return False
-    cmax, cmin = mirror_into(h, imax[:nmax], imin[:nmin], nbsym, ends, tmax, vmax, tmin, vmin)
-    spline_into(tmax, vmax, cmax, upper, work)
-    spline_into(tmin, vmin, cmin, mean, work)
-    for i in range(h.shape[0]):
-        mean[i] = 0.5 * (upper[i] + mean[i])
-    return True
+    n = h.shape[0]
+    ma, mb = mirror_into(h, imax[:nmax], imin[:nmin], nbsym, ends, tmax, vmax, tmin, vmin)
+    # Each envelope has two extrema and at least one mirrored point each side: 4 knots or more.
+    ha, sla, da, ra, mma = wmax[0], wmax[1], wmax[2], wmax[3], wmax[4]
+    hb, slb, db, rb, mmb = wmin[0], wmin[1], wmin[2], wmin[3], wmin[4]
+    sa = _first_row(tmax, vmax, ma, ha, sla, da, ra)
+    sb = _first_row(tmin, vmin, mb, hb, slb, db, rb)
+    for k in range(1, max(ma, mb) - 2):
+        if k < ma - 2:
+            _eliminate(ha, sla, da, ra, k, ma, sa)
+        if k < mb - 2:
+            _eliminate(hb, slb, db, rb, k, mb, sb)
+    mma[ma - 2] = ra[ma - 3] / da[ma - 3]
+    mmb[mb - 2] = rb[mb - 3] / db[mb - 3]
+    for j in range(max(ma, mb) - 3):
+        if j < ma - 3:
+            _substitute(ha, da, ra, mma, ma - 4 - j, sa)
+        if j < mb - 3:
+            _substitute(hb, db, rb, mmb, mb - 4 - j, sb)
+    _end_curvatures(ha, mma, ma)
+    _end_curvatures(hb, mmb, mb)
+    _evaluate(tmax, vmax, ma, ha, mma, upper)
+    num = 0.0
+    den = 0.0
+    for seg in range(mb - 1):  # segments in order, so the sums add up sample by sample as before
+        first, end = _segment(tmin, mb, seg, n)
+        c = _coefficients(tmin, vmin, hb, mmb, seg)
+        for j in range(first, end):
+            mean = 0.5 * (upper[j] + _cubic(c, j))
+            h[j] -= mean
+            num += mean * mean
+            den += h[j] * h[j]
+    return num, den
 
 
 @njit(cache=True)
@@ -289,9 +381,9 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     vmax = np.empty(cap)
     tmin = np.empty(cap)
     vmin = np.empty(cap)
-    work = np.empty((5, cap))
+    wmax = np.empty((5, cap))
+    wmin = np.empty((5, cap))
     upper = np.empty(n)
-    mean = np.empty(n)
     h = np.empty(n)
     rows = 8
     imfs = np.empty((rows, n))
@@ -307,16 +399,11 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
         for it in range(max_iters):
             if it > 0:  # the first pass sifts rem, whose extrema were just found
                 nmax, nmin = find_extrema(h, imax, imin)
-            if not envelope_mean(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, work,
-                                 upper, mean):
+            if nmax < 2 or nmin < 2:  # no envelopes: h is a trend
                 going = False
                 break
-            num = 0.0
-            den = 0.0
-            for i in range(n):
-                h[i] -= mean[i]
-                num += mean[i] * mean[i]
-                den += h[i] * h[i]
+            num, den = sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wmax, wmin,
+                                 upper)
             if num < sd_thresh * den:
                 break
         if count == rows:

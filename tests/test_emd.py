@@ -114,6 +114,50 @@ def test_flat_tops_count_once_at_their_middle():
 
 
 @settings(max_examples=60, deadline=None)
+@given(signals)
+def test_the_branch_free_extrema_pass_agrees_with_the_plateau_walk(x):
+    """find_extrema takes a branch-free pass when no neighbours are equal; both ways, the same extrema."""
+    for y in (x, x + np.arange(x.shape[0]) * 1e-9 * (np.abs(x).max() + 1)):  # with and without plateaus
+        imax = np.empty(y.shape[0], dtype=np.int64)
+        imin = np.empty(y.shape[0], dtype=np.int64)
+        nmax, nmin = _emd_kernels.find_extrema(y, imax, imin)
+        jmax = np.empty(y.shape[0], dtype=np.int64)
+        jmin = np.empty(y.shape[0], dtype=np.int64)
+        kmax, kmin = _emd_kernels._find_extrema_flat(y, jmax, jmin)
+        np.testing.assert_array_equal(imax[:nmax], jmax[:kmax])
+        np.testing.assert_array_equal(imin[:nmin], jmin[:kmin])
+
+
+@settings(max_examples=60, deadline=None)
+@given(signals)
+def test_a_sifting_pass_subtracts_the_mean_of_the_two_envelopes_to_the_bit(x):
+    """sift_pass solves both envelopes interleaved and folds the mean into the update of h; the result
+    must be exactly that of the two splines taken one at a time."""
+    n = x.shape[0]
+    imax = np.empty(n, dtype=np.int64)
+    imin = np.empty(n, dtype=np.int64)
+    nmax, nmin = _emd_kernels.find_extrema(x, imax, imin)
+    if nmax < 2 or nmin < 2:
+        return
+    tmax, vmax, tmin, vmin = _emd_kernels.mirror_extrema(x, imax[:nmax], imin[:nmin], 2)
+    upper = np.empty(n)
+    lower = np.empty(n)
+    _emd_kernels.spline_on_grid(tmax, vmax, upper)
+    _emd_kernels.spline_on_grid(tmin, vmin, lower)
+    mean = 0.5 * (upper + lower)
+    expected = x - mean
+    cap = n + 6
+    h = x.copy()
+    num, den = _emd_kernels.sift_pass(
+        h, nmax, nmin, imax, imin, 2, np.empty((4, 3), dtype=np.int64), np.empty(cap), np.empty(cap),
+        np.empty(cap), np.empty(cap), np.empty((5, cap)), np.empty((5, cap)), np.empty(n),
+    )
+    np.testing.assert_array_equal(h, expected)
+    assert num == sum(float(m) * float(m) for m in mean)  # summed in sample order, as the stop rule did
+    assert den == sum(float(v) * float(v) for v in expected)
+
+
+@settings(max_examples=60, deadline=None)
 @given(st.integers(2, 40), st.integers(0, 2**31))
 def test_spline_is_scipys_not_a_knot_spline(m, seed):
     rng = np.random.default_rng(seed)
