@@ -97,10 +97,63 @@ def rho(h):
 
 
 @njit(cache=True)
+def median_abs(d, buf, spare):
+    """np.median(np.abs(d)) to the bit, ``buf`` and ``spare`` (as long as ``d``) as scratch; ``d`` not empty.
+
+    Quickselect whose partition has no branches on the data: on a new IMF every comparison is a coin
+    toss, and np.median's branching partition mispredicts about every other one (the live path takes
+    twelve of these medians per window). The middle two order statistics are exact whatever the
+    method, and they are averaged as np.median does.
+    """
+    n = d.shape[0]
+    for i in range(n):
+        buf[i] = abs(d[i])
+        if np.isnan(buf[i]):
+            return np.nan
+    k = (n - 1) // 2  # the (lower) middle rank
+    src = buf
+    dst = spare
+    lo = 0
+    hi = n
+    while True:
+        a = src[lo]
+        b = src[(lo + hi) // 2]
+        c = src[hi - 1]
+        pivot = max(min(a, b), min(max(a, b), c))  # the median of the three
+        left = lo
+        right = hi - 1
+        for i in range(lo, hi):  # below the pivot to the front, above it to the back of dst[lo:hi]
+            v = src[i]
+            dst[left] = v
+            dst[right] = v
+            left += v < pivot
+            right -= v > pivot
+        if k < left:
+            hi = left
+        elif k > right:
+            lo = right + 1
+        else:  # rank k is among the values equal to the pivot
+            break
+        src, dst = dst, src
+    if n % 2 == 1:
+        return pivot
+    at_most = 0  # rank k + 1: the pivot again if it occurs often enough, else the next larger value
+    above = np.inf
+    for i in range(n):
+        v = abs(d[i])
+        at_most += v <= pivot
+        if v > pivot:
+            above = min(above, v)
+    return (pivot + (pivot if at_most >= k + 2 else above)) / 2
+
+
+@njit(cache=True)
 def imf_variances(imfs, count, h, mad_to_sigma, out):
     """Eqs. (13)-(15) noise variances of rows 0..count-1 of ``imfs`` into ``out`` (``fusion.eitf``)."""
+    buf = np.empty(imfs.shape[1])
+    spare = np.empty(imfs.shape[1])
     for m in range(min(count, 2)):
-        out[m] = (np.median(np.abs(imfs[m])) / mad_to_sigma) ** 2
+        out[m] = (median_abs(imfs[m], buf, spare) / mad_to_sigma) ** 2
     r = rho(h)
     for m in range(2, count):  # m = M - 1
         out[m] = r ** ((2.0 * h - 2.0) * m) * out[0]

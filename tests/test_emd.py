@@ -248,3 +248,19 @@ def test_compiled_kernels_equal_plain_python(tmp_path):
 
     np.testing.assert_allclose(np.load(tmp_path / "emd.npy"), emd(x), rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.load(tmp_path / "eitf.npy"), eitf(x), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 300), st.integers(0, 2**31), st.sampled_from(["noise", "ties", "constant", "ranks"]))
+def test_the_eitf_median_of_abs_is_numpys_to_the_bit(n, seed, kind):
+    """The EITF's noise level (eq. 13) takes median |IMF| by its own branch-free quickselect."""
+    from fusion._eitf_kernels import median_abs
+
+    rng = np.random.default_rng(seed)
+    d = {
+        "noise": lambda: rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3),
+        "ties": lambda: np.round(rng.standard_normal(n) * 2) / 2,  # many equal |d|, the pivot among them
+        "constant": lambda: np.full(n, rng.standard_normal()),
+        "ranks": lambda: rng.permutation(n) - n / 2.0,  # distinct |d| but pairs of equal magnitude
+    }[kind]()
+    assert median_abs(d, np.empty(n), np.empty(n)) == np.median(np.abs(d))
