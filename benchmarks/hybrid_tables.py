@@ -1,13 +1,15 @@
 """The paper's tables 1-3 for our methods: max and RMS horizontal error in 45 s GPS outages.
 
-    python benchmarks/hybrid_tables.py [--seed 1] [--count 8] [--real] [--methods kf,ukf,...]
+    python benchmarks/hybrid_tables.py [--seed 1] [--count 8] [--real] [--unguarded] [--frame enu|window]
+        [--methods kf,ukf,...]
 
 Simulated: the suburban scenario (the paper's test 1: 25 min, 23 km) with the IMU-440, Superstar II and
 KVH C100 models of unit ``--seed``, ``--count`` outages of 45 s placed by ``fusion.outages.auto_outages``
 (each after 95 s of GPS: two KF2 windows to learn from), every method through ``fusion.outages.evaluate``.
 ``--unguarded``: the hybrid methods always predict, as the paper's do (by default a hybrid falls back
 to the plain KF2 correction when its learner does not beat that on held-out windows:
-``fusion.hybrid.select``).
+``fusion.hybrid.select``). ``--frame enu``: delta P_E learned in east, north, up, as the paper does
+(default: the window's axes, ``fusion.hybrid.to_window``).
 ``--real``: also rtklibexplorer's drive 0708 (its real MEMS IMU, synthesised GPS and compass around its
 RTK track; ``firmware_sim.importers.rtklibexplorer``), where the data folder is present.
 
@@ -68,20 +70,23 @@ def main() -> None:
     p.add_argument("--count", type=int, default=8)
     p.add_argument("--methods", default=",".join(PAPER_METHODS))
     p.add_argument("--real", action="store_true")
+    p.add_argument("--frame", choices=hybrid.FRAMES, default=hybrid.HybridConfig().frame,
+                   help="the axes the hybrids learn delta P_E in (fusion.hybrid.HybridConfig.frame)")
     p.add_argument("--unguarded", action="store_true",
                    help="the hybrid methods always predict with their best candidate, as the paper does "
                         "(no fall-back to delta P_E = 0 when predicting nothing scores better)")
     args = p.parse_args()
-    if args.unguarded:
-        paper = hybrid.HybridConfig(guard=None)
+    base = hybrid.HybridConfig(frame=args.frame, **({"guard": None} if args.unguarded else {}))
+    if base != hybrid.HybridConfig():
         for name in hybrid.METHODS:
-            navigator.register(name, lambda c, n=name: hybrid.method_parts(n, c, paper))
+            navigator.register(name, lambda c, n=name: hybrid.method_parts(n, c, base))
     methods = [m for m in args.methods.split(",") if m]
     unknown = [m for m in methods if m not in navigator.METHODS]
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; known: {sorted(navigator.METHODS)}")
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; hybrid methods "
-          f"{'unguarded' if args.unguarded else 'guarded'}: {', '.join(hybrid.METHODS)}")
+          f"{'unguarded' if args.unguarded else 'guarded'}, delta P_E in {args.frame} axes: "
+          f"{', '.join(hybrid.METHODS)}")
     evaluate(f"suburban, seed {args.seed}", drive("suburban", seed=args.seed), methods, args.count)
     if args.real:
         if not REAL.is_dir():

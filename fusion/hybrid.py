@@ -68,6 +68,7 @@ MIN_ROWS = 10  # a window cut short by an outage trains the model if it has this
 # models that passed by chance on three or four windows cost suburban 2.7 m with the constraints
 # (11.9 against 9.2 m); at 0.5 the learner is used less and the three drives' means are lower.
 GUARD = 0.5
+MIN_WINDOWS = 3  # windows in the training set before a guarded model may be used
 TOL = 1e-6  # s: epoch times are sums of 10 ms periods
 FRAMES = ("enu", "window")
 
@@ -211,31 +212,53 @@ def free_run(model: Regressor, x: Array, q: int) -> Array:
     return y
 
 
+class Bounded:
+    """A model whose predictions are clipped, axis by axis, to the largest |delta P_E| of its training
+    windows (m): in an outage the recursion feeds the model its own outputs, and a model that drifts out
+    of what it learned from would otherwise run away (on the real drive, to 190 m RMS in a 45 s outage
+    after two windows of training)."""
+
+    def __init__(self, model: Regressor, bound: Array) -> None:
+        self.model = model
+        self.bound = bound
+
+    def predict(self, g: Array) -> Array:
+        y = np.asarray(self.model.predict(g), dtype=np.float64).reshape(3)
+        return np.clip(y, -self.bound, self.bound)
+
+
+def _bounded_fit(learner: str, opts: dict[str, Any], windows: list[tuple[Array, Array]]) -> Bounded:
+    y = np.vstack([w[1] for w in windows])
+    model = regressor(learner, **opts).fit(np.vstack([w[0] for w in windows]), y)
+    return Bounded(model, np.abs(y).max(axis=0))
+
+
 def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
-           guard: float | None = GUARD) -> tuple[Regressor | None, dict[str, Any] | None]:
+           guard: float | None = GUARD) -> tuple[Bounded | None, dict[str, Any] | None]:
     """The model to predict with: the candidate whose recursive prediction of each held-out window
-    (leave one window out) has the least horizontal squared error, trained on all windows; None when
-    that error is not under ``guard`` times the error of predicting nothing (delta P_E = 0: the plain
-    KF2 correction), or when there are fewer than two windows. ``guard`` None: always the best candidate.
+    (leave one window out) has the least horizontal squared error, trained on all windows and bounded
+    (``Bounded``); None when that error is not under ``guard`` times the error of predicting nothing
+    (delta P_E = 0: the plain KF2 correction), or when there are fewer than ``MIN_WINDOWS`` windows.
+    ``guard`` None: always the best candidate (from two windows on).
 
     The margin pays for the choice itself: the best of a dozen candidates scored on three or four
-    windows looks better on them than it will do in the next outage.
+    windows looks better on them than it will do in the next outage; with two windows, each scored by
+    a model of the other alone, the score says too little to trust.
 
     One-step-ahead cross-validation (true past delta P_E as inner inputs) rewards a model that just
     extrapolates its inner inputs; in an outage those inputs are its own outputs, started from zero, and
-    such a model drifts away. Scoring the recursion scores the model as it will be used.
+    such a model drifts away. Scoring the recursion, bounded as it will run, scores the model as it will
+    be used.
     """
     windows = list(training.windows)
-    if len(windows) < 2:
+    if len(windows) < (2 if guard is None else MIN_WINDOWS):
         return None, None
     best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
     for opts in candidates:
         sse = 0.0
         for i, (xw, yw) in enumerate(windows):
-            rest = windows[:i] + windows[i + 1 :]
-            m = regressor(learner, **opts).fit(np.vstack([w[0] for w in rest]),
-                                               np.vstack([w[1] for w in rest]))
+            m = _bounded_fit(learner, opts, windows[:i] + windows[i + 1 :])
             sse += float(np.sum((free_run(m, xw, q) - yw)[:, :2] ** 2))
             if sse >= best:
                 break
@@ -243,7 +266,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
             best, best_opts = sse, opts
     if best_opts is None:
         return None, None
-    return regressor(learner, **best_opts).fit(*training.arrays()), best_opts
+    return _bounded_fit(learner, best_opts, windows), best_opts
 
 
 def delta_p_e(view: EpochView) -> Array:
@@ -293,7 +316,7 @@ class Hybrid:
         self.schedule = Schedule(config.settle)
         self.training = TrainingSet(config.keep)
         self.tdl = NarxTDL(config.layout)
-        self.model: Regressor | None = None
+        self.model: Bounded | None = None
         self.chosen: dict[str, Any] | None = None  # the candidate settings of ``model``
         self.fits = 0
         self.picks = 0  # retrains that chose a model over predicting nothing

@@ -19,6 +19,7 @@ from fusion import earth
 from fusion.hybrid import (
     METHODS,
     Begin,
+    Bounded,
     End,
     HybridConfig,
     Schedule,
@@ -177,6 +178,22 @@ def test_an_error_fixed_in_the_vehicle_axes_is_learned_in_the_window_axes_only()
     assert model is not None
     enu = windows_of(lambda t, u: right_drift(t, u, "enu"), 4)
     assert select(enu, "lssvm", METHODS_CANDIDATES, 5) == (None, None)
+
+
+def test_a_model_is_bounded_by_its_training_and_needs_three_windows():
+    def growth(tau, imu):
+        return np.column_stack([0.004 * tau**2 * (1 + imu[:, 0]), 0.002 * tau**2, 0.01 * tau])
+
+    assert select(windows_of(growth, 2), "lssvm", METHODS_CANDIDATES, 5) == (None, None)
+    assert select(windows_of(growth, 2), "lssvm", METHODS_CANDIDATES, 5, guard=None)[0] is not None
+    ts = windows_of(growth)
+    model, _ = select(ts, "lssvm", METHODS_CANDIDATES, 5)
+    y = ts.arrays()[1]
+    np.testing.assert_allclose(model.bound, np.abs(y).max(axis=0))
+    g = ts.windows[-1][0][-1]  # the last row: delta P_E near the largest, so a tighter bound clips it
+    raw = model.model.predict(g).reshape(3)
+    tight = Bounded(model.model, 0.5 * np.abs(raw))
+    np.testing.assert_allclose(tight.predict(g), 0.5 * raw)
 
 
 def test_free_run_feeds_its_own_outputs_back():
