@@ -322,9 +322,10 @@ def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wm
     """One sifting pass: the mean of the upper and lower envelopes of ``h`` subtracted from ``h``.
 
     ``imax`` / ``imin`` hold the ``nmax`` maxima and ``nmin`` minima of ``h`` (two of each at least);
-    the rest are work arrays (``mirror_into``; ``wmax``, ``wmin`` 5 x as long as ``tmax``; ``upper`` as
-    long as ``h``). The lower envelope is evaluated straight into the update of ``h``. Returns the sums
-    of the squared mean and of the squared new ``h`` (the sifting stop criterion's).
+    the rest are work arrays (``mirror_into``; ``wmax``, ``wmin`` 5 x as long as ``tmax`` and ``h``;
+    ``upper`` as long as ``h``). Returns the sums of the squared mean and of the squared new ``h`` (the
+    sifting stop criterion's), added up sample by sample as before: the update is a loop of its own, so
+    that the envelopes' loops stay free of those sums and the compiler vectorises them.
     """
     n = h.shape[0]
     ma, mb = mirror_into(h, imax[:nmax], imin[:nmin], nbsym, ends, tmax, vmax, tmin, vmin)
@@ -348,16 +349,15 @@ def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wm
     _end_curvatures(ha, mma, ma)
     _end_curvatures(hb, mmb, mb)
     _evaluate(tmax, vmax, ma, ha, mma, upper)
+    lower = slb[:n]  # the slopes are free again
+    _evaluate(tmin, vmin, mb, hb, mmb, lower)
     num = 0.0
     den = 0.0
-    for seg in range(mb - 1):  # segments in order, so the sums add up sample by sample as before
-        first, end = _segment(tmin, mb, seg, n)
-        c = _coefficients(tmin, vmin, hb, mmb, seg)
-        for j in range(first, end):
-            mean = 0.5 * (upper[j] + _cubic(c, j))
-            h[j] -= mean
-            num += mean * mean
-            den += h[j] * h[j]
+    for j in range(n):
+        mean = 0.5 * (upper[j] + lower[j])
+        h[j] -= mean
+        num += mean * mean
+        den += h[j] * h[j]
     return num, den
 
 
