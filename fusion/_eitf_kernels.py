@@ -1,9 +1,11 @@
 """numba kernels behind ``fusion.eitf`` (private: call the numpy API instead): the whole EITF of a window.
 
 The live path de-noises six channels of a 256-sample window every 0.16 s; one EMD of such a window costs
-about 0.2 ms, and the numpy steps around it (Hurst fit, medians, thresholds, one call per IMF) cost
+about 0.03 ms, and the numpy steps around it (Hurst fit, medians, thresholds, one call per IMF) cost
 several times that in interpreter overhead. So all steps of all channels of a window run here in one call.
 Every kernel is ``cache=True``; ``fusion._twin_kernels.interpreted`` runs the same code as plain Python.
+``eitf_columns`` has ``_emd_kernels.emd`` compiled into it, so its cache is refreshed when that file
+changes (``fusion._cache_kernels``).
 """
 
 from __future__ import annotations
@@ -201,4 +203,4 @@ def eitf_columns(x, out, h, corrected, min_blocks, mad_to_sigma, sd_thresh, max_
     return FINE
 
 
-refresh(globals(), _emd_kernels)  # eitf_columns compiles _emd_kernels.emd into itself
+refresh(globals(), _emd_kernels)
