@@ -17,26 +17,30 @@ def find_extrema(x, imax, imin):
     A flat run entered by a rise and left by a fall (or the reverse) is one extremum at its middle, as in
     Rilling's EMD code; without this, quantised sensor data (equal neighbours) would lose extrema. Runs
     touching either end of the signal are not extrema. ``imax`` and ``imin`` need room for len(x) - 1
-    entries (the strict pass writes one past the last extremum).
+    entries (the strict pass keeps its marks in ``imax`` and writes one past the last extremum).
     """
     n = x.shape[0]
-    # Without equal neighbours every extremum is strict: one pass without branches (on noise, the
-    # rise-or-fall branches below are mispredicted about every other sample).
+    # Without equal neighbours every extremum is strict: a vectorised pass marks them in imax (1 for a
+    # maximum, 2 for a minimum), a second one gathers them, both without branches (on noise, the
+    # rise-or-fall branches of the plateau walk are mispredicted about every other sample).
     flat = n >= 2 and x[0] == x[1]
-    nmax = 0
-    nmin = 0
     for i in range(1, n - 1):
         a = x[i - 1]
         b = x[i]
         c = x[i + 1]
+        imax[i] = ((b > a) & (b > c)) | (((b < a) & (b < c)) << 1)
+        flat |= b == c
+    if flat:
+        return _find_extrema_flat(x, imax, imin)
+    nmax = 0
+    nmin = 0
+    for i in range(1, n - 1):
+        mark = imax[i]  # read before it is overwritten: nmax < i
         imax[nmax] = i
         imin[nmin] = i
-        nmax += (b > a) & (b > c)
-        nmin += (b < a) & (b < c)
-        flat |= b == c
-    if not flat:
-        return nmax, nmin
-    return _find_extrema_flat(x, imax, imin)
+        nmax += mark & 1
+        nmin += mark >> 1
+    return nmax, nmin
 
 
 @njit(cache=True)
