@@ -21,6 +21,7 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import argrelextrema
 
 from fusion import _emd_kernels
+from fusion._twin_kernels import interpreted
 from fusion.emd import emd
 
 N = 1024
@@ -264,3 +265,15 @@ def test_the_eitf_median_of_abs_is_numpys_to_the_bit(n, seed, kind):
         "ranks": lambda: rng.permutation(n) - n / 2.0,  # distinct |d| but pairs of equal magnitude
     }[kind]()
     assert median_abs(d, np.empty(n), np.empty(n)) == np.median(np.abs(d))
+
+
+TWIN = interpreted(_emd_kernels.__name__)
+
+
+@settings(max_examples=25, deadline=None)
+@given(signals)
+def test_compiled_emd_is_its_plain_python_twin_to_the_bit(x):
+    """No fast-math in the kernels: the compiled EMD (vectorised loops, interleaved solves) adds and
+    divides in exactly the order the plain Python does, so the IMFs are the same to the last bit."""
+    args = (0, 0.1, 1000, 50.0, 1e-8, 2)
+    np.testing.assert_array_equal(_emd_kernels.emd(x, *args), TWIN.emd(x, *args))
