@@ -56,7 +56,8 @@ def training(seed: int, runs: int) -> None:
             ts.add(x, y)
         x, y = ts.arrays()
         one = best(lambda x=x, y=y: LSSVM(**cands[4]).fit(x, y), runs)
-        retrain = best(lambda ts=ts: hybrid.select(ts, "lssvm", cands, 5), runs) if k >= 2 else math.nan
+        retrain = (best(lambda ts=ts: hybrid.select(ts, "lssvm", cands, 5), runs) if k >= hybrid.MIN_WINDOWS
+                   else math.nan)  # with fewer windows select refuses at once
         cv = best(lambda x=x, y=y: LSSVM().fit(x, y), runs)
         print(f"{len(x):>5}{one * 1e3:>12.2f}{retrain * 1e3:>12.1f}{cv * 1e3:>20.1f}{cv / retrain:>14.2f}")
         model = LSSVM(**cands[4]).fit(x, y)
