@@ -287,16 +287,17 @@ class Navigator:
         elif not self.outage and t - self.last_gps > cfg.gps_timeout:
             self.outage = True
             window.restart(ins, kf1, self.last_gps)
-        nav = ins.nav
         corrector = self.parts.corrector
-        lat, lon, h = nav[0], nav[1], nav[2]
-        if corrector is not None:
+        fixed = None
+        if corrector is not None:  # it may also correct the INS (the hybrid's vehicle constraints)
             view = EpochView(t, ins, kf1, window, t - self.last_gps <= cfg.gps_timeout, self.outage, gps_used,
                              self.last_gps, samples)
             fixed = corrector(view)
-            if fixed is not None:
-                lat, lon, h = fixed
-                aiding = "predicted"
+        nav = ins.nav  # read after the corrector, so the row is one state: position, velocity and attitude
+        lat, lon, h = nav[0], nav[1], nav[2]
+        if fixed is not None:
+            lat, lon, h = fixed
+            aiding = "predicted"
         roll, pitch, heading = attitude(nav)
         rm, rn = earth.radii(lat)
         p = kf1.p
