@@ -1,7 +1,7 @@
 """The paper's tables 1-3 for our methods: max and RMS horizontal error in 45 s GPS outages.
 
     python benchmarks/hybrid_tables.py [--seed 1] [--count 8] [--real] [--unguarded] [--frame enu|window]
-        [--methods kf,ukf,...]
+        [--seeds 1,2,...] [--methods kf,ukf,...]
 
 Simulated: the suburban scenario (the paper's test 1: 25 min, 23 km) with the IMU-440, Superstar II and
 KVH C100 models of unit ``--seed``, ``--count`` outages of 45 s placed by ``fusion.outages.auto_outages``
@@ -10,6 +10,8 @@ KVH C100 models of unit ``--seed``, ``--count`` outages of 45 s placed by ``fusi
 to the plain KF2 correction when its learner does not beat that on held-out windows:
 ``fusion.hybrid.select``). ``--frame enu``: delta P_E learned in east, north, up, as the paper does
 (default: the window's axes, ``fusion.hybrid.to_window``).
+``--seeds 1,2,...``: instead, only each method's mean RMS on suburban for each seed (each a different
+unit of the same sensor models) and over the seeds, to see how much one drive's table says.
 ``--real``: also rtklibexplorer's drive 0708 (its real MEMS IMU, synthesised GPS and compass around its
 RTK track; ``firmware_sim.importers.rtklibexplorer``), where the data folder is present.
 
@@ -40,7 +42,8 @@ def frames_of(d: Drive) -> list:
     return list(navigator.frames_from_arrays(d.imu.to_array(), d.gps.to_array(), d.compass.to_array()))
 
 
-def evaluate(name: str, d: Drive, methods: list[str], count: int) -> None:
+def evaluate(name: str, d: Drive, methods: list[str], count: int, quiet: bool = False) -> dict[str, float]:
+    """The table of drive ``d`` (printed unless ``quiet``); returns each method's mean RMS (m)."""
     frames = frames_of(d)
     config = navigator.NavConfig(declination=math.radians(d.metadata.get("declination_deg", 0.0)))
     t0 = frames[0].t
@@ -55,6 +58,9 @@ def evaluate(name: str, d: Drive, methods: list[str], count: int) -> None:
                                               zip(results, methods, strict=True)}}
                           for i, row in enumerate(results[0]["outages"])],
               "mean": {m: r["mean"][m] for r, m in zip(results, methods, strict=True)}}
+    means = {m: merged["mean"][m]["rms"] for m in methods}
+    if quiet:
+        return means
     print(f"\n{name}: {duration:.0f} s, {len(starts)} outages of 45 s (unit m)\n")
     print(table(merged))
     kf = merged["mean"]["kf"]["rms"] if "kf" in merged["mean"] else math.nan
@@ -62,11 +68,28 @@ def evaluate(name: str, d: Drive, methods: list[str], count: int) -> None:
     for m in methods:
         rms = merged["mean"][m]["rms"]
         print(f"{m:<26}{rms:>10.2f}{rms / kf:>8.2f}{seconds[m]:>8.1f}{duration / seconds[m]:>13.0f}")
+    return means
+
+
+def across_seeds(seeds: list[int], methods: list[str], count: int) -> None:
+    """Mean RMS per seed (a different unit of the same IMU, GPS and compass models each) and over all."""
+    width = max(len(m) for m in methods) + 2
+    print(f"\nsuburban, {count} outages of 45 s per seed: mean RMS (m)\n")
+    print(f"{'seed':<8}" + "".join(f"{m:>{width}}" for m in methods))
+    rows = []
+    for seed in seeds:
+        rows.append(evaluate(f"suburban, seed {seed}", drive("suburban", seed=seed), methods, count, True))
+        print(f"{seed:<8}" + "".join(f"{rows[-1][m]:>{width}.1f}" for m in methods), flush=True)
+    mean = {m: sum(r[m] for r in rows) / len(rows) for m in methods}
+    print(f"{'mean':<8}" + "".join(f"{mean[m]:>{width}.1f}" for m in methods))
+    if "kf" in mean:
+        print(f"{'/ KF':<8}" + "".join(f"{mean[m] / mean['kf']:>{width}.2f}" for m in methods))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seeds", help="comma-separated: only the suburban means, per seed and over them")
     p.add_argument("--count", type=int, default=8)
     p.add_argument("--methods", default=",".join(PAPER_METHODS))
     p.add_argument("--real", action="store_true")
@@ -87,6 +110,9 @@ def main() -> None:
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; hybrid methods "
           f"{'unguarded' if args.unguarded else 'guarded'}, delta P_E in {args.frame} axes: "
           f"{', '.join(hybrid.METHODS)}")
+    if args.seeds:
+        across_seeds([int(x) for x in args.seeds.split(",")], methods, args.count)
+        return
     evaluate(f"suburban, seed {args.seed}", drive("suburban", seed=args.seed), methods, args.count)
     if args.real:
         if not REAL.is_dir():

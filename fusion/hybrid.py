@@ -6,9 +6,9 @@ open loop, compass alone). ``Hybrid`` is the method's corrector: it sees every e
 
 - update mode (GPS up, a 45 s window running): computes the learning target
   delta P_E = (A-INS position - GPS-corrected INS position) - delta P_C  (m),
-  delta P_C being KF2's estimate of the A-INS position error, in the window's axes (along and left of
-  the vehicle's heading at the window's start, and up; ``to_window``; the paper's east, north, up with
-  ``HybridConfig(frame="enu")``), and builds the NARX row g(t) of eq. (21)
+  delta P_C being KF2's estimate of the A-INS position error, expressed in the window's axes (along and
+  left of the vehicle's heading at the window's start, and up: ``to_window``; the paper's east, north,
+  up with ``HybridConfig(frame="enu")``), and builds the NARX row g(t) of eq. (21)
   (``fusion.narx.NarxTDL``: the last q = 5 delta P_E and u(t)...u(t-5), u = 1 Hz means of the body-axis
   accelerations and rates as the INS integrated them, and the time since the window began). When a
   window ends its rows join the training set (the ``keep`` most recent windows) and the model is
