@@ -1,6 +1,7 @@
 """fusion.hybrid: the LSSVM-NARX/KF hybrid's bookkeeping, its de-noising stage, and whole drives through
-the navigator: near-zero outage error with perfect sensors, the hand-overs in both directions, and the
-vehicle constraints against the same hybrid without them."""
+the navigator: near-zero outage error with perfect sensors, the hand-overs in both directions, the
+vehicle constraints against the same hybrid without them, and the learner's gain on an IMU with systematic
+errors only (in the window's axes, not in east-north-up)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from firmware_sim.streams import cut, solution
 from firmware_sim.trajectory import generate
 from fusion import earth
 from fusion.hybrid import (
+    FRAMES,
     METHODS,
     Begin,
     Bounded,
@@ -392,3 +394,26 @@ def test_kf_nhc_is_the_constraints_without_a_learner() -> None:
     candidates = hybrid.CANDIDATES["lssvm"]
     assert hybrid.select(training, "lssvm", candidates, layout_q, guard=0.0) == (None, None)
     assert hybrid.select(training, "lssvm", candidates, layout_q, guard=None)[0] is not None
+
+
+def test_the_learner_takes_away_what_repeats_once_the_white_noise_is_gone():
+    # The suburban drive of unit 1 with the IMU-440's systematic errors only (no angle or velocity random
+    # walk, no vibration): what KF2 cannot see then repeats from window to window in the vehicle's axes,
+    # and the paper's learner, always predicting, cuts the KF's mean outage RMS (20.0 -> 12.7 m here). In
+    # the paper's east-north-up axes the same learner gains nothing (20.1 m): benchmarks/error_sources.py.
+    from firmware_sim.streams import drive
+    from fusion import outages
+
+    systematic = IMU440.replace(gyro={"random_walk": 0.0}, accel={"random_walk": 0.0}, vibration=None)
+    d = drive("suburban", seed=1, imu_model=systematic)
+    frames = list(frames_from_arrays(d.imu.to_array(), d.gps.to_array(), d.compass.to_array()))
+    config = NavConfig(declination=math.radians(d.metadata["declination_deg"]))
+    t0 = frames[0].t
+    starts = outages.auto_outages(frames[-1].t - t0, outages.gps_fix_times(frames) - t0, 45.0, 8)
+    for frame in FRAMES:
+        register(f"test-paper-{frame}",
+                 lambda c, f=frame: method_parts("lssvm-narx-kf", c, HybridConfig(guard=None, frame=f)))
+    r = outages.evaluate(frames, d.truth, starts, ["kf", "test-paper-window", "test-paper-enu"], 45.0, config)
+    rms = {m: v["rms"] for m, v in r["mean"].items()}
+    assert rms["test-paper-window"] < 0.8 * rms["kf"], rms
+    assert rms["test-paper-window"] < 0.8 * rms["test-paper-enu"], rms
