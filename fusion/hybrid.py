@@ -37,7 +37,8 @@ the NHC is first applied.
 
 Methods registered with ``fusion.navigator`` on import (``METHODS`` here): ``rbf-kf``, ``lssvm-narx-kf``,
 ``wavelet-lssvm-narx-kf``, ``eitf-lssvm-narx-kf`` (the paper's), ``lssvm-narx-kf-nhc`` and
-``eitf-lssvm-narx-kf-nhc``.
+``eitf-lssvm-narx-kf-nhc``; beyond the paper, ``eitf-ay-lssvm-narx-kf`` and ``eitf-ay-lssvm-narx-kf-nhc``
+(EITF on the accelerometers and the yaw gyro only: ``STAGES``), and ``kf-nhc``.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from numpy.typing import NDArray
 
 from fusion import earth
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
-from fusion.imu_stage import DenoisingStage
+from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
 from fusion.kf import Kf, metres_to_state
 from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
@@ -423,7 +424,15 @@ METHODS: dict[str, tuple[str | None, str | None, bool]] = {
     "eitf-lssvm-narx-kf": ("lssvm", "eitf", False),
     "lssvm-narx-kf-nhc": ("lssvm", None, True),
     "eitf-lssvm-narx-kf-nhc": ("lssvm", "eitf", True),
+    "eitf-ay-lssvm-narx-kf": ("lssvm", "eitf-ay", False),
+    "eitf-ay-lssvm-narx-kf-nhc": ("lssvm", "eitf-ay", True),
 }
+# de-noising name -> (``fusion.denoise`` method, roll and pitch gyros left raw: ``fusion.imu_stage``).
+# "eitf-ay" (beyond the paper) de-noises the accelerometers and the yaw gyro only: on the real drive a
+# 28 Hz engine line in the roll and pitch gyros set EITF's thresholds so high that it cut real rate
+# there, and the INS tilted.
+STAGES: dict[str, tuple[str, bool]] = {"wavelet": ("wavelet", False), "eitf": ("eitf", False),
+                                       "eitf-ay": ("eitf", True)}
 
 
 def method_parts(name: str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:
@@ -436,7 +445,10 @@ def method_parts(name: str, config: NavConfig, hybrid: HybridConfig | None = Non
                               else None,
                               constraints=(base.constraints or ConstraintNoise()) if constrained else None,
                               guard=base.guard if learner else 0.0)  # guard 0: no model is ever used
-    stage = None if denoise is None else DenoisingStage(denoise, config.imu_rate)
+    stage = None
+    if denoise is not None:
+        method, tilt_raw = STAGES[denoise]
+        stage = DenoisingStage(method, config.imu_rate, raw=tilt_gyros(config.mount) if tilt_raw else ())
     return MethodParts(Kf, stage, Hybrid(cfg, np.array(config.mount), config))
 
 

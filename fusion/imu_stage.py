@@ -6,33 +6,55 @@ integrates them at their true times, only later. The navigator keeps GPS and com
 until the INS time reaches theirs, so the whole solution lags by the de-noiser's latency (worst case
 ``latency`` s: 0.31 s with the live window at 100 Hz) and nothing else changes. ``flush`` at the end of
 the data returns the rest. The output equals ``fusion.sliding.denoise_windows`` over the whole recording.
+
+``raw`` channels pass through as they came (delayed with the rest, so every sample keeps its time):
+``tilt_gyros`` names the two gyros that sense roll and pitch. A de-noising error on those tilts the INS,
+and gravity then leaks into the horizontal channels with nothing to correct it while GPS is out. The
+yaw gyro's error is corrected by the compass, and an accelerometer's only integrates into velocity.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from fusion.sliding import GUARD, HOP, WINDOW, SlidingDenoiser
 
 Array = NDArray[np.float64]
 
 
+def tilt_gyros(mount: ArrayLike) -> tuple[int, int]:
+    """The columns (3-5: gyro x, y, z in sensor axes) of the two gyros that sense roll and pitch, for
+    an IMU mounted by ``mount`` (C_s^b, sensor -> body): all but the one most aligned with body z."""
+    m = np.asarray(mount, dtype=np.float64)
+    yaw = int(np.argmax(np.abs(m[2])))
+    a, b = (i for i in range(3) if i != yaw)
+    return 3 + a, 3 + b
+
+
 class DenoisingStage:
     """De-noises accel and gyro (six channels) by ``method`` (``fusion.denoise``) in live sliding windows.
 
     ``rate``: the IMU's output rate (Hz), for ``latency`` in seconds; ``window``, ``hop``, ``guard`` and
-    ``options`` go to ``SlidingDenoiser``.
+    ``options`` go to ``SlidingDenoiser``; ``raw``: columns (0-2 accel, 3-5 gyro) passed through as they
+    came (module docstring).
     """
 
     def __init__(self, method: str = "eitf", rate: float = 100.0, window: int = WINDOW, hop: int = HOP,
-                 guard: int = GUARD, options: Mapping[str, float] | None = None) -> None:
-        self.denoiser = SlidingDenoiser(6, method, window, hop, guard, options)
+                 guard: int = GUARD, options: Mapping[str, float] | None = None,
+                 raw: Sequence[int] = ()) -> None:
+        if any(not 0 <= c < 6 for c in raw):
+            raise ValueError(f"raw channels are columns 0-5; got {list(raw)}")
+        self.raw = tuple(raw)
+        kept = 6 - len(set(self.raw))
+        self._denoised = [c for c in range(6) if c not in self.raw]
+        self.denoiser = SlidingDenoiser(kept, method, window, hop, guard, options)
         self.rate = rate
         self._times: deque[float] = deque()  # times of the samples pushed and not yet returned
+        self._held: deque[Array] = deque()  # the raw channels of those samples
 
     @property
     def latency(self) -> float:
@@ -43,7 +65,10 @@ class DenoisingStage:
              ) -> list[tuple[float, Array, Array]]:
         """One sample in; the samples now final out, as (t, accel, gyro), oldest first."""
         self._times.append(t)
-        return self._out(self.denoiser.push(np.array([(*accel, *gyro)])))
+        row = np.array([(*accel, *gyro)])
+        if self.raw:
+            self._held.append(row[0, list(self.raw)])
+        return self._out(self.denoiser.push(row[:, self._denoised]))
 
     def flush(self) -> list[tuple[float, Array, Array]]:
         """End of the data: every sample still held, de-noised."""
@@ -51,4 +76,10 @@ class DenoisingStage:
 
     def _out(self, values: Array) -> list[tuple[float, Array, Array]]:
         times = self._times
+        if self.raw:
+            full = np.empty((values.shape[0], 6))
+            full[:, self._denoised] = values
+            for row in full:
+                row[list(self.raw)] = self._held.popleft()
+            values = full
         return [(times.popleft(), row[:3], row[3:]) for row in values]

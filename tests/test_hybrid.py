@@ -229,6 +229,31 @@ def test_denoising_stage_equals_the_batch_windows_at_the_same_times():
     assert stage.latency == pytest.approx(0.31)
 
 
+def test_denoising_stage_passes_the_tilt_gyros_through_raw_at_their_times():
+    from fusion.imu_stage import tilt_gyros
+
+    assert tilt_gyros(NavConfig().mount) == (3, 4)  # IMU-440: sensor z is down, the yaw gyro
+    assert tilt_gyros([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]) == (4, 5)  # sensor x up: gyro x senses yaw
+    rng = np.random.default_rng(6)
+    n = 600
+    t = np.arange(n) / 100.0
+    x = np.column_stack([np.sin(t * (k + 1)) for k in range(6)]) + 0.05 * rng.standard_normal((n, 6))
+    stages = DenoisingStage("eitf"), DenoisingStage("eitf", raw=(3, 4))
+    outs = [], []
+    for i in range(n):
+        for stage, out in zip(stages, outs, strict=True):
+            out.extend(stage.push(t[i], tuple(x[i, :3]), tuple(x[i, 3:])))
+    for stage, out in zip(stages, outs, strict=True):
+        out.extend(stage.flush())
+    full, partial = (np.array([np.concatenate([o[1], o[2]]) for o in out]) for out in outs)
+    assert [o[0] for o in outs[1]] == list(t)
+    np.testing.assert_array_equal(partial[:, 3:5], x[:, 3:5])  # raw, each at its own time
+    np.testing.assert_array_equal(partial[:, [0, 1, 2, 5]], full[:, [0, 1, 2, 5]])  # channels alone
+    assert not np.allclose(full[:, 3:5], x[:, 3:5])
+    with pytest.raises(ValueError):
+        DenoisingStage("eitf", raw=(6,))
+
+
 # --- whole drives ---------------------------------------------------------------------------------------
 
 ZERO = dict(random_walk=0.0, bias_instability=0.0, gm_sigma=0.0, turn_on_bias=0.0, scale_factor=0.0,
@@ -280,6 +305,8 @@ def test_every_hybrid_method_is_registered_with_the_navigator():
     assert isinstance(parts.imu_stage, DenoisingStage) and parts.imu_stage.denoiser.method == "eitf"
     assert NAV_METHODS["lssvm-narx-kf"](NavConfig()).imu_stage is None
     assert NAV_METHODS["eitf-lssvm-narx-kf-nhc"](NavConfig()).corrector.constraints is not None
+    assert parts.imu_stage.raw == ()
+    assert NAV_METHODS["eitf-ay-lssvm-narx-kf-nhc"](NavConfig()).imu_stage.raw == (3, 4)
 
 
 register("test-lssvm-narx-kf", lambda c: method_parts("lssvm-narx-kf", c, FAST))
