@@ -5,9 +5,9 @@ a method by name (``navhil evaluate``, ``navhil log``) import this module, never
 from __future__ import annotations
 
 from fusion import hybrid
-from fusion.navigator import METHODS, NavConfig, Navigator, run
+from fusion.navigator import METHODS, NavConfig, Navigator, imu_rate, run
 
-__all__ = ["METHODS", "NavConfig", "Navigator", "hybrid", "names", "run"]
+__all__ = ["METHODS", "NavConfig", "Navigator", "hybrid", "imu_rate", "names", "run"]
 
 
 def names() -> list[str]:

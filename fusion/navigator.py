@@ -23,6 +23,7 @@ runs until GPS returns. KF1 in an outage is aided by the compass alone (the pape
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -49,11 +50,13 @@ from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covarian
 from fusion.ukf import Ukf
 
 Array = NDArray[np.float64]
+EPOCH_RATE = 20.0  # Hz: the INS epoch rate (the paper's 20 Hz strapdown)
 
 
 @dataclass(frozen=True)
 class NavConfig:
-    """Navigator settings. ``imu_rate`` (Hz) and ``epoch_samples`` (INS epoch = 5 samples: 20 Hz);
+    """Navigator settings. ``imu_rate`` (Hz) and ``epoch_samples`` (INS epoch = 5 samples: 20 Hz; for
+    another IMU rate use ``at_rate``: a wrong rate integrates every sample over the wrong period);
     ``mount``: C_s^b, sensor -> body; ``declination`` (rad, east positive) for magnetic compass headings
     whose sentence carries no variation (the KVH's HDM);
     ``window``: KF2 / A-INS window (s); ``gps_timeout``: no accepted fix for this long = outage (s);
@@ -69,6 +72,22 @@ class NavConfig:
     imu: ImuNoise = field(default_factory=ImuNoise)
     aiding: AidingNoise = field(default_factory=AidingNoise)
     align: AlignConfig = field(default_factory=AlignConfig)
+
+    def at_rate(self, rate: float) -> NavConfig:
+        """These settings for an IMU sampled at ``rate`` Hz, the INS epoch kept near 20 Hz."""
+        if not rate > 0.0:
+            raise ValueError(f"IMU rate must be positive, got {rate}")
+        return dataclasses.replace(self, imu_rate=float(rate), epoch_samples=max(1, round(rate / EPOCH_RATE)))
+
+
+def imu_rate(frames: Iterable[Frame]) -> float | None:
+    """The IMU's sample rate (Hz) from its frames' times: one over the median interval between
+    consecutive timed ``ImuFrame``s (lost samples and stamp jitter leave the median alone); None with
+    fewer than two."""
+    t = np.array([f.t for f in frames if type(f) is ImuFrame and f.t is not None])
+    dt = np.diff(t)
+    dt = dt[dt > 0.0]
+    return float(1.0 / np.median(dt)) if len(dt) else None
 
 
 class ImuStage(Protocol):

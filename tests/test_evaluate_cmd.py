@@ -12,6 +12,7 @@ from drivers.frames import SolutionFrame
 from firmware_sim.streams import drive
 from tools.capture import CaptureWriter
 from tools.cli import main
+from tools.evaluate_cmd import load
 
 
 def write_drive_capture(path: Path, scenario: str, seed: int, duration: float, truth: bool = True) -> Path:
@@ -72,3 +73,14 @@ def test_a_capture_without_truth_says_so(tmp_path: Path, capsys: pytest.CaptureF
     path = write_drive_capture(tmp_path / "notruth.mcap", "suburban", 3, 20.0, truth=False)
     assert main(["evaluate", str(path)]) == 2
     assert "no /truth/* channels" in capsys.readouterr().err
+
+
+WID = Path(__file__).parents[2] / "shared" / "data" / "wid-car"
+
+
+@pytest.mark.skipif(not WID.is_dir(), reason="WID data only in ../shared/data")
+def test_an_imported_120_hz_imu_is_evaluated_at_its_rate(tmp_path: Path) -> None:
+    out = tmp_path / "wid02.mcap"
+    assert main(["import", "wid", str(WID / "trial02"), "-o", str(out), "--no-progress"]) == 0
+    _, _, config = load(out)
+    assert config.imu_rate == pytest.approx(120.0, rel=1e-3) and config.epoch_samples == 6

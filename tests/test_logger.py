@@ -45,7 +45,7 @@ from tools.cli import build_parser
 from tools.cli import main as cli_main
 from tools.errors import UserError
 from tools.log_cmd import session_from
-from tools.recorder import PortSpec, Recorder
+from tools.recorder import PortSpec, Recorder, make_navigator
 
 ROOT = Path(__file__).resolve().parent.parent
 NAVHIL = [sys.executable, "-m", "tools.cli"]
@@ -674,3 +674,10 @@ def test_a_navigator_that_fails_costs_the_fusion_not_the_recording(tmp_path):
         assert b"".join(d for _, d in c.raw("imu440")) == b"".join(chunks)
         assert c.topics()["/imu"][1] == len(chunks)
         assert [m.message for _, m in c.decoded("/diagnostics")] == [rec.fusion_failed]
+
+
+def test_the_live_navigator_runs_at_the_configured_imu_rate():
+    # [imu] rate_hz = 50: the INS integrates 20 ms samples in 40 ms epochs, not 100 Hz periods
+    assert (make_navigator("kf").config.imu_rate, make_navigator("kf").config.epoch_samples) == (100.0, 5)
+    slow = make_navigator("kf", imu_rate_hz=50.0)
+    assert (slow.config.imu_rate, slow.config.epoch_samples) == (50.0, 2)

@@ -209,3 +209,35 @@ def test_magnetic_headings_use_the_sentence_variation_or_the_configured_declinat
         sol = run("kf", other, wrong)
         assert_allclose(sol["heading"], base["heading"], atol=1e-9)
     assert np.abs(run("kf", frames, wrong)["heading"] - base["heading"]).max() > 0.05
+
+
+def test_an_imu_at_another_rate_is_integrated_at_its_own():
+    # A perfect IMU at 120 Hz (the WID car's Xsens), real GPS and compass models: at the navigator's
+    # default 100 Hz every sample would be integrated over 10 ms instead of 8.3, 20 % too much motion.
+    from firmware_sim.streams import cut
+    from fusion.navigator import imu_rate
+    from fusion.outages import horizontal_error, remove_gps
+
+    truth = cut(generate("suburban", 120.0), 200.0)
+    zero = dict(random_walk=0.0, bias_instability=0.0, gm_sigma=0.0, turn_on_bias=0.0, scale_factor=0.0,
+                misalignment=0.0, temp_coeff=0.0)
+    imu = imu_output(truth, IMU440.replace(gyro=zero, accel=zero, vibration=None, quantize=False), seed=1)
+    frames = list(frames_from_arrays(imu.to_array(), gps_fixes(truth, SUPERSTAR2, seed=1).to_array(),
+                                     compass_headings(truth, KVH_C100, seed=1).to_array()))
+    assert imu_rate(frames) == pytest.approx(120.0, rel=1e-9)
+    base = NavConfig(declination=truth.scenario.start.declination)
+    right = base.at_rate(120.0)
+    assert (right.imu_rate, right.epoch_samples) == (120.0, 6)
+    ta = np.zeros(len(truth.t), SOLUTION_DTYPE)
+    ta["t"], ta["lat"], ta["lon"], ta["height"] = truth.t, truth.lat, truth.lon, truth.height
+    outage = (150.0, 180.0)
+    worst = {}
+    for name, config in (("right", right), ("default", base)):
+        sol = run("kf", remove_gps(frames, [outage]), config)
+        inside = (sol["t"] >= outage[0]) & (sol["t"] <= outage[1])
+        worst[name] = float(horizontal_error(sol, ta)[inside].max())
+    # at its rate the outage is the GPS hand-over's and the compass's error (14 m at worst here, as for a
+    # perfect IMU at 100 Hz); at the default rate 199 m
+    assert worst["right"] < 20.0 and worst["default"] > 5 * worst["right"], worst
+    with pytest.raises(ValueError):
+        base.at_rate(0.0)

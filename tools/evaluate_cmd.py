@@ -57,6 +57,9 @@ def parse_starts(text: str) -> list[float] | str:
     return starts
 
 
+RATE_TOLERANCE = 0.01  # an IMU within 1 % of the navigator's rate is taken at that nominal rate
+
+
 def nav_config(metadata: dict[str, Any]) -> navigator.NavConfig:
     """The navigator's settings for a capture: the compass declination (``declination_deg``, east
     positive) and IMU mounting (``imu_mount``: C_s^b rows) its producer recorded, over the defaults."""
@@ -82,6 +85,9 @@ def load(path: str | Path) -> tuple[list[Frame], np.ndarray, navigator.NavConfig
         config = nav_config(c.metadata)
     if not frames:
         raise UserError(f"{path}: no device frames decode from its raw channels")
+    rate = navigator.imu_rate(frames)
+    if rate is not None and abs(rate / config.imu_rate - 1.0) > RATE_TOLERANCE:
+        config = config.at_rate(rate)  # e.g. an imported 120 Hz IMU; near 100 Hz: the nominal rate
     return frames, truth, config
 
 

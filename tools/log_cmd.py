@@ -130,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = log_config.load(args.config) if args.config else {}
     session, method = session_from(args, cfg)
     fusion = session.metadata["fusion"]
-    session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"])
+    imu = session.devices.get("imu440")
+    session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"],
+                                       imu.rate_hz if imu is not None else None)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -48,10 +48,11 @@ FUSE_DELAY = 0.1
 
 
 def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
-                   declination_deg: float = 0.0) -> Any | None:
+                   declination_deg: float = 0.0, imu_rate_hz: float | None = None) -> Any | None:
     """``Navigator(method, NavConfig(mount, declination))``, its kernels loaded and run once so that no
     compile or cache load lands in the live loop; None for ``method == "none"``.
-    ``mount``: C_s^b, sensor -> body (rows); None keeps the navigator's IMU-440 default."""
+    ``mount``: C_s^b, sensor -> body (rows); None keeps the navigator's IMU-440 default.
+    ``imu_rate_hz``: the rate the IMU was configured to (None: the navigator's 100 Hz)."""
     if method == "none":
         return None
     from fusion import methods as nav  # numba and scipy: loaded only when the logger fuses
@@ -62,9 +63,11 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
     if mount is not None:
         kwargs["mount"] = tuple(tuple(float(x) for x in row) for row in mount)
     config = nav.NavConfig(**kwargs)
+    if imu_rate_hz is not None and imu_rate_hz != config.imu_rate:
+        config = config.at_rate(imu_rate_hz)
     warm = nav.Navigator(method, config)
     try:
-        for f in _warm_up_frames():
+        for f in _warm_up_frames(config.imu_rate):
             warm.step(f)
         warm.finish()
     except Exception as e:  # the method cannot run on a unit at rest: say so before any port is opened
@@ -72,19 +75,21 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
     return nav.Navigator(method, config)
 
 
-def _warm_up_frames(seconds: float = 3.0) -> Iterator[Frame]:
-    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once. The
-    samples carry a little white noise, as any sensor's do (a de-noiser has no Hurst exponent for a
-    constant signal)."""
+def _warm_up_frames(rate: float = 100.0, seconds: float = 3.0) -> Iterator[Frame]:
+    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once, the
+    IMU at ``rate`` Hz. The samples carry a little white noise, as any sensor's do (a de-noiser has no
+    Hurst exponent for a constant signal)."""
     g = 9.80665
     rng = np.random.default_rng(0)
-    noise = rng.normal(0.0, 1.0, (int(seconds * 100), 6)) * [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3]
+    n_imu = int(seconds * rate)
+    noise = rng.normal(0.0, 1.0, (n_imu, 6)) * [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3]
+    heading_every, fix_every = max(1, round(rate / 10.0)), max(1, round(rate))
     for k, n in enumerate(noise.tolist()):
-        t = k / 100.0
+        t = k / rate
         yield ImuFrame("imu440", "S1", t, (n[0], n[1], n[2] - g), (n[3], n[4], n[5]))
-        if k % 10 == 0:
+        if k % heading_every == 0:
             yield HeadingFrame("kvh", "HDM", t, 0.5)
-        if k % 100 == 0:
+        if k % fix_every == 0:
             yield GpsFrame("superstar2", "ss2-20", t, lat=0.55, lon=2.07, height=15.0,
                            vel_enu=(0.0, 0.0, 0.0), hfom=3.0, vfom=5.0, sats=8, mode="3d")
 
