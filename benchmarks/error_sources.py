@@ -4,7 +4,8 @@
 
 The suburban drive of unit ``--seed`` (same trajectory, GPS and compass draws every time), with the
 IMU-440 model (``firmware_sim.errors.IMU440``) as simulated and with its error sources switched off in
-turn; ``--count`` outages of 45 s (``fusion.outages.auto_outages``) through ``fusion.outages.evaluate``.
+turn; ``--count`` outages of 45 s (``fusion.outages.auto_outages``) through ``fusion.outages.evaluate``,
+as ``hybrid_tables.py`` places and runs them.
 Every other draw stays as it was (each source draws from its own stream), so a row differs from the
 first only by the sources it removes.
 
@@ -25,9 +26,12 @@ import argparse
 import math
 import os
 
+from hybrid_tables import evaluate as mean_rms  # the benchmark beside this one (run as a script from here)
+from hybrid_tables import method_list
+
 from firmware_sim.errors import IMU440, ImuModel
 from firmware_sim.streams import drive
-from fusion import hybrid, navigator, outages
+from fusion import hybrid, navigator
 
 SYSTEMATIC = ("bias_instability", "gm_sigma", "turn_on_bias", "scale_factor", "misalignment", "temp_coeff")
 
@@ -64,22 +68,13 @@ def main() -> None:
     p.add_argument("--methods", default=",".join(METHODS))
     args = p.parse_args()
     register_unguarded()
-    methods = [m for m in args.methods.split(",") if m]
-    unknown = [m for m in methods if m not in navigator.METHODS]
-    if unknown:
-        raise SystemExit(f"unknown methods {unknown}; known: {sorted(navigator.METHODS)}")
+    methods = method_list(args.methods)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; suburban, seed "
           f"{args.seed}, {args.count} outages of 45 s; mean RMS (m), and / KF\n")
-    width = max(len(m) for m in methods) + 2
+    width = max(*(len(m) for m in methods), len("00.0 (0.00)")) + 2  # a cell: mean RMS and its / KF
     print(f"{'IMU':<36}" + "".join(f"{m:>{width}}" for m in methods))
     for name, model in VARIANTS.items():
-        d = drive("suburban", seed=args.seed, imu_model=model)
-        frames = list(navigator.frames_from_arrays(d.imu.to_array(), d.gps.to_array(), d.compass.to_array()))
-        config = navigator.NavConfig(declination=math.radians(d.metadata["declination_deg"]))
-        t0 = frames[0].t
-        starts = outages.auto_outages(frames[-1].t - t0, outages.gps_fix_times(frames) - t0, 45.0, args.count)
-        result = outages.evaluate(frames, d.truth, starts, methods, 45.0, config)
-        rms = {m: result["mean"][m]["rms"] for m in methods}
+        rms = mean_rms(name, drive("suburban", seed=args.seed, imu_model=model), methods, args.count, True)
         kf = rms.get("kf", math.nan)
         print(f"{name:<36}" + "".join(f"{rms[m]:>{width - 7}.1f} ({rms[m] / kf:4.2f})" for m in methods),
               flush=True)

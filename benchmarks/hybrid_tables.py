@@ -86,6 +86,15 @@ def across_seeds(seeds: list[int], methods: list[str], count: int) -> None:
         print(f"{'/ KF':<8}" + "".join(f"{mean[m] / mean['kf']:>{width}.2f}" for m in methods))
 
 
+def method_list(text: str) -> list[str]:
+    """Comma-separated method names, each registered with the navigator (else exit with the known ones)."""
+    methods = [m for m in text.split(",") if m]
+    unknown = [m for m in methods if m not in navigator.METHODS]
+    if unknown:
+        raise SystemExit(f"unknown methods {unknown}; known: {sorted(navigator.METHODS)}")
+    return methods
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=1)
@@ -103,10 +112,7 @@ def main() -> None:
     if base != hybrid.HybridConfig():
         for name in hybrid.METHODS:
             navigator.register(name, lambda c, n=name: hybrid.method_parts(n, c, base))
-    methods = [m for m in args.methods.split(",") if m]
-    unknown = [m for m in methods if m not in navigator.METHODS]
-    if unknown:
-        raise SystemExit(f"unknown methods {unknown}; known: {sorted(navigator.METHODS)}")
+    methods = method_list(args.methods)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; hybrid methods "
           f"{'unguarded' if args.unguarded else 'guarded'}, delta P_E in {args.frame} axes: "
           f"{', '.join(hybrid.METHODS)}")
