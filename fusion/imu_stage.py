@@ -49,9 +49,9 @@ class DenoisingStage:
         if any(not 0 <= c < 6 for c in raw):
             raise ValueError(f"raw channels are columns 0-5; got {list(raw)}")
         self.raw = tuple(raw)
-        kept = 6 - len(set(self.raw))
+        self._raw = list(self.raw)  # as an index, made once
         self._denoised = [c for c in range(6) if c not in self.raw]
-        self.denoiser = SlidingDenoiser(kept, method, window, hop, guard, options)
+        self.denoiser = SlidingDenoiser(len(self._denoised), method, window, hop, guard, options)
         self.rate = rate
         self._times: deque[float] = deque()  # times of the samples pushed and not yet returned
         self._held: deque[Array] = deque()  # the raw channels of those samples
@@ -67,7 +67,7 @@ class DenoisingStage:
         self._times.append(t)
         row = np.array([(*accel, *gyro)])
         if self.raw:
-            self._held.append(row[0, list(self.raw)])
+            self._held.append(row[0, self._raw])
         return self._out(self.denoiser.push(row[:, self._denoised]))
 
     def flush(self) -> list[tuple[float, Array, Array]]:
@@ -76,10 +76,9 @@ class DenoisingStage:
 
     def _out(self, values: Array) -> list[tuple[float, Array, Array]]:
         times = self._times
-        if self.raw:
+        if self.raw and len(values):
             full = np.empty((values.shape[0], 6))
             full[:, self._denoised] = values
-            for row in full:
-                row[list(self.raw)] = self._held.popleft()
+            full[:, self._raw] = [self._held.popleft() for _ in range(values.shape[0])]
             values = full
         return [(times.popleft(), row[:3], row[3:]) for row in values]
