@@ -46,11 +46,17 @@ def simulate(scenario="suburban", start=0.0, seconds=300.0, seed=1, imu=IMU440, 
     gps_a = gps_a[(gps_a["t"] >= start) & (gps_a["t"] <= end)]
     hd = compass_headings(truth, compass, seed=seed).to_array()
     hd = hd[(hd["t"] >= start) & (hd["t"] <= end)]
+    frames = list(frames_from_arrays(imu_a, gps_a, hd))
+    config = NavConfig(declination=truth.scenario.start.declination)
+    return Sim(truth, truth_array(truth), frames, fixes, config)
+
+
+def truth_array(truth: Truth) -> np.ndarray:
+    """The truth as SOLUTION_DTYPE (position, velocity, heading), what the outage errors are taken from."""
     ta = np.zeros(len(truth.t), SOLUTION_DTYPE)
     ta["t"], ta["lat"], ta["lon"], ta["height"] = truth.t, truth.lat, truth.lon, truth.height
     ta["vel_enu"], ta["heading"] = truth.vel_enu, truth.heading
-    frames = list(frames_from_arrays(imu_a, gps_a, hd))
-    return Sim(truth, ta, frames, fixes, NavConfig(declination=truth.scenario.start.declination))
+    return ta
 
 
 @functools.lru_cache(maxsize=4)
@@ -228,8 +234,7 @@ def test_an_imu_at_another_rate_is_integrated_at_its_own():
     base = NavConfig(declination=truth.scenario.start.declination)
     right = base.at_rate(120.0)
     assert (right.imu_rate, right.epoch_samples) == (120.0, 6)
-    ta = np.zeros(len(truth.t), SOLUTION_DTYPE)
-    ta["t"], ta["lat"], ta["lon"], ta["height"] = truth.t, truth.lat, truth.lon, truth.height
+    ta = truth_array(truth)
     outage = (150.0, 180.0)
     worst = {}
     for name, config in (("right", right), ("default", base)):
