@@ -44,10 +44,12 @@ def _same_reads(got: list[tuple[float, bytes]], want: list[tuple[float, bytes]])
     np.testing.assert_allclose([t for t, _ in got], [t for t, _ in want], rtol=0, atol=1e-9)
 
 
-def _write(path: Path, seconds: int = 3, close: bool = True) -> tuple[CaptureWriter, dict]:
+def _write(path: Path, seconds: int = 3, close: bool = True, recoverable: bool = False
+           ) -> tuple[CaptureWriter, dict]:
     sent: dict[str, list[tuple[float, bytes]]] = {"imu440": [], "superstar2": [], "kvh": []}
     w = CaptureWriter(path, {"devices": {"imu440": {"baud": 115200}, "superstar2": {"baud": 19200},
-                                         "kvh": {"baud": 4800}}, "source": "test"}, origin_ns=ORIGIN)
+                                         "kvh": {"baud": 4800}}, "source": "test"}, origin_ns=ORIGIN,
+                      recoverable=recoverable)
     for k in range(seconds * 100):
         t = k / 100
         packet = _imu(k)
@@ -151,7 +153,7 @@ def test_an_interrupted_capture_keeps_what_was_flushed_and_recovers(tmp_path: Pa
     with Capture(cut) as c:
         assert not c.complete
         assert b"".join(d for _, d in c.raw("imu440")).startswith(b"".join(p for _, p in sent["imu440"]))
-    kept = recover(cut, tmp_path / "fixed.mcap")
+    kept = recover(cut, tmp_path / "fixed.mcap").kept
     assert kept["/imu440/raw"] >= 600 and kept["/kvh/raw"] == 30
     with Capture(tmp_path / "fixed.mcap") as c:
         assert c.complete and c.metadata["source"] == "test"
@@ -201,7 +203,7 @@ def test_generated_protobuf_module_matches_the_proto(tmp_path: Path) -> None:
 def test_navhil_recover_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from tools.cli import main
 
-    w, _ = _write(tmp_path / "c.mcap", close=False)
+    w, _ = _write(tmp_path / "c.mcap", close=False, recoverable=True)
     w.flush()
     w.abandon()
     assert main(["recover", str(w.part), "-o", str(tmp_path / "ok.mcap")]) == 0

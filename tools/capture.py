@@ -18,7 +18,9 @@ import heapq
 import json
 import math
 import os
+import sys
 from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -29,8 +31,9 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import DecodeError
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel as McapChannel
+from mcap.records import Schema as McapSchema
 from mcap.writer import CompressionType, Writer
 
 from drivers import registry
@@ -46,14 +49,14 @@ from drivers.frames import (
 )
 from drivers.j1939 import Decoder as J1939Decoder
 from tools import __version__
-from tools.atomic import part_path, replacing
+from tools.atomic import check_output, commit, lock, part_path, replacing, temporary
 from tools.errors import UserError
+from tools.mcap_scan import MAGIC, Damage, McapFile, Message, Metadata, Schema, walk
 from tools.schemas import Heading, Imu, file_descriptor_set
 
 RAW_ENCODING = "application/octet-stream"  # schema-less bytes, exactly as the port delivered them
 CAN_DEVICE = "can"
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
-MAGIC = b"\x89MCAP0\r\n"
 
 
 class CaptureError(UserError):
@@ -68,42 +71,139 @@ def _stamp(msg: Any, t_ns: int) -> None:
     msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
 
 
+CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
+
+
+class _Out:
+    """An ``mcap`` writer whose chunks hold about ``CHUNK_SECONDS`` of log time, and whose schema and
+    channel records are also written once outside any chunk: a chunk lost to damage then never hides
+    what the messages of later chunks are."""
+
+    def __init__(self, file: IO[bytes], library: str, chunk_size: int = 1 << 20) -> None:
+        self.file = file
+        self.mcap = Writer(file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.mcap.start(library=library)
+        self._t0 = self._t1 = 0
+        self._empty = True  # no message in the chunk being built
+
+    def _outside(self, record: Any) -> None:
+        builder = RecordBuilder()
+        record.write(builder)
+        self.file.write(builder.end())
+
+    def schema(self, name: str, encoding: str, data: bytes) -> int:
+        self.flush()
+        sid = self.mcap.register_schema(name, encoding, data)
+        self._outside(McapSchema(id=sid, name=name, encoding=encoding, data=data))
+        return sid
+
+    def channel(self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
+        self.flush()
+        cid = self.mcap.register_channel(topic, encoding, schema_id, dict(metadata))
+        self._outside(McapChannel(id=cid, topic=topic, message_encoding=encoding, schema_id=schema_id,
+                                  metadata=dict(metadata)))
+        return cid
+
+    def message(self, channel: int, log_time: int, publish_time: int, data: bytes, sequence: int) -> None:
+        if self._empty:
+            self._t0 = self._t1 = log_time
+            self._empty = False
+        else:
+            lo, hi = min(self._t0, log_time), max(self._t1, log_time)
+            if hi - lo > CHUNK_SECONDS * 1e9:
+                self.flush()
+                lo = hi = log_time
+                self._empty = False
+            self._t0, self._t1 = lo, hi
+        self.mcap.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
+                              sequence=sequence)
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        self.mcap.add_metadata(name, dict(data))
+
+    def flush(self) -> None:
+        """End the chunk being built and hand everything to the file."""
+        self.mcap.flush()
+        self._empty = True
+
+    def finish(self) -> None:
+        self.mcap.finish()
+        self.file.flush()
+
+
 class CaptureWriter:
     """Write one capture. ``metadata`` values may be any JSON-able value (stored as JSON text);
-    ``origin_ns`` is the POSIX time (ns) of ``t = 0`` on the capture clock."""
+    ``origin_ns`` is the POSIX time (ns) of ``t = 0`` on the capture clock.
+
+    A batch writer (the default) writes a temporary file of its own next to ``path`` and renames it at
+    ``close``, after checking that ``path`` is none of ``inputs``; ``discard`` (or an exception inside
+    ``with``) removes it. ``recoverable=True`` is the logger's: it writes ``path.part`` (made new, never
+    an existing file) under an exclusive lock, keeps it when stopped by an error (``abandon``) for
+    ``navhil recover``, and flushes the header and metadata at once, so even a writer killed in its
+    first second leaves a valid capture."""
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None, origin_ns: int = 0,
-                 chunk_size: int = 1 << 20) -> None:
+                 chunk_size: int = 1 << 20, recoverable: bool = False,
+                 inputs: Iterable[str | Path] = ()) -> None:
         self.path = Path(path)
-        self.part = part_path(self.path)
+        self.recoverable = recoverable
+        self.inputs = list(inputs)
         self.origin_ns = int(origin_ns)
+        self.closed = False
+        self.part = part_path(self.path) if recoverable else temporary(self.path)
         try:
-            self._file: IO[bytes] = open(self.part, "wb")  # closed by close/discard/abandon
+            if recoverable:
+                fd = os.open(self.part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+                try:
+                    lock(fd, self.part)
+                except BaseException:
+                    os.close(fd)
+                    os.unlink(self.part)
+                    raise
+                self._file: IO[bytes] = os.fdopen(fd, "wb")  # closed by close/discard/abandon
+            else:
+                self._file = open(self.part, "wb")
+        except FileExistsError:
+            raise CaptureError(f"{self.part} exists: complete it (navhil recover) or remove it") from None
         except OSError as e:
+            self.part.unlink(missing_ok=True)
             raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
-        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._mcap.start(library=f"navhil/{__version__}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self._origin_llh: tuple[float, float, float] | None = None
-        self.closed = False
+        self._json_schema_id: int | None = None
         meta = {"software": f"navhil {__version__}", **(metadata or {}), "origin_ns": self.origin_ns}
-        self.add_metadata("navhil", {k: json.dumps(v) for k, v in meta.items()})
+        try:
+            self._out = _Out(self._file, f"navhil/{__version__}", chunk_size)
+            self._out.metadata("navhil", {k: json.dumps(v) for k, v in meta.items()})
+            self._out.flush()
+            if recoverable:
+                os.fsync(self._file.fileno())
+        except OSError as e:
+            self.discard()
+            raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
 
     # --- low level -------------------------------------------------------------------------------
+    def _failed(self, e: OSError) -> CaptureError:
+        return CaptureError(f"writing {self.part} failed: {e.strerror}")
+
     def _schema(self, descriptor: Any) -> int:
         name = descriptor.full_name
         if name not in self._schemas:
-            self._schemas[name] = self._mcap.register_schema(name, "protobuf",
-                                                              file_descriptor_set(descriptor))
+            try:
+                self._schemas[name] = self._out.schema(name, "protobuf", file_descriptor_set(descriptor))
+            except OSError as e:
+                raise self._failed(e) from None
         return self._schemas[name]
 
     def _channel(self, topic: str, encoding: str, schema_id: int = 0,
                  metadata: Mapping[str, str] | None = None) -> int:
         if topic not in self._channels:
-            self._channels[topic] = self._mcap.register_channel(topic, encoding, schema_id,
-                                                                 dict(metadata or {}))
+            try:
+                self._channels[topic] = self._out.channel(topic, encoding, schema_id, metadata or {})
+            except OSError as e:
+                raise self._failed(e) from None
         return self._channels[topic]
 
     def _ns(self, t: float | None) -> int:
@@ -111,13 +211,13 @@ class CaptureWriter:
             raise CaptureError("a message without a time cannot go into a capture")
         return max(0, self.origin_ns + round(t * 1e9))
 
-    def _add(self, channel: int, t_ns: int, data: bytes) -> None:
+    def _add(self, channel: int, t_ns: int, data: bytes, publish_ns: int | None = None) -> None:
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
         try:
-            self._mcap.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+            self._out.message(channel, t_ns, t_ns if publish_ns is None else publish_ns, data, seq)
         except OSError as e:
-            raise CaptureError(f"writing {self.part} failed: {e.strerror}") from None
+            raise self._failed(e) from None
 
     def _proto(self, topic: str, msg: Any, t_ns: int, metadata: Mapping[str, str] | None = None) -> None:
         channel = self._channel(topic, "protobuf", self._schema(msg.DESCRIPTOR), metadata)
@@ -192,56 +292,70 @@ class CaptureWriter:
         self._proto("/diagnostics", msg, t_ns)
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        self._mcap.add_metadata(name, dict(data))
+        try:
+            self._out.metadata(name, data)
+        except OSError as e:
+            raise self._failed(e) from None
 
     def flush(self) -> None:
         """Everything written so far is on disk, readable by ``recover`` after a crash."""
         try:
-            self._mcap.flush()
+            self._out.flush()
             os.fsync(self._file.fileno())
         except OSError as e:
-            raise CaptureError(f"writing {self.part} failed: {e.strerror}") from None
+            raise self._failed(e) from None
 
     def close(self) -> Path:
         """Finish the file (summary, indexes) and give it its final name."""
         if not self.closed:
             try:
-                self._mcap.finish()
-                self._file.flush()
+                self._out.finish()
                 os.fsync(self._file.fileno())
             except OSError as e:
-                self._file.close()
-                self.closed = True
+                if self.recoverable:
+                    self.abandon()
+                else:
+                    self.discard()
                 raise CaptureError(f"finishing {self.part} failed: {e.strerror}") from None
             self._file.close()
             self.closed = True
-            os.replace(self.part, self.path)
+            commit(self.part, self.path, self.inputs)
         return self.path
 
     def discard(self) -> None:
         """Drop an unfinished capture (a conversion that failed): nothing is left behind."""
-        if not self._file.closed:
-            self._file.close()
-        self.closed = True
+        self._close_file()
         self.part.unlink(missing_ok=True)
 
     def abandon(self) -> None:
-        """Stop writing after an error, keeping the ``.part`` file for ``recover``."""
+        """Stop writing after an error; a recoverable writer keeps its ``.part`` for ``recover``, a batch
+        writer's temporary file is removed."""
+        if not self.recoverable:
+            self.discard()
+            return
         if not self._file.closed:
             try:
                 self._file.flush()
             except OSError:
                 pass
-            self._file.close()
-        self.closed = True
+        self._close_file()
 
-    _json_schema_id: int | None = None
+    def _close_file(self) -> None:
+        if not self._file.closed:
+            try:
+                self._file.close()
+            except OSError:  # the buffer's last write into a full disk: the file is closed all the same
+                pass
+        self.closed = True
 
     def _json_schema(self) -> int:
         if self._json_schema_id is None:
             schema = {"type": "object", "title": "navhil frame", "properties": {"type": {"type": "string"}}}
-            self._json_schema_id = self._mcap.register_schema("navhil.Frame", "jsonschema",
-                                                              json.dumps(schema).encode())
+            try:
+                self._json_schema_id = self._out.schema("navhil.Frame", "jsonschema",
+                                                        json.dumps(schema).encode())
+            except OSError as e:
+                raise self._failed(e) from None
         return self._json_schema_id
 
     def __enter__(self) -> CaptureWriter:
@@ -349,79 +463,83 @@ def _solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, floa
 
 
 # --- reading ---------------------------------------------------------------------------------------
+def warn_on_stderr(text: str) -> None:
+    print(f"navhil: warning: {text}", file=sys.stderr, flush=True)
+
+
 class Capture:
     """Read a capture. A truncated file (no summary) is read up to where it ends; ``complete`` says
-    which it was."""
+    which it was. A chunk that fails its CRC or does not decompress is skipped: ``warn`` is told once
+    (default: a line on stderr), ``damage()`` lists it with the messages it held, and reading goes on
+    with the next chunk."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, warn: Any = warn_on_stderr) -> None:
         self.path = Path(path)
+        self._warn = warn
+        self._told: set[int] = set()
         try:
-            self._file: IO[bytes] = open(self.path, "rb")  # closed by close()
+            self._mcap = McapFile(self.path)
         except OSError as e:
             raise CaptureError(f"cannot read {self.path}: {e.strerror}") from None
-        if self._file.read(len(MAGIC)) != MAGIC:
-            self._file.close()
+        if self._mcap.buf[:len(MAGIC)] != MAGIC:
+            self._mcap.close()
             raise CaptureError(f"{self.path} is not an MCAP file")
-        self._file.seek(0)
-        try:
-            self._reader = make_reader(self._file, validate_crcs=True)
-            self._summary = self._reader.get_summary()
-            self._metadata = {m.name: m.metadata for m in self._reader.iter_metadata()}
-        except Exception:  # no footer/summary (the writer was stopped): read it record by record
-            self._summary = None
-        self.complete = self._summary is not None
-        if not self.complete:
-            self._metadata = {m.name: m.metadata for m in _records(self.path) if _is(m, "Metadata")}
+        self.complete = self._mcap.complete
+        self._metadata = {m.name: m.metadata for m in self._mcap.metadata}
         raw = self._metadata.get("navhil")
         if raw is None:
-            self._file.close()
+            self._mcap.close()
             raise CaptureError(f"{self.path} has no navhil metadata: not a navhil capture")
         self.metadata: dict[str, Any] = {k: _json_or_text(v) for k, v in raw.items()}
-        self.origin_ns = int(self.metadata.get("origin_ns", 0))
-        self.devices: dict[str, dict[str, Any]] = dict(self.metadata.get("devices", {}))
+        origin, devices = self.metadata.get("origin_ns", 0), self.metadata.get("devices", {})
+        if not isinstance(origin, int) or not isinstance(devices, dict):
+            self._mcap.close()
+            raise CaptureError(f"{self.path}: its navhil metadata is damaged (origin_ns {origin!r}, "
+                               f"devices {type(devices).__name__})")
+        self.origin_ns = origin
+        self.devices: dict[str, dict[str, Any]] = devices
+        self._tell()
 
-    def _messages(self, topics: list[str]) -> Iterator[tuple[Any, Any]]:
-        """(channel, message) in log-time order; a truncated file is read in file order up to its end."""
-        if self.complete:
-            for _, channel, message in self._reader.iter_messages(topics=topics, log_time_order=True):
-                yield channel, message
-            return
-        channels: dict[int, Any] = {}
-        found = []
-        for rec in _records(self.path):
-            if _is(rec, "Channel"):
-                channels[rec.id] = rec
-            elif (_is(rec, "Message") and rec.channel_id in channels
-                  and channels[rec.channel_id].topic in topics):
-                found.append((rec.log_time, rec.sequence, channels[rec.channel_id], rec))
-        found.sort(key=lambda r: (r[0], r[1]))
-        for _, _, channel, rec in found:
-            yield channel, rec
+    def _tell(self) -> None:
+        for offset, d in self._mcap.damage.items():
+            if offset not in self._told:
+                self._told.add(offset)
+                self._warn(f"{self.path}: {describe(self._damage_dict(d))}")
+
+    def _messages(self, topics: list[str]) -> Iterator[tuple[Any, Message]]:
+        """(channel, message) in log-time order, damaged chunks skipped (and told)."""
+        for item in self._mcap.messages(topics):
+            if len(self._mcap.damage) != len(self._told):
+                self._tell()
+            yield item
+        self._tell()
+
+    def verify(self) -> list[dict[str, Any]]:
+        """Open every chunk once; the damage found (``damage()``)."""
+        self._mcap.verify()
+        self._tell()
+        return self.damage()
+
+    def damage(self) -> list[dict[str, Any]]:
+        """What was skipped so far: one entry per damaged chunk or region, with the messages it held
+        (per topic, when its index says) and its time span on the capture clock."""
+        return [self._damage_dict(d) for _, d in sorted(self._mcap.damage.items())]
+
+    def _damage_dict(self, d: Damage) -> dict[str, Any]:
+        return damage_entry(d, self._mcap.channels, self.origin_ns)
 
     def t(self, log_time: int) -> float:
         return (log_time - self.origin_ns) / 1e9
 
     def topics(self) -> dict[str, tuple[str, int]]:
-        """{topic: (schema name, message count)} ('' for the raw channels)."""
-        if self.complete and self._summary.statistics is not None:
-            counts = self._summary.statistics.channel_message_counts
-            out = {}
-            for cid, ch in self._summary.channels.items():
-                schema = self._summary.schemas.get(ch.schema_id)
-                out[ch.topic] = (schema.name if schema else "", counts.get(cid, 0))
-            return out
+        """{topic: (schema name, message count)} ('' for the raw channels). A complete file's counts
+        are its summary's; a truncated one's, those of the chunks that verified."""
+        counts = self._mcap.counts or {}
         out: dict[str, tuple[str, int]] = {}
-        schemas: dict[int, str] = {}
-        channels: dict[int, Any] = {}
-        for rec in _records(self.path):
-            if _is(rec, "Schema"):
-                schemas[rec.id] = rec.name
-            elif _is(rec, "Channel"):
-                channels[rec.id] = rec
-                out.setdefault(rec.topic, (schemas.get(rec.schema_id, ""), 0))
-            elif _is(rec, "Message") and rec.channel_id in channels:
-                name, n = out[channels[rec.channel_id].topic]
-                out[channels[rec.channel_id].topic] = (name, n + 1)
+        for cid, ch in self._mcap.channels.items():
+            schema = self._mcap.schemas.get(ch.schema_id)
+            name, n = out.get(ch.topic, (schema.name if schema else "", 0))
+            out[ch.topic] = (name, n + counts.get(cid, 0))
         return out
 
     def times(self, topics: Iterable[str] | None = None) -> dict[str, np.ndarray]:
@@ -485,11 +603,15 @@ class Capture:
             (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
         out = np.zeros(len(fixes), SOLUTION_DTYPE)
         for i, (log_time, data) in enumerate(sorted(fixes.items())):
-            fix = LocationFix.FromString(data)
-            roll = pitch = math.nan
-            if log_time in poses:
-                q = PoseInFrame.FromString(poses[log_time]).pose.orientation
-                roll, pitch, _ = _attitude(q.x, q.y, q.z, q.w)
+            try:
+                fix = LocationFix.FromString(data)
+                roll = pitch = math.nan
+                if log_time in poses:
+                    q = PoseInFrame.FromString(poses[log_time]).pose.orientation
+                    roll, pitch, _ = _attitude(q.x, q.y, q.z, q.w)
+            except DecodeError as e:
+                raise CaptureError(f"{self.path}: a message on {prefix}/fix or {prefix}/pose does not "
+                                   f"decode ({e})") from None
             cov = list(fix.position_covariance)
             std = [math.sqrt(cov[k]) for k in (0, 4, 8)] if len(cov) == 9 else [math.nan] * 3
             out[i] = (self.t(log_time), math.radians(fix.latitude), math.radians(fix.longitude),
@@ -515,7 +637,7 @@ class Capture:
                 raise CaptureError(f"{self.path}: a message on {topic} does not decode ({e})") from None
 
     def close(self) -> None:
-        self._file.close()
+        self._mcap.close()
 
     def __enter__(self) -> Capture:
         return self
@@ -542,52 +664,108 @@ def can_message(t: float, data: bytes) -> can.Message:
                        is_remote_frame=remote, data=b"" if remote else bytes.fromhex(body))
 
 
-def _is(record: Any, name: str) -> bool:
-    return type(record).__name__ == name
+def describe(d: Mapping[str, Any]) -> str:
+    """One line for a damage entry of ``Capture.damage`` or ``Recovery.lost``."""
+    span = ""
+    if d.get("start") is not None and d.get("end") is not None:
+        span = f", t {d['start']:.3f} to {d['end']:.3f} s"
+    where = f"byte {d['offset']} ({d['bytes']} bytes{span})"
+    if d.get("messages_lost") is None:
+        lost = "the messages it held are not known"
+    else:
+        lost = f"{d['messages_lost']} messages lost"
+        if d.get("topics"):
+            lost += " (" + ", ".join(f"{t} {n}" for t, n in sorted(d["topics"].items())) + ")"
+    return f"{d['reason']} at {where}: skipped, {lost}"
 
 
-def _records(path: Path) -> Iterator[Any]:
-    """Every record of an MCAP file in file order, chunks opened, up to where a truncated file ends."""
-    with open(path, "rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True)
-        try:
-            yield from reader.records
-        except Exception:  # the file ends or breaks here: whatever the reader says, stop
-            return
+class NothingRecovered(CaptureError):
+    """A recovery that found no message it could verify."""
 
 
-def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
-    """Rewrite an interrupted capture (``.part``, or any MCAP without its summary) as a complete one;
-    returns {topic: messages kept}."""
+@dataclass
+class Recovery:
+    """What ``recover`` kept (messages per topic) and lost (damage entries as ``Capture.damage`` gives
+    them, messages whose channel was lost, bytes at the end cut short)."""
+
+    kept: dict[str, int]
+    lost: list[dict[str, Any]]
+    orphaned: int
+    tail: int
+    complete_input: bool
+
+
+def recover(src: str | Path, dst: str | Path) -> Recovery:
+    """Rewrite a capture (an interrupted ``.part``, or a complete file with damage) as a complete one
+    with every message of every chunk that verifies: damaged chunks and bytes that are no record are
+    skipped, and the walk goes on to the end. The input is only read; the output is written to a
+    temporary file of its own and renamed at the end. NothingRecovered when no message verifies (no
+    output is written)."""
     src, dst = Path(src), Path(dst)
-    if src.resolve() == dst.resolve():
-        raise CaptureError("recover writes a new file: give an output path other than the input")
-    channels: dict[int, Any] = {}
-    kept: dict[str, int] = {}
+    check_output(dst, [src], "recovered capture")
     try:
-        with replacing(dst) as out, open(out, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            w.start(library=f"navhil/{__version__} recover")
-            ids: dict[int, int] = {}
-            sids: dict[int, int] = {}
-            seen_any = False
-            for rec in _records(src):
-                seen_any = True
-                if _is(rec, "Schema"):
-                    sids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                elif _is(rec, "Channel"):
-                    channels[rec.id] = rec
-                    ids[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                     sids.get(rec.schema_id, 0), dict(rec.metadata))
-                elif _is(rec, "Message") and rec.channel_id in ids:
-                    w.add_message(ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
-                    topic = channels[rec.channel_id].topic
-                    kept[topic] = kept.get(topic, 0) + 1
-                elif _is(rec, "Metadata"):
-                    w.add_metadata(rec.name, dict(rec.metadata))
-            if not seen_any:
-                raise CaptureError(f"{src} holds no MCAP records: nothing to recover")
-            w.finish()
+        mf = McapFile(src)
     except OSError as e:
-        raise CaptureError(f"cannot recover {src} into {dst}: {e.strerror}") from None
-    return kept
+        raise CaptureError(f"cannot read {src}: {e.strerror}") from None
+    try:
+        if mf.buf[:len(MAGIC)] != MAGIC:
+            raise CaptureError(f"{src} is not an MCAP file: nothing to recover")
+        kept: dict[str, int] = {}
+        orphaned = 0
+        try:
+            with replacing(dst, [src]) as tmp, open(tmp, "wb") as f:
+                out = _Out(f, f"navhil/{__version__} recover")
+                schemas: dict[int, int] = {}
+                channels: dict[int, tuple[int, str]] = {}
+
+                def keep(records: list[Any]) -> None:
+                    nonlocal orphaned
+                    for r in records:
+                        if type(r) is Message:
+                            ch = channels.get(r.channel_id)
+                            if ch is None:
+                                orphaned += 1
+                                continue
+                            out.message(ch[0], r.log_time, r.publish_time, r.data, r.sequence)
+                            kept[ch[1]] = kept.get(ch[1], 0) + 1
+                        elif type(r) is Schema:
+                            if r.id not in schemas:
+                                schemas[r.id] = out.schema(r.name, r.encoding, r.data)
+                        elif type(r) is Metadata:
+                            out.metadata(r.name, r.metadata)
+                        elif r.id not in channels:
+                            channels[r.id] = (out.channel(r.topic, r.message_encoding,
+                                                          schemas.get(r.schema_id, 0), r.metadata), r.topic)
+
+                w = walk(mf.buf, keep)
+                if not kept:
+                    raise NothingRecovered(f"{src}: no message could be verified: nothing recovered")
+                meta = next((m.metadata for m in w.metadata if m.name == "navhil"), None)
+                if meta is None:  # its record was in the damage: the times stay POSIX (origin 0)
+                    meta = {"source": json.dumps(f"recover {src.name}: the navhil metadata was lost"),
+                            "origin_ns": "0"}
+                    out.metadata("navhil", meta)
+                origin = _json_or_text(meta.get("origin_ns", "0"))
+                origin_ns = origin if isinstance(origin, int) else 0
+                lost = [damage_entry(d, w.channels, origin_ns) for d in w.damage]
+                out.metadata("navhil.recover", {"source": json.dumps(src.name), "lost": json.dumps(lost),
+                                                "orphaned": json.dumps(orphaned), "tail": json.dumps(w.tail)})
+                out.finish()
+        except OSError as e:
+            raise CaptureError(f"cannot recover {src} into {dst}: {e.strerror}") from None
+    finally:
+        mf.close()
+    return Recovery(kept, lost, orphaned, w.tail, w.ended)
+
+
+def damage_entry(d: Damage, channels: Mapping[int, Any], origin_ns: int) -> dict[str, Any]:
+    """A damage record in the capture's terms: topics for channel ids, times on the capture clock."""
+    topics = None
+    if d.lost is not None:
+        topics = {}
+        for cid, n in d.lost.items():
+            topic = channels[cid].topic if cid in channels else f"channel {cid}"
+            topics[topic] = topics.get(topic, 0) + n
+    return {"offset": d.offset, "bytes": d.length, "reason": d.reason, "messages_lost": d.messages,
+            "topics": topics, "start": None if d.start_ns is None else (d.start_ns - origin_ns) / 1e9,
+            "end": None if d.end_ns is None else (d.end_ns - origin_ns) / 1e9}

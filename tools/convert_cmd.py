@@ -25,6 +25,7 @@ from tqdm import tqdm
 from drivers import registry
 from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
+from tools.atomic import check_output
 from tools.capture import LOG_LEVELS, Capture, CaptureWriter, can_message
 from tools.dumps import (
     IMU_RATE,
@@ -103,8 +104,7 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     for path, device in files:  # a file named with --device and also listed is one input
         if by_path.get(path) is None:
             by_path[path] = device
-    if any(p.resolve() == output.resolve() for p in by_path):
-        raise InputError(f"{output} is also an input: write the capture to another file")
+    check_output(output, by_path, "capture")
     sources = [classify(p, d) for p, d in by_path.items()]
     _check_devices(sources)
     origin_ns, utc_origin = _origin(sources, bauds)
@@ -128,7 +128,7 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
                          if k not in ("software", "origin_ns", "source", "devices")} | extra
     meta = {**extra, "devices": devices,
             "source": "convert " + " ".join(s.path.name for s in sources)}
-    writer = CaptureWriter(output, meta, origin_ns=origin_ns)
+    writer = CaptureWriter(output, meta, origin_ns=origin_ns, inputs=list(by_path))
     summary: dict[str, Any] = {"output": str(output), "inputs": [], "warnings": []}
     bar = tqdm(total=sum(s.size for s in sources), unit="B", unit_scale=True, desc="convert",
                disable=not progress or None, file=sys.stderr)

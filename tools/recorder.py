@@ -274,7 +274,7 @@ class _Live:
         self.gaps: list[_Gap] = []
         self.states = {d: "ok" if r is None or r.state != "silent" else "silent" for d, r in results.items()}
         origin_ns = time.time_ns() - time.monotonic_ns()  # capture clock = monotonic s, log times POSIX
-        self.writer = CaptureWriter(session.output, self._metadata(), origin_ns)
+        self.writer = CaptureWriter(session.output, self._metadata(), origin_ns, recoverable=True)
         self.can_out: CanOut | None = None
         try:
             self.can_out = CanOut(session.can_out) if session.can_out else None
