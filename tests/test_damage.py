@@ -142,7 +142,9 @@ def test_name_part_to_name_keeps_the_input(drive: Path, tmp_path: Path, command:
     assert r.returncode in (0, 1), r.stderr  # convert says 1: its input was truncated
     assert "Traceback" not in r.stderr
     assert part.read_bytes() == before
-    assert (tmp_path / "k.mcap").exists()
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "k.mcap").stat().st_mode & 0o777 == 0o666 & ~mask  # as open() makes a file
     assert sorted(p.name for p in tmp_path.iterdir()) == ["k.mcap", "k.mcap.part"]  # no temporaries left
 
 

@@ -92,7 +92,12 @@ def temporary(path: Path) -> Path:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as e:
         raise UserError(f"cannot write {path}: {e.strerror}") from None
-    os.close(fd)
+    try:
+        mask = os.umask(0)  # mkstemp makes 0600; the output gets what open() would have given it
+        os.umask(mask)
+        os.fchmod(fd, 0o666 & ~mask)
+    finally:
+        os.close(fd)
     return Path(tmp)
 
 
