@@ -4,7 +4,9 @@ first byte.
 
 The stamp is the gateway clock when the read returned minus the time the bytes took on the line at the
 port's baud (10 bits a byte, 8N1), and never earlier than the end of the previous read, when the port
-was found empty.
+was found empty. It is never later than the read that delivered the bytes either: a pty, a USB adapter,
+``socket://`` or a baud set wrong can deliver bytes faster than the baud carries them, and a stamp made
+from the line time alone would then run ahead of the clock without bound.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import can
 import serial
@@ -40,39 +43,60 @@ def _reason(e: Exception) -> str:
 
 
 class TimedReader:
-    """Reads what a port has and says when its first byte arrived (seconds on ``clock``)."""
+    """Reads what a port has and says when its first byte arrived (seconds on ``clock``).
+
+    Stamps never decrease and are never later than the read that returned the bytes (``receive`` gives
+    that delivery time too). ``bytes_read`` counts every byte read; ``last_empty`` is the last time the
+    port was found empty and ``read_before_empty`` the count at that moment: every byte read since
+    arrived after ``last_empty``, which bounds how fast the bytes really came (``LineRateCheck``).
+    """
 
     def __init__(self, port: serial.SerialBase, baud: int | None = None, clock: Clock = time.monotonic,
                  max_read: int = 4096) -> None:
         self.port = port
         baud = baud or port.baudrate
+        self.baud = baud
         self.byte_time = 10.0 / baud if baud else 0.0
         self.clock = clock
         self.max_read = max_read
-        self._last_empty = clock()
+        self.last_empty = clock()
         self._line_free = -math.inf  # when the previous read's bytes were through the line (s)
+        self.bytes_read = 0
+        self.read_before_empty = 0
 
     def read(self) -> tuple[bytes, float]:
         """Block up to the port's timeout for data; return (bytes, arrival time of the first byte).
         Empty bytes when nothing came. Raises PortError when the port has gone away."""
+        data, t, _ = self.receive()
+        return data, t
+
+    def receive(self) -> tuple[bytes, float, float]:
+        """As ``read``, and the time the read returned the bytes (for empty bytes: when the port was
+        found empty, as the stamp)."""
         try:
             first = self.port.read(1)
             if not first:
-                self._last_empty = self.clock()
-                return b"", self._last_empty
+                self.last_empty = self.clock()
+                self.read_before_empty = self.bytes_read
+                return b"", self.last_empty, self.last_empty
             waiting = self.port.in_waiting
             rest = self.port.read(min(waiting, self.max_read - 1)) if waiting else b""
         except (serial.SerialException, OSError) as e:
             raise PortError(f"{self.port.name}: {_reason(e)}") from None
         now = self.clock()
         data = first + rest
+        line_time = len(data) * self.byte_time
         # A read that waited (a busy thread, the GIL) holds more bytes, and "read time minus line time"
         # can then fall before the previous read's bytes were through; its first byte came after them.
-        t_first = max(now - len(data) * self.byte_time, self._last_empty, self._line_free)
-        self._line_free = t_first + len(data) * self.byte_time
+        # Bytes that come faster than the baud (a pty, an adapter, the wrong baud) would push that bound
+        # past the clock: no byte arrived after the read that returned it.
+        t_first = min(max(now - line_time, self.last_empty, self._line_free), now)
+        self._line_free = min(t_first + line_time, now)
+        self.bytes_read += len(data)
         if not waiting:
-            self._last_empty = now  # the port was drained by this read
-        return data, t_first
+            self.last_empty = now  # the port was drained by this read
+            self.read_before_empty = self.bytes_read
+        return data, t_first, now
 
     def chunks(self, until: float | None = None) -> Iterator[tuple[bytes, float]]:
         """Each non-empty read as (bytes, arrival time of the first byte), until ``clock`` passes
@@ -81,6 +105,57 @@ class TimedReader:
             data, t = self.read()
             if data:
                 yield data, t
+
+
+RATE_WINDOW = 1.0  # s: arrivals are judged over at least this long ...
+RATE_MARGIN = 1.5  # ... and contradict the baud past this many times what the line carries ...
+RATE_SLACK = 256  # ... plus this many bytes (a burst that an adapter or a late writer held back)
+
+
+@dataclass(frozen=True)
+class LineOverrun:
+    """Bytes that came faster than a line at ``baud`` carries them: ``n_bytes`` in ``seconds``, when the
+    line carries ``capacity``."""
+
+    baud: int
+    n_bytes: int
+    seconds: float
+    capacity: int
+
+    def text(self, device: str) -> str:
+        return (f"{device}: {self.n_bytes} bytes came in {self.seconds:.1f} s, more than the {self.capacity} "
+                f"that {self.baud} baud carries: the port delivers faster than its line rate (a pty, a USB "
+                "or network adapter, or the wrong baud); each read's bytes are stamped no later than the "
+                "read that returned them")
+
+
+class LineRateCheck:
+    """Watches a ``TimedReader`` for arrivals that its baud cannot have carried.
+
+    Every byte read since the port was found empty arrived after that moment, so over a window that
+    starts there, more bytes than the line carries in the window prove the baud wrong for this port. A
+    window is at least ``RATE_WINDOW`` s of reads; ``RATE_MARGIN`` and ``RATE_SLACK`` keep bytes paced at
+    the right baud (a pty's writer, an adapter's bursts) from ever looking too fast.
+    """
+
+    def __init__(self, reader: TimedReader) -> None:
+        self.reader = reader
+        self._start = (reader.last_empty, reader.read_before_empty)
+
+    def check(self, now: float) -> LineOverrun | None:
+        """After a read that returned at ``now``: the overrun when the window's bytes contradict the
+        baud, else None. A window that is judged is followed by one from the last time found empty."""
+        t0, n0 = self._start
+        seconds = now - t0
+        r = self.reader
+        if seconds < RATE_WINDOW or not r.byte_time:
+            return None
+        n = r.bytes_read - n0
+        capacity = seconds / r.byte_time
+        self._start = (r.last_empty, r.read_before_empty)
+        if n > RATE_MARGIN * capacity + RATE_SLACK:
+            return LineOverrun(r.baud, n, seconds, math.floor(capacity))
+        return None
 
 
 def open_can(spec: str, receive_own_messages: bool = False) -> can.BusABC:

@@ -46,7 +46,9 @@ class StreamDecoder:
     """Base of the device decoders. Subclasses set ``device`` and implement ``_find_start``/``_read``.
 
     ``baud`` (8N1, 10 bits a byte) spreads the arrival times of the bytes of one read, so a frame that
-    starts in the middle of a read is stamped when its first byte arrived, not when the read began.
+    starts in the middle of a read is stamped when its first byte arrived, not when the read began. When
+    the read's delivery time is known (``feed``'s ``t_end``), the spread ends by then: bytes that came
+    faster than the baud are spread evenly over the time from the first byte to the delivery instead.
     """
 
     device = ""
@@ -58,7 +60,8 @@ class StreamDecoder:
         self._buf = bytearray()
         self._base = 0  # stream offset of self._buf[0]
         self._chunk_off: list[int] = []  # stream offset where each fed chunk began ...
-        self._chunk_t: list[float | None] = []  # ... and the arrival time of its first byte
+        self._chunk_t: list[float | None] = []  # ... the arrival time of its first byte ...
+        self._chunk_bt: list[float] = []  # ... and the time from one of its bytes to the next (s)
         self._in_sync = True
         self.stats = DecoderStats()
 
@@ -73,12 +76,17 @@ class StreamDecoder:
         raise NotImplementedError
 
     # -- shared machinery ----------------------------------------------------------------------------
-    def feed(self, data: bytes, t_rx: float | None = None) -> list[Frame]:
-        """Add bytes that arrived (first byte at gateway time ``t_rx`` s); return the frames completed."""
+    def feed(self, data: bytes, t_rx: float | None = None, t_end: float | None = None) -> list[Frame]:
+        """Add bytes that arrived (first byte at gateway time ``t_rx`` s, all of them delivered by
+        ``t_end`` s when given); return the frames completed."""
         buf = self._buf
         if data:
+            byte_time = self._byte_time
+            if t_end is not None and t_rx is not None and t_rx + len(data) * byte_time > t_end:
+                byte_time = max(t_end - t_rx, 0.0) / len(data)
             self._chunk_off.append(self._base + len(buf))
             self._chunk_t.append(t_rx)
+            self._chunk_bt.append(byte_time)
             buf += data
             self.stats.bytes_in += len(data)
         frames: list[Frame] = []
@@ -146,10 +154,11 @@ class StreamDecoder:
         t = self._chunk_t[k]
         if t is None:
             return None
-        return t + (off - self._chunk_off[k]) * self._byte_time
+        return t + (off - self._chunk_off[k]) * self._chunk_bt[k]
 
     def _prune_chunks(self) -> None:
         k = bisect.bisect_right(self._chunk_off, self._base) - 1
         if k > 0:
             del self._chunk_off[:k]
             del self._chunk_t[:k]
+            del self._chunk_bt[:k]
