@@ -111,11 +111,12 @@ class CaptureWriter:
             raise CaptureError("a message without a time cannot go into a capture")
         return max(0, self.origin_ns + round(t * 1e9))
 
-    def _add(self, channel: int, t_ns: int, data: bytes) -> None:
+    def _add(self, channel: int, t_ns: int, data: bytes, publish_ns: int | None = None) -> None:
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
         try:
-            self._mcap.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+            self._mcap.add_message(channel, log_time=t_ns, data=data,
+                                   publish_time=t_ns if publish_ns is None else publish_ns, sequence=seq)
         except OSError as e:
             raise CaptureError(f"writing {self.part} failed: {e.strerror}") from None
 
@@ -124,10 +125,14 @@ class CaptureWriter:
         self._add(channel, t_ns, msg.SerializeToString())
 
     # --- what producers call -----------------------------------------------------------------
-    def raw(self, device: str, t: float, data: bytes) -> None:
-        """Bytes of one read from ``device``'s port; ``t`` = arrival of the first byte."""
+    def raw(self, device: str, t: float, data: bytes, t_read: float | None = None) -> None:
+        """Bytes of one read from ``device``'s port; ``t`` = arrival of the first byte, ``t_read`` = when
+        the read returned them, kept as the message's publish time (at least 1 ns after its log time,
+        so that a capture without delivery times, publish time = log time, is told apart)."""
+        t_ns = self._ns(t)
+        publish_ns = None if t_read is None else max(self._ns(t_read), t_ns + 1)
         self._add(self._channel(raw_topic(device), RAW_ENCODING, metadata={"device": device}),
-                  self._ns(t), bytes(data))
+                  t_ns, bytes(data), publish_ns)
 
     def can(self, t: float, msg: can.Message) -> None:
         """One CAN frame, stored as its candump text (``18F02A80#0011...``), replayable and readable."""
@@ -438,6 +443,13 @@ class Capture:
         for _, m in self._messages([raw_topic(device)]):
             yield self.t(m.log_time), m.data
 
+    def reads(self, device: str) -> Iterator[tuple[float, float | None, bytes]]:
+        """Each read from ``device`` as (arrival of its first byte, when the read returned it or None
+        where the capture does not say, bytes)."""
+        for _, m in self._messages([raw_topic(device)]):
+            t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
+            yield self.t(m.log_time), t_read, m.data
+
     def raw_devices(self) -> list[str]:
         return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))
 
@@ -471,8 +483,8 @@ class Capture:
         dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
 
         def frames() -> Iterator[Frame]:
-            for t, data in self.raw(device):
-                yield from dec.feed(data, t)
+            for t, t_read, data in self.reads(device):
+                yield from dec.feed(data, t, t_read)
             yield from dec.finish()
 
         return dec, frames()

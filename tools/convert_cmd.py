@@ -292,12 +292,13 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
                 try:
                     dec = registry.get(device).decoder(c.devices.get(device, {}).get("baud"))
                 except registry.UnknownDevice:  # kept byte for byte; this version cannot decode it
-                    for t, data in c.raw(device):
-                        w.raw(device, t + shift, data)
+                    for t, t_read, data in c.reads(device):
+                        w.raw(device, t + shift, data, None if t_read is None else t_read + shift)
                     continue
-                for t, data in c.raw(device):
-                    w.raw(device, t + shift, data)
-                    w.frames(dec.feed(data, t + shift))
+                for t, t_read, data in c.reads(device):  # the delivery times go along, as they bound
+                    t_read = None if t_read is None else t_read + shift  # the decoder's spread
+                    w.raw(device, t + shift, data, t_read)
+                    w.frames(dec.feed(data, t + shift, t_read))
             w.frames(dec.finish())
             stats[device] = dec.stats.as_dict()
             frames += stats[device]["frames"]
