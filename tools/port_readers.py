@@ -3,7 +3,10 @@ hand every read to the recorder through a queue; set the device up first; reopen
 
 Items on the queue are tuples ``(kind, device, t, payload)`` with ``t`` on the monotonic clock (s):
 
-- ``("raw", device, t, bytes)``: one read, ``t`` = arrival of its first byte;
+- ``("raw", device, t, (bytes, t_read))``: one read, ``t`` = arrival of its first byte, ``t_read`` = when
+  the read returned them (no stamp is later);
+- ``("overrun", device, t, drivers.ports.LineOverrun)``: bytes came faster than the port's baud carries
+  them (a pty, an adapter, the wrong baud): once per port and baud;
 - ``("can", "can", t, can.Message)``: one CAN frame, ``t`` = when ``recv`` returned it;
 - ``("setup", device, t, SetupResult)``: what ``device_setup`` found (again after each return);
 - ``("lost", device, t, reason)`` and ``("back", device, t, url)``: the port went away / came back.
@@ -27,7 +30,7 @@ import can
 import serial
 
 from drivers import ports
-from drivers.ports import PortError, TimedReader
+from drivers.ports import LineRateCheck, PortError, TimedReader
 from tools.device_setup import PLANS, SetupResult, configure, set_up
 
 REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
@@ -53,6 +56,8 @@ def reopen(opener: Callable[[], T], stop: threading.Event) -> T:
 class SerialReader(threading.Thread):
     """Reads ``device``'s port at ``url``. With ``setup`` it first finds and configures the device
     (``device_setup``) at ``baud`` and ``rate_hz``; every read, during setup too, goes onto ``out``.
+    Once setup is over, bytes that come faster than the port's baud carries them are reported
+    (``drivers.ports.LineRateCheck``), once per baud.
     The port is opened here, so a port that cannot be opened at start is the caller's error."""
 
     def __init__(self, device: str, url: str, baud: int, rate_hz: float, out: queue.SimpleQueue,
@@ -63,7 +68,13 @@ class SerialReader(threading.Thread):
         self.out, self.stop, self.setup = out, stop, setup
         self.plan = PLANS[device]
         self._port = ports.open_serial(url, baud)
-        self._reader = TimedReader(self._port, baud)
+        self._overrun_told: set[int] = set()  # the bauds an overrun was reported at
+        self._judging = False  # arrivals are judged against the baud once setup is over, not in a search
+        self._new_reader()
+
+    def _new_reader(self) -> None:
+        self._reader = TimedReader(self._port, self.baud)
+        self._rate = LineRateCheck(self._reader)
 
     # -- the Link that device_setup talks through ----------------------------------------------------
     def clock(self) -> float:
@@ -79,9 +90,13 @@ class SerialReader(threading.Thread):
     def read(self) -> tuple[bytes, float]:
         if self.stop.is_set():
             raise Stopped
-        data, t = self._reader.read()  # stamps in order: a raw channel is read back in time order
+        data, t, t_read = self._reader.receive()  # stamps in order, as a raw channel is read back
         if data:
-            self.out.put(("raw", self.device, t, data))
+            self.out.put(("raw", self.device, t, (data, t_read)))
+            overrun = self._rate.check(t_read) if self._judging else None
+            if overrun is not None and overrun.baud not in self._overrun_told:
+                self._overrun_told.add(overrun.baud)
+                self.out.put(("overrun", self.device, t_read, overrun))
         return data, t
 
     def set_baud(self, baud: int) -> None:
@@ -90,7 +105,7 @@ class SerialReader(threading.Thread):
         except (serial.SerialException, OSError, ValueError) as e:
             raise PortError(f"{self.url}: cannot set {baud} baud: {e}") from None
         self.baud = baud
-        self._reader = TimedReader(self._port, baud)
+        self._new_reader()
 
     # -- the thread ------------------------------------------------------------------------------------
     def run(self) -> None:
@@ -116,6 +131,14 @@ class SerialReader(threading.Thread):
             self.out.put(("stopped", self.device, self.clock(), None))
 
     def _set_up(self, search: bool) -> SetupResult | None:
+        self._judging = False
+        try:
+            return self._set_up_device(search)
+        finally:
+            self._judging = True
+            self._rate = LineRateCheck(self._reader)  # a window of the baud the port stays at
+
+    def _set_up_device(self, search: bool) -> SetupResult | None:
         if not self.setup:
             self.out.put(("setup", self.device, self.clock(), None))
             return None
@@ -133,7 +156,7 @@ class SerialReader(threading.Thread):
     def _reopen(self) -> None:
         self.close()
         self._port = reopen(lambda: ports.open_serial(self.url, self.baud), self.stop)
-        self._reader = TimedReader(self._port, self.baud)
+        self._new_reader()
 
     def close(self) -> None:
         """Close the port (a reader that is never started must be closed by its owner)."""

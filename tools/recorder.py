@@ -152,10 +152,11 @@ class Recorder:
         self._n_fused = 0
         self.fusion_failed: str | None = None
 
-    def raw(self, device: str, t: float, data: bytes) -> None:
-        """One read of ``device``'s port, first byte at ``t`` (s)."""
-        self.writer.raw(device, t, data)
-        for f in self.decoders[device].feed(data, t):
+    def raw(self, device: str, t: float, data: bytes, t_read: float | None = None) -> None:
+        """One read of ``device``'s port, first byte at ``t`` (s), returned by the read at ``t_read``
+        (s; None when unknown): the capture keeps both, and the decoder spreads the bytes no later."""
+        self.writer.raw(device, t, data, t_read)
+        for f in self.decoders[device].feed(data, t, t_read):
             self.frame(f, device)
 
     def can(self, t: float, msg: can.Message) -> None:
@@ -304,7 +305,8 @@ class _Live:
     def handle(self, item: tuple[str, str, float, Any]) -> None:
         kind, device, t, payload = item
         if kind == "raw":
-            self.recorder.raw(device, t, payload)
+            data, t_read = payload
+            self.recorder.raw(device, t, data, t_read)
         elif kind == "can":
             self.recorder.can(t, payload)
         elif kind == "setup":
@@ -313,6 +315,10 @@ class _Live:
                 ok = payload.state == "answered" and payload.configured
                 self.writer.log(t, "info" if ok else "warning",
                                 payload.summary(self.session.devices[device].baud), device)
+        elif kind == "overrun":
+            text = payload.text(device)
+            self.writer.log(t, "warning", text, device)
+            self.report(text)
         elif kind == "lost":
             self.gaps.append(_Gap(device, t, payload))
             self.states[device] = "lost"
