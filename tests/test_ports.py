@@ -148,3 +148,51 @@ def test_a_late_read_is_never_stamped_before_the_previous_reads_bytes_were_throu
     port.write(b"y" * 20)  # 20 bytes "arrived" within 1.5 ms: read minus line time would be 0.98 s
     data, t2 = reader.read()
     assert data == b"y" * 20 and t2 == pytest.approx(1.0)  # not before the first read's bytes were through
+
+
+def test_socket_bytes_faster_than_the_baud_keep_their_span_and_contradict_it() -> None:
+    """``socket://`` delivers as fast as the peer sends: 7-byte packets every 10 ms for 1.5 s (700 B/s)
+    at a port told 600 baud (60 B/s). Stamps stay within their reads and span the 1.5 s, and the
+    arrivals are found to contradict the baud."""
+    from drivers.ports import LineRateCheck
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    host, portno = srv.getsockname()
+    opened = threading.Event()
+    sent: list[float] = []
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        opened.wait(2.0)
+        start = time.monotonic() + 0.1
+        for k in range(150):
+            time.sleep(max(0.0, start + 0.01 * k - time.monotonic()))
+            sent.append(time.monotonic())
+            conn.sendall(packet("PK"))
+        time.sleep(0.3)
+        conn.close()
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    port = open_serial(f"socket://{host}:{portno}", 600)
+    reader = TimedReader(port, 600)
+    check = LineRateCheck(reader)
+    opened.set()
+    reads, overruns = [], []
+    deadline = time.monotonic() + 10.0
+    while sum(len(d) for d, _, _ in reads) < 150 * 7 and time.monotonic() < deadline:
+        data, t, t_read = reader.receive()
+        if data:
+            reads.append((data, t, t_read))
+            if (over := check.check(t_read)) is not None:
+                overruns.append(over)
+    port.close()
+    th.join()
+    srv.close()
+    assert b"".join(d for d, _, _ in reads) == packet("PK") * 150
+    assert all(t <= t_read for _, t, t_read in reads)
+    stamps = [t for _, t, _ in reads]
+    assert stamps == sorted(stamps)
+    # 1050 bytes at 600 baud are 17.5 s of line: the stamps stay on the sender's 1.5 s
+    assert stamps[-1] - stamps[0] == pytest.approx(sent[-1] - sent[0], abs=0.3)
+    assert overruns and all(o.baud == 600 and o.n_bytes > 1.5 * o.capacity for o in overruns)
