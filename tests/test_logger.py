@@ -216,6 +216,7 @@ def test_three_streaming_devices_recorded_bit_exact(ports, tmp_path):
         assert c.topics()["/compass/heading"][1] == len(headings)
     assert "streams valid packets" in err and "does not answer" in err
     assert "imu440" in err and " Hz" in err  # status lines
+    assert "faster than its line rate" not in err  # paced at their bauds: no port looks too fast
 
 
 def test_configuration_round_trip_with_the_simulated_firmware(ports, tmp_path):
@@ -249,6 +250,41 @@ def test_configuration_round_trip_with_the_simulated_firmware(ports, tmp_path):
     assert 2 <= sum(isinstance(f, GpsFrame) and f.kind == "ss2-20" for f in tail) <= 4
     assert 25 <= sum(isinstance(f, HeadingFrame) for f in tail) <= 33
     assert "answered at 115200 baud" in err
+    assert "faster than its line rate" not in err
+
+
+def test_a_unit_answering_at_a_baud_its_bytes_outrun_is_reported_once_after_setup(tmp_path):
+    """A pty carries the simulated IMU-440's bytes at its 115200 pace whatever the port is set to, so
+    the unit answers a logger told 9600 baud and streams 100 Hz of S1 there, three times what 9600
+    carries: once set up, one warning; the drive keeps its length; the batch decode is the live one."""
+    port = Port(tmp_path / "imu440")
+    sim = live.start({"imu440": Imu440(DRIVE.imu)}, {"imu440": port.pty.master})
+    out = tmp_path / "drive.mcap"
+    try:
+        proc = start_logger({"imu440": port}, out, "--method", "none", "--imu-baud", "9600",
+                            "--duration", "6")
+        _, err = proc.communicate(timeout=40)
+    finally:
+        sim.stop()
+        port.close()
+    assert proc.returncode == 0, err
+    assert "imu440: answered at 9600 baud; configured" in err
+    with Capture(out) as c:
+        diag = [(t, m.message) for t, m in c.decoded("/diagnostics")]
+        live_t = [(m.timestamp.seconds * 10**9 + m.timestamp.nanos - c.origin_ns) / 1e9
+                  for _, m in c.decoded("/imu")]
+        batch = [f.t for f in c.frames() if isinstance(f, ImuFrame)]
+        reads = list(c.reads("imu440"))
+    configured = [t for t, m in diag if m.startswith("imu440: answered")]
+    warned = [(t, m) for t, m in diag if "faster than its line rate" in m]
+    assert len(configured) == 1 and len(warned) == 1 and warned[0][0] > configured[0]
+    assert "that 9600 baud carries" in warned[0][1]
+    assert [line for line in err.splitlines() if "faster than its line rate" in line] == \
+        [f"navhil log: {warned[0][1]}"]
+    assert batch == pytest.approx(live_t, abs=2e-9)
+    # the logger ran 6 s: its last reads are about 6 s after its first (they were 3 times that apart)
+    assert reads[-1][1] - reads[0][0] < 7.0 and live_t[-1] - live_t[0] < 7.0
+    assert all(t <= t_read for t, t_read, _ in reads)
 
 
 def _baud_code(baud: int) -> int:
