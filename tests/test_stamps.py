@@ -44,7 +44,7 @@ def loop_port(baud: int = 9600) -> serial.SerialBase:
 # -- TimedReader ------------------------------------------------------------------------------------------
 def test_bytes_faster_than_the_baud_are_never_stamped_after_their_read():
     """31-byte packets every 10 ms at 9600 baud (32 ms of line each): the line-time bound alone put the
-    fifth packet 90 ms ahead of the clock; held to the reads, each stamp is the previous read's end."""
+    fifth packet 80 ms ahead of the clock; held to the reads, each stamp is the previous read's end."""
     clock = FakeClock()
     port = loop_port()
     reader = TimedReader(port, 9600, clock=clock)
@@ -121,9 +121,10 @@ def test_a_read_delivered_before_its_line_time_spreads_its_bytes_up_to_the_deliv
 @given(st.lists(st.integers(1, 80), min_size=1, max_size=30),
        st.lists(st.floats(0.0, 0.05), min_size=1, max_size=30))
 def test_frames_are_never_stamped_after_the_read_that_delivered_their_first_byte(cuts, gaps):
-    """Reads of any size, each delivered any time after its first byte (the next read's first byte
-    no earlier than that delivery, as TimedReader stamps): frames in order, each no later than the
-    delivery of the read that holds its first byte."""
+    """Reads of any size, each delivered any time after its first byte, the next read's first byte as
+    early as TimedReader may stamp it (when this read's bytes were through the line, or its delivery if
+    that came first): frames in order, each no later than the delivery of the read that holds its
+    first byte."""
     data = b"".join(_s1(k) for k in range(12))
     dec = imu440.Decoder(9600)
     frames, reads = [], []  # reads: (first offset, end offset, delivery time)
@@ -132,7 +133,7 @@ def test_frames_are_never_stamped_after_the_read_that_delivered_their_first_byte
         n, t_end = cuts[k % len(cuts)], t + gaps[k % len(gaps)]
         frames += dec.feed(data[pos:pos + n], t, t_end)
         reads.append((pos, pos + n, t_end))
-        pos, t, k = pos + n, t_end, k + 1
+        pos, t, k = pos + n, min(t + n * 10 / 9600, t_end), k + 1
     assert [f.seq for f in frames] == list(range(12))
     times = [f.t for f in frames]
     assert times == sorted(times)
@@ -157,7 +158,7 @@ def test_capture_keeps_the_delivery_time_and_decodes_with_it(tmp_path):
                                                            (2.02, pytest.approx(2.02, abs=2e-9))]
         assert [(t, d) for t, _, d in reads] == list(c.raw("imu440"))
         assert list(c.reads("kvh")) == [(3.0, None, b"$HCHDM,001.0,M*00\r\n")]
-        batch = [f for f in c.frames(["imu440"])]
+        batch = list(c.frames(["imu440"]))
     assert [f.seq for f in batch] == [f.seq for f in expected] == [0, 1, 2, 3]
     assert [f.t for f in batch] == pytest.approx([f.t for f in expected], abs=2e-9)
     assert max(f.t for f in batch) <= 2.02 + 1e-9
