@@ -261,9 +261,11 @@ def test_a_unit_answering_at_a_baud_its_bytes_outrun_is_reported_once_after_setu
     sim = live.start({"imu440": Imu440(DRIVE.imu)}, {"imu440": port.pty.master})
     out = tmp_path / "drive.mcap"
     try:
+        t_launch = time.monotonic()
         proc = start_logger({"imu440": port}, out, "--method", "none", "--imu-baud", "9600",
                             "--duration", "6")
         _, err = proc.communicate(timeout=40)
+        t_exit = time.monotonic()
     finally:
         sim.stop()
         port.close()
@@ -282,9 +284,9 @@ def test_a_unit_answering_at_a_baud_its_bytes_outrun_is_reported_once_after_setu
     assert [line for line in err.splitlines() if "faster than its line rate" in line] == \
         [f"navhil log: {warned[0][1]}"]
     assert batch == pytest.approx(live_t, abs=2e-9)
-    # the logger ran 6 s: its last reads are about 6 s after its first (they were 3 times that apart)
-    assert reads[-1][1] - reads[0][0] < 7.0 and live_t[-1] - live_t[0] < 7.0
-    assert all(t <= t_read for t, t_read, _ in reads)
+    # every stamp within the logger's life (the line time at 9600 put them 3 times as far apart)
+    assert t_launch < reads[0][0] and all(t <= t_read for t, t_read, _ in reads) and reads[-1][1] < t_exit
+    assert t_launch < live_t[0] and live_t[-1] < t_exit
 
 
 def _baud_code(baud: int) -> int:

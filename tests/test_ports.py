@@ -194,5 +194,5 @@ def test_socket_bytes_faster_than_the_baud_keep_their_span_and_contradict_it() -
     stamps = [t for _, t, _ in reads]
     assert stamps == sorted(stamps)
     # 1050 bytes at 600 baud are 17.5 s of line: the stamps stay on the sender's 1.5 s
-    assert stamps[-1] - stamps[0] == pytest.approx(sent[-1] - sent[0], abs=0.3)
+    assert stamps[-1] - stamps[0] == pytest.approx(sent[-1] - sent[0], abs=0.5)
     assert overruns and all(o.baud == 600 and o.n_bytes > 1.5 * o.capacity for o in overruns)

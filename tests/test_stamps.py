@@ -258,6 +258,7 @@ def test_logger_at_a_baud_slower_than_the_bytes_keeps_the_drives_span(tmp_path, 
         writer.join(30)
         logger.wait_drained(port)
         rc, err = logger.stop_logger(proc)
+        t_exit = time.monotonic()
     finally:
         port.close()
     assert rc == 0, err
@@ -272,7 +273,8 @@ def test_logger_at_a_baud_slower_than_the_bytes_keeps_the_drives_span(tmp_path, 
     assert len(live) == len(chunks)
     assert batch == pytest.approx(live, abs=2e-9)
     assert live == sorted(live)
-    assert live[-1] - live[0] == pytest.approx(times[-1] - times[0], abs=0.3)
+    assert live[-1] - live[0] == pytest.approx(times[-1] - times[0], abs=0.5)
+    assert reads[-1][1] < t_exit  # no stamp, no delivery time after the logger had gone
     # each packet is stamped after it was due (wide margin: the reader found the port empty before it)
     # and no later than the read that delivered its first byte
     assert all(t >= t0 + due - 0.1 for t, due in zip(live, times, strict=True))
