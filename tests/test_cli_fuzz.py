@@ -60,8 +60,8 @@ def files(tmp_path_factory) -> dict[str, Path]:
                           "cut.mcap.part": data[: len(data) // 2],
                           "flipped.mcap": data[: len(data) // 2] + bytes([data[len(data) // 2] ^ 4])
                           + data[len(data) // 2 + 1:],
-                          "magic.mcap": data[:8], "bad.toml": b"[imu\nport=", "zero.toml": b"[imu]\nbaud = 0\n"
-                          }.items():
+                          "magic.mcap": data[:8], "bad.toml": b"[imu\nport=",
+                          "zero.toml": b"[imu]\nbaud = 0\n"}.items():
         (d / name).write_bytes(content)
         out[name] = d / name
     return out
@@ -135,7 +135,8 @@ def run_once(argv: list[str]) -> tuple[int, str]:
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
-def test_no_subcommand_ends_in_a_traceback(files: dict[str, Path], tmp_path: Path, data: st.DataObject) -> None:
+def test_no_subcommand_ends_in_a_traceback(files: dict[str, Path], tmp_path: Path,
+                                           data: st.DataObject) -> None:
     argv = data.draw(invocations(files, tmp_path))
     threads = set(threading.enumerate())
     before = {p.pid for p in psutil.Process().children(recursive=True)}

@@ -138,7 +138,8 @@ def test_name_part_to_name_keeps_the_input(drive: Path, tmp_path: Path, command:
     part = tmp_path / "k.mcap.part"
     part.write_bytes(drive.read_bytes()[: drive.stat().st_size * 2 // 3])
     before = part.read_bytes()
-    r = navhil(command, str(part), "-o", str(tmp_path / "k.mcap"), *(["--no-progress"] * (command == "convert")))
+    extra = ["--no-progress"] if command == "convert" else []
+    r = navhil(command, str(part), "-o", str(tmp_path / "k.mcap"), *extra)
     assert r.returncode in (0, 1), r.stderr  # convert says 1: its input was truncated
     assert "Traceback" not in r.stderr
     assert part.read_bytes() == before
@@ -246,9 +247,6 @@ def small_capture(tmp_path_factory) -> tuple[Path, set]:
         sent.add((round(k * 0.01 * 1e9) / 1e9, line))
     w.close()
     return path, sent
-
-
-from tests.test_logger import small_disk  # noqa: E402,F401  (the nearly full tmpfs)
 
 
 @pytest.mark.parametrize("command", ["simulate", "convert"])

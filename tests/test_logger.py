@@ -216,6 +216,7 @@ def test_three_streaming_devices_recorded_bit_exact(ports, tmp_path):
         assert c.topics()["/compass/heading"][1] == len(headings)
     assert "streams valid packets" in err and "does not answer" in err
     assert "imu440" in err and " Hz" in err  # status lines
+    assert "faster than its line rate" not in err  # paced at their bauds: no port looks too fast
 
 
 def test_configuration_round_trip_with_the_simulated_firmware(ports, tmp_path):
@@ -249,6 +250,43 @@ def test_configuration_round_trip_with_the_simulated_firmware(ports, tmp_path):
     assert 2 <= sum(isinstance(f, GpsFrame) and f.kind == "ss2-20" for f in tail) <= 4
     assert 25 <= sum(isinstance(f, HeadingFrame) for f in tail) <= 33
     assert "answered at 115200 baud" in err
+    assert "faster than its line rate" not in err
+
+
+def test_a_unit_answering_at_a_baud_its_bytes_outrun_is_reported_once_after_setup(tmp_path):
+    """A pty carries the simulated IMU-440's bytes at its 115200 pace whatever the port is set to, so
+    the unit answers a logger told 9600 baud and streams 100 Hz of S1 there, three times what 9600
+    carries: once set up, one warning; the drive keeps its length; the batch decode is the live one."""
+    port = Port(tmp_path / "imu440")
+    sim = live.start({"imu440": Imu440(DRIVE.imu)}, {"imu440": port.pty.master})
+    out = tmp_path / "drive.mcap"
+    try:
+        t_launch = time.monotonic()
+        proc = start_logger({"imu440": port}, out, "--method", "none", "--imu-baud", "9600",
+                            "--duration", "6")
+        _, err = proc.communicate(timeout=40)
+        t_exit = time.monotonic()
+    finally:
+        sim.stop()
+        port.close()
+    assert proc.returncode == 0, err
+    assert "imu440: answered at 9600 baud; configured" in err
+    with Capture(out) as c:
+        diag = [(t, m.message) for t, m in c.decoded("/diagnostics")]
+        live_t = [(m.timestamp.seconds * 10**9 + m.timestamp.nanos - c.origin_ns) / 1e9
+                  for _, m in c.decoded("/imu")]
+        batch = [f.t for f in c.frames() if isinstance(f, ImuFrame)]
+        reads = list(c.reads("imu440"))
+    configured = [t for t, m in diag if m.startswith("imu440: answered")]
+    warned = [(t, m) for t, m in diag if "faster than its line rate" in m]
+    assert len(configured) == 1 and len(warned) == 1 and warned[0][0] > configured[0]
+    assert "that 9600 baud carries" in warned[0][1]
+    assert [line for line in err.splitlines() if "faster than its line rate" in line] == \
+        [f"navhil log: {warned[0][1]}"]
+    assert batch == pytest.approx(live_t, abs=2e-9)
+    # every stamp within the logger's life (the line time at 9600 put them 3 times as far apart)
+    assert t_launch < reads[0][0] and all(t <= t_read for t, t_read, _ in reads) and reads[-1][1] < t_exit
+    assert t_launch < live_t[0] and live_t[-1] < t_exit
 
 
 def _baud_code(baud: int) -> int:
@@ -467,29 +505,6 @@ def test_sigkill_then_recover_keeps_everything_flushed(ports, tmp_path):
     must_have = sum(len(b) for t, b in zip(times, chunks, strict=True) if t0 + t < t_kill - 2.5)
     assert len(raw) >= must_have > 0
     assert len(imu) >= must_have // 31
-
-
-@pytest.fixture
-def small_disk(tmp_path):
-    """A 2 MiB tmpfs, nearly full."""
-    disk = tmp_path / "disk"
-    disk.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
-    try:
-        filler = disk / "filler"
-        with open(filler, "wb") as f:
-            try:
-                while True:
-                    f.write(b"\0" * 65536)
-                    f.flush()
-            except OSError:
-                pass
-        os.truncate(filler, max(0, filler.stat().st_size - 48 * 1024))  # room for a few seconds
-        yield disk
-    finally:
-        subprocess.run(["umount", "-l", str(disk)], check=False)
 
 
 def test_disk_full_stops_with_one_line_and_keeps_the_flushed_part(ports, small_disk, tmp_path):

@@ -431,8 +431,8 @@ class McapFile:
                 lost = None
                 if ref.index is not None:
                     lost = index_counts(self.buf, ref.index[0], ref.index[0] + ref.index[1])
-                self.damage[ref.offset] = Damage(ref.offset, ref.length, f"chunk damaged: {e}", lost, ref.start_ns,
-                                                 ref.end_ns)
+                self.damage[ref.offset] = Damage(ref.offset, ref.length, f"chunk damaged: {e}", lost,
+                                                 ref.start_ns, ref.end_ns)
             return None
 
     def verify(self) -> None:
