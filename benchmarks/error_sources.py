@@ -31,7 +31,8 @@ from hybrid_tables import method_list
 
 from firmware_sim.errors import IMU440, ImuModel
 from firmware_sim.streams import drive
-from fusion import hybrid, navigator
+from fusion import hybrid
+from fusion import methods as registry
 
 SYSTEMATIC = ("bias_instability", "gm_sigma", "turn_on_bias", "scale_factor", "misalignment", "temp_coeff")
 
@@ -57,7 +58,7 @@ def register_unguarded() -> None:
     """``lssvm-narx-kf/paper`` and ``/window``: always predict, in ENU or in the window's axes."""
     for suffix, frame in (("paper", "enu"), ("window", "window")):
         config = hybrid.HybridConfig(guard=None, frame=frame)
-        navigator.register(f"lssvm-narx-kf/{suffix}",
+        registry.register(f"lssvm-narx-kf/{suffix}",
                            lambda c, h=config: hybrid.method_parts("lssvm-narx-kf", c, h))
 
 

@@ -30,9 +30,11 @@ from pathlib import Path
 
 from firmware_sim.streams import Drive, drive
 from fusion import hybrid, navigator, outages
+from fusion import methods as registry
 from tools.evaluate_cmd import table
 
 # the paper's methods, the issue's eitf-lssvm-narx-kf-nhc, and the constraints without the EITF beside it
+HYBRIDS = [m.name for m in registry.composed() if not m.plain]  # the hybrid builds these
 PAPER_METHODS = ("kf", "ukf", "rbf-kf", "lssvm-narx-kf", "wavelet-lssvm-narx-kf", "eitf-lssvm-narx-kf",
                  "eitf-lssvm-narx-kf-nhc", "lssvm-narx-kf-nhc")
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "rtklibexplorer-drive0708"
@@ -89,9 +91,9 @@ def across_seeds(seeds: list[int], methods: list[str], count: int) -> None:
 def method_list(text: str) -> list[str]:
     """Comma-separated method names, each registered with the navigator (else exit with the known ones)."""
     methods = [m for m in text.split(",") if m]
-    unknown = [m for m in methods if m not in navigator.METHODS]
+    unknown = [m for m in methods if not registry.known(m)]
     if unknown:
-        raise SystemExit(f"unknown methods {unknown}; known: {sorted(navigator.METHODS)}")
+        raise SystemExit(f"unknown methods {unknown}; known: {registry.names()}")
     return methods
 
 
@@ -110,12 +112,12 @@ def main() -> None:
     args = p.parse_args()
     base = hybrid.HybridConfig(frame=args.frame, **({"guard": None} if args.unguarded else {}))
     if base != hybrid.HybridConfig():
-        for name in hybrid.METHODS:
-            navigator.register(name, lambda c, n=name: hybrid.method_parts(n, c, base))
+        for name in HYBRIDS:
+            registry.register(name, lambda c, n=name: hybrid.method_parts(n, c, base))
     methods = method_list(args.methods)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; hybrid methods "
           f"{'unguarded' if args.unguarded else 'guarded'}, delta P_E in {args.frame} axes: "
-          f"{', '.join(hybrid.METHODS)}")
+          f"{', '.join(HYBRIDS)}")
     if args.seeds:
         across_seeds([int(x) for x in args.seeds.split(",")], methods, args.count)
         return

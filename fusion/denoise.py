@@ -88,7 +88,7 @@ def _none(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return x.copy()
 
 
-METHODS: dict[str, Denoiser] = {
+DENOISERS: dict[str, Denoiser] = {
     "none": _none,
     "wavelet": wavelet,
     "emd-pr": emd_pr,
@@ -96,20 +96,20 @@ METHODS: dict[str, Denoiser] = {
     "eitf": _eitf.eitf,
 }
 # Methods with a form that takes all channels of a window in one call (the same numbers, less overhead).
-CHANNEL_METHODS: dict[str, ChannelsDenoiser] = {
+CHANNEL_DENOISERS: dict[str, ChannelsDenoiser] = {
     "eitf": _eitf.eitf_channels,
 }
 
 
 def denoiser(method: str, **options: float) -> Denoiser:
-    """The de-noising function called ``method`` (one of ``METHODS``), ``options`` bound to it.
+    """The de-noising function called ``method`` (one of ``DENOISERS``), ``options`` bound to it.
 
     For example ``denoiser("eitf", h=0.6)`` fixes the Hurst parameter, ``denoiser("emd-pr", drop=3)``.
     """
     try:
-        fn = METHODS[method]
+        fn = DENOISERS[method]
     except KeyError:
-        names = ", ".join(METHODS)
+        names = ", ".join(DENOISERS)
         raise ValueError(f"unknown de-noising method {method!r}; choose one of {names}") from None
     return functools.partial(fn, **options) if options else fn
 
@@ -129,7 +129,7 @@ def _each_column(fn: Denoiser, block: NDArray[np.float64]) -> NDArray[np.float64
 def channels_denoiser(method: str, **options: float) -> ChannelsDenoiser:
     """``denoiser(method, **options)`` applied to each column of a samples x channels window alone."""
     fn = denoiser(method, **options)
-    many = CHANNEL_METHODS.get(method)
+    many = CHANNEL_DENOISERS.get(method)
     if many is None:
         return functools.partial(_each_column, fn)
     return functools.partial(many, **options) if options else many

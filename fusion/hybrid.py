@@ -35,10 +35,9 @@ With ``HybridConfig.constraints`` the land vehicle's non-holonomic constraint an
 vehicle's axes, which ``MountEstimator`` finds from the GPS-aided velocity (epochs with a fix) before
 the NHC is first applied.
 
-Methods registered with ``fusion.navigator`` on import (``METHODS`` here): ``rbf-kf``, ``lssvm-narx-kf``,
-``wavelet-lssvm-narx-kf``, ``eitf-lssvm-narx-kf`` (the paper's), ``lssvm-narx-kf-nhc`` and
-``eitf-lssvm-narx-kf-nhc``; beyond the paper, ``eitf-ay-lssvm-narx-kf`` and ``eitf-ay-lssvm-narx-kf-nhc``
-(EITF on the accelerometers and the yaw gyro only: ``STAGES``), and ``kf-nhc``.
+``method_parts`` builds every composed method (``fusion.methods``) that has a de-noiser, a learner or an
+aid: the paper's ``rbf-kf``, ``lssvm-narx-kf``, ``wavelet-lssvm-narx-kf`` and ``eitf-lssvm-narx-kf``, and
+the ``-nhc`` and ``eitf-ay-`` forms beyond it.
 """
 
 from __future__ import annotations
@@ -56,9 +55,10 @@ from fusion import earth
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
-from fusion.kf import Kf, metres_to_state
+from fusion.kf import metres_to_state
+from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
-from fusion.navigator import EpochView, MethodParts, NavConfig, register
+from fusion.navigator import EpochView, MethodParts, NavConfig
 
 Array = NDArray[np.float64]
 DT = 1.0  # s between the hybrid's rows: the paper's 1 Hz LSSVM-NARX/KF module
@@ -414,47 +414,23 @@ class Hybrid:
         return (nav[0] - dpc[0] - y[1] * s[0], nav[1] - dpc[1] - y[0] * s[1], nav[2] - dpc[2] - y[2])
 
 
-# name -> (regressor, de-noising method or None, vehicle constraints). ``kf-nhc`` has no learner (its
-# output is never used): the constraints alone, so a table tells their share from the learner's.
-METHODS: dict[str, tuple[str | None, str | None, bool]] = {
-    "kf-nhc": (None, None, True),
-    "rbf-kf": ("rbf", None, False),
-    "lssvm-narx-kf": ("lssvm", None, False),
-    "wavelet-lssvm-narx-kf": ("lssvm", "wavelet", False),
-    "eitf-lssvm-narx-kf": ("lssvm", "eitf", False),
-    "lssvm-narx-kf-nhc": ("lssvm", None, True),
-    "eitf-lssvm-narx-kf-nhc": ("lssvm", "eitf", True),
-    "eitf-ay-lssvm-narx-kf": ("lssvm", "eitf-ay", False),
-    "eitf-ay-lssvm-narx-kf-nhc": ("lssvm", "eitf-ay", True),
-}
-# de-noising name -> (``fusion.denoise`` method, roll and pitch gyros left raw: ``fusion.imu_stage``).
-# "eitf-ay" (beyond the paper) de-noises the accelerometers and the yaw gyro only: on the real drive a
-# 28 Hz engine line in the roll and pitch gyros set EITF's thresholds so high that it cut real rate
-# there, and the INS tilted.
-STAGES: dict[str, tuple[str, bool]] = {"wavelet": ("wavelet", False), "eitf": ("eitf", False),
-                                       "eitf-ay": ("eitf", True)}
-
-
-def method_parts(name: str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:
-    """The navigator parts of hybrid method ``name`` (``METHODS``); ``hybrid`` overrides its settings
-    other than the learner and the constraints."""
-    learner, denoise, constrained = METHODS[name]
+def method_parts(method: Method | str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:
+    """The navigator parts of a composed method (``fusion.methods``) with a de-noiser, a learner or an
+    aid; ``hybrid`` overrides its settings other than the learner and the constraints. Without a
+    learner the guard is 0 (no model is ever used): ``kf-nhc`` is the constraints alone, so a table
+    tells their share from the learner's."""
+    if isinstance(method, str):
+        method = parse(method)
+    learner = method.learner
     base = hybrid or HybridConfig()
     cfg = dataclasses.replace(base, regressor=learner or base.regressor,
                               candidates=base.candidates if base.regressor == (learner or base.regressor)
                               else None,
-                              constraints=(base.constraints or ConstraintNoise()) if constrained else None,
-                              guard=base.guard if learner else 0.0)  # guard 0: no model is ever used
+                              constraints=(base.constraints or ConstraintNoise()) if method.constrained
+                              else None,
+                              guard=base.guard if learner else 0.0)
     stage = None
-    if denoise is not None:
-        method, tilt_raw = STAGES[denoise]
-        stage = DenoisingStage(method, config.imu_rate, raw=tilt_gyros(config.mount) if tilt_raw else ())
-    return MethodParts(Kf, stage, Hybrid(cfg, np.array(config.mount), config))
-
-
-def _factory(name: str):
-    return lambda config: method_parts(name, config)
-
-
-for _name in METHODS:
-    register(_name, _factory(_name))
+    if method.denoise is not None:
+        name, tilt_raw = IMU_STAGES[method.denoise]
+        stage = DenoisingStage(name, config.imu_rate, raw=tilt_gyros(config.mount) if tilt_raw else ())
+    return MethodParts(method.filter, stage, Hybrid(cfg, np.array(config.mount), config))

@@ -5,7 +5,7 @@ or no position = no fix) and HeadingFrame (10 Hz) in time order and returns the 
 due. ``run(method, frames, config)`` is the batch path: the same ``step`` over a whole recording, the
 solutions as a ``SOLUTION_DTYPE`` array.
 
-Pipeline per method (``MethodParts``, built by a factory from the registry ``METHODS``):
+Pipeline per method (``MethodParts``, built from its name by ``fusion.methods``):
 
 1. IMU stage: IMU samples -> (possibly later) samples; identity for ``kf`` / ``ukf``, a de-noiser for the
    EITF methods (which delay the IMU by 0.31 s). The INS runs at the stage's output time.
@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -47,7 +47,6 @@ from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
 from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm, nav_state
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
-from fusion.ukf import Ukf
 
 Array = NDArray[np.float64]
 EPOCH_RATE = 20.0  # Hz: the INS epoch rate (the paper's 20 Hz strapdown)
@@ -133,17 +132,6 @@ class MethodParts:
     corrector: Corrector | None = None
 
 
-METHODS: dict[str, Callable[[NavConfig], MethodParts]] = {
-    "kf": lambda config: MethodParts(Kf),
-    "ukf": lambda config: MethodParts(Ukf),
-}
-
-
-def register(name: str, factory: Callable[[NavConfig], MethodParts]) -> None:
-    """Add a method (e.g. ``lssvm-narx-kf``) by name."""
-    METHODS[name] = factory
-
-
 _WARM: set[type] = set()
 
 
@@ -165,14 +153,14 @@ def warm_up(filter_class: type[Kf]) -> None:
 
 
 class Navigator:
-    """The fusion flow for one method (``METHODS`` name)."""
+    """The fusion flow for one method (a ``fusion.methods`` name; ValueError for an unknown one)."""
 
     def __init__(self, method: str = "kf", config: NavConfig = NavConfig()) -> None:
-        if method not in METHODS:
-            raise ValueError(f"unknown method {method!r} (known: {', '.join(sorted(METHODS))})")
+        from fusion.methods import build  # the registry builds on this module's MethodParts
+
         self.method = method
         self.config = config
-        self.parts = METHODS[method](config)
+        self.parts = build(method, config)
         warm_up(self.parts.filter)
         self._mount = np.array(config.mount, dtype=np.float64)
         self._aligner = Aligner(config.align, self._mount, config.declination)

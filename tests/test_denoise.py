@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion import eitf
-from fusion.denoise import METHODS, denoise, denoiser, emd_pr, emd_st, sure_threshold, wavelet
+from fusion.denoise import DENOISERS, denoise, denoiser, emd_pr, emd_st, sure_threshold, wavelet
 from fusion.emd import emd
 from fusion.sliding import SlidingDenoiser, denoise_windows
 
@@ -24,8 +24,8 @@ def rms(a: np.ndarray) -> float:
 
 
 def test_every_name_selects_a_denoiser_of_the_same_length():
-    assert set(METHODS) == {"none", "wavelet", "emd-pr", "emd-st", "eitf"}
-    for name in METHODS:
+    assert set(DENOISERS) == {"none", "wavelet", "emd-pr", "emd-st", "eitf"}
+    for name in DENOISERS:
         out = eitf.denoise(NOISY, name)
         assert out.shape == NOISY.shape and np.all(np.isfinite(out)), name
     np.testing.assert_array_equal(denoise(NOISY, "none"), NOISY)

@@ -16,10 +16,9 @@ from firmware_sim.errors import IMU440, imu_output
 from firmware_sim.gps_model import SUPERSTAR2, GpsModel, gps_fixes
 from firmware_sim.streams import cut, solution
 from firmware_sim.trajectory import generate
-from fusion import earth
+from fusion import earth, methods
 from fusion.hybrid import (
     FRAMES,
-    METHODS,
     Begin,
     Bounded,
     End,
@@ -35,9 +34,9 @@ from fusion.hybrid import (
 )
 from fusion.imu_stage import DenoisingStage
 from fusion.kf import ImuNoise
+from fusion.methods import register
 from fusion.narx import NarxLayout, training_rows
-from fusion.navigator import METHODS as NAV_METHODS
-from fusion.navigator import NavConfig, Navigator, frames_from_arrays, register
+from fusion.navigator import NavConfig, Navigator, frames_from_arrays
 from fusion.outages import horizontal_error, remove_gps
 from fusion.sliding import denoise_windows
 
@@ -298,6 +297,8 @@ def as_rows(sols) -> np.ndarray:
 
 
 def test_every_hybrid_method_is_registered_with_the_navigator():
+    NAV_METHODS = {n: methods.resolve(n) for n in methods.names()}
+    METHODS = [m.name for m in methods.composed() if not m.plain]  # the hybrid's
     assert {"rbf-kf", "lssvm-narx-kf", "wavelet-lssvm-narx-kf", "eitf-lssvm-narx-kf",
             "eitf-lssvm-narx-kf-nhc"} <= set(METHODS)
     assert set(METHODS) <= set(NAV_METHODS)
@@ -408,7 +409,8 @@ def test_constraints_cut_the_outage_error(realistic):
 def test_kf_nhc_is_the_constraints_without_a_learner() -> None:
     from fusion import hybrid
 
-    learner, denoise, constrained = hybrid.METHODS["kf-nhc"]
+    m = methods.parse("kf-nhc")
+    learner, denoise, constrained = m.learner, m.denoise, m.constrained
     assert (learner, denoise, constrained) == (None, None, True)
     parts = hybrid.method_parts("kf-nhc", NavConfig())
     assert parts.corrector.config.guard == 0.0 and parts.corrector.config.constraints is not None

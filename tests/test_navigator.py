@@ -19,7 +19,8 @@ from firmware_sim.gps_model import SUPERSTAR2, gps_fixes
 from firmware_sim.trajectory import Truth, generate
 from fusion import earth
 from fusion.kf import Kf
-from fusion.navigator import METHODS, MethodParts, NavConfig, Navigator, frames_from_arrays, register, run
+from fusion.methods import register, unregister
+from fusion.navigator import MethodParts, NavConfig, Navigator, frames_from_arrays, run
 
 DEG = math.pi / 180.0
 
@@ -148,7 +149,7 @@ def test_a_lagging_imu_stage_changes_nothing_but_the_delivery(drive):
     try:
         delayed = run("kf-delayed", drive.frames, drive.config)
     finally:
-        del METHODS["kf-delayed"]
+        unregister("kf-delayed")
     # aiding waits for the lagging INS, so the solutions are those of the undelayed run
     assert_array_equal(delayed, run("kf", drive.frames, drive.config))
 
@@ -163,7 +164,7 @@ def test_registry_adds_methods_and_refuses_unknown_names(drive):
     try:
         moved = run("kf-north", drive.frames[:30000], drive.config)
     finally:
-        del METHODS["kf-north"]
+        unregister("kf-north")
     base = run("kf", drive.frames[:30000], drive.config)
     assert_allclose(moved["lat"] - base["lat"], shift, rtol=1e-6)
     with pytest.raises(ValueError, match=r"known: .*kf"):

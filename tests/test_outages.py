@@ -9,7 +9,8 @@ from numpy.testing import assert_allclose
 from drivers.frames import SOLUTION_DTYPE, GpsFrame, HeadingFrame, ImuFrame
 from fusion import earth
 from fusion.kf import Kf
-from fusion.navigator import METHODS, MethodParts, register, run
+from fusion.methods import register, unregister
+from fusion.navigator import MethodParts, run
 from fusion.outages import auto_outages, evaluate, gps_fix_times, horizontal_error, remove_gps
 from tests.test_navigator import simulate
 
@@ -81,7 +82,7 @@ def test_evaluate_reports_known_errors_per_outage_and_their_mean(drive):
     try:
         res = evaluate(drive.frames, ta, starts, ("ramp", "kf"), length=30.0, config=drive.config)
     finally:
-        del METHODS["ramp"]
+        unregister("ramp")
     assert [o["start"] for o in res["outages"]] == starts
     assert all(o["length"] == 30.0 for o in res["outages"])
     for o in res["outages"]:

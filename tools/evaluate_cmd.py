@@ -15,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from drivers.frames import Frame
-from fusion import methods as navigator
-from fusion import outages
+from fusion import methods, navigator, outages
 from tools.capture import Capture
 from tools.errors import UserError
 
@@ -25,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="methods through GPS outages against the capture's truth")
     p.add_argument("capture", help="an MCAP capture with /truth/* (navhil simulate, navhil import)")
     p.add_argument("--methods", default="kf,ukf",
-                   help="comma-separated, of: " + ", ".join(navigator.names()))
+                   help="comma-separated, of: " + ", ".join(methods.names()))
     p.add_argument("--outage-length", type=float, default=45.0, help="seconds (default 45)")
     p.add_argument("--outages", default="auto",
                    help="auto (spread over the drive), real (the capture's own GPS outages, each stretched "
@@ -38,10 +37,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def parse_methods(text: str) -> list[str]:
     names = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in names if m not in navigator.METHODS]
+    unknown = [m for m in names if not methods.known(m)]
     if unknown or not names:
         raise UserError(f"unknown method {', '.join(unknown) or '(none given)'}; "
-                        f"known: {', '.join(navigator.names())}")
+                        f"known: {', '.join(methods.names())}")
     return names
 
 

@@ -55,10 +55,11 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
     ``imu_rate_hz``: the rate the IMU was configured to (None: the navigator's 100 Hz)."""
     if method == "none":
         return None
-    from fusion import methods as nav  # numba and scipy: loaded only when the logger fuses
+    from fusion import methods  # numba and scipy: loaded only when the logger fuses
+    from fusion import navigator as nav
 
-    if method not in nav.METHODS:
-        raise UserError(f"unknown method {method!r} (known: none, {', '.join(sorted(nav.METHODS))})")
+    if not methods.known(method):
+        raise UserError(f"unknown method {method!r} (known: none, {', '.join(methods.names())})")
     kwargs = {"declination": math.radians(declination_deg)}
     if mount is not None:
         kwargs["mount"] = tuple(tuple(float(x) for x in row) for row in mount)
