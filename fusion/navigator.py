@@ -28,7 +28,8 @@ import math
 from collections import deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Protocol
+from enum import IntEnum
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +51,39 @@ from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covarian
 
 Array = NDArray[np.float64]
 EPOCH_RATE = 20.0  # Hz: the INS epoch rate (the paper's 20 Hz strapdown)
+
+
+class Aid(IntEnum):
+    """A kind of aiding measurement waiting for the INS (at equal times GPS goes first, as before)."""
+
+    GPS = 0
+    COMPASS = 1
+
+
+class _Aiding(NamedTuple):
+    t: float  # s, when the measurement holds
+    kind: Aid
+    payload: tuple  # GPS: (fix [lat, lon, h, ve, vn, vu], sigmas); compass: (true heading,)
+
+
+class Row(NamedTuple):
+    """One epoch's solution as the navigator computes it: position, ENU velocity, attitude (rad), the
+    KF1 position sigmas east / north / up (m), and what aided it."""
+
+    t: float
+    lat: float
+    lon: float
+    height: float
+    ve: float
+    vn: float
+    vu: float
+    roll: float
+    pitch: float
+    heading: float
+    std_e: float
+    std_n: float
+    std_u: float
+    aiding: str
 
 
 @dataclass(frozen=True)
@@ -164,8 +198,8 @@ class Navigator:
         warm_up(self.parts.filter)
         self._mount = np.array(config.mount, dtype=np.float64)
         self._aligner = Aligner(config.align, self._mount, config.declination)
-        self._aid: deque[tuple[float, int, object]] = deque()  # (t, kind, payload) in time order
-        self._rows: list[tuple] = []
+        self._aid: deque[_Aiding] = deque()  # in time order
+        self._rows: list[Row] = []
         self.alignment: Alignment | None = None
         self.ins: Strapdown | None = None
         self.kf1: Kf | None = None
@@ -190,8 +224,8 @@ class Navigator:
     def _take(self) -> list[SolutionFrame]:
         if not self._rows:
             return []
-        out = [SolutionFrame("navhil", self.method, r[0], r[1], r[2], r[3], (r[4], r[5], r[6]), r[7], r[8],
-                             r[9], r[13], (r[10], r[11], r[12])) for r in self._rows]
+        out = [SolutionFrame("navhil", self.method, r.t, r.lat, r.lon, r.height, (r.ve, r.vn, r.vu), r.roll,
+                             r.pitch, r.heading, r.aiding, (r.std_e, r.std_n, r.std_u)) for r in self._rows]
         self._rows.clear()
         return out
 
@@ -211,14 +245,14 @@ class Navigator:
             sig_v = frame.vfom if aid.use_fom and frame.vfom else aid.gps_position
             sv = aid.gps_velocity
             fix = np.array([frame.lat, frame.lon, frame.height, *frame.vel_enu])
-            self._aid.append((frame.t - self.config.gps_latency, 0,
-                              (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
+            self._aid.append(_Aiding(frame.t - self.config.gps_latency, Aid.GPS,
+                                     (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
         elif type(frame) is HeadingFrame:
             true = frame.heading
             if not frame.true:  # magnetic: the sentence's own deviation and variation where it has them
                 true += (frame.deviation or 0.0) + (
                     self.config.declination if frame.variation is None else frame.variation)
-            self._aid.append((frame.t, 1, (true,)))
+            self._aid.append(_Aiding(frame.t, Aid.COMPASS, (true,)))
 
     def _flush(self) -> None:
         if self.parts.imu_stage is not None:
@@ -237,9 +271,9 @@ class Navigator:
 
     def _align(self, t: float, accel: object, gyro: object) -> None:
         self._aligner.add_imu(t, accel, gyro)
-        while self._aid and self._aid[0][0] <= t:
+        while self._aid and self._aid[0].t <= t:
             ta, kind, payload = self._aid.popleft()
-            if kind == 1:
+            if kind is Aid.COMPASS:
                 self._aligner.add_heading(ta, payload[0], True)
                 continue
             fix = _forward(payload[0], t - ta)
@@ -268,9 +302,9 @@ class Navigator:
             window.propagate(samples)
         aiding = "none"
         gps_used = False
-        while self._aid and self._aid[0][0] <= t:
+        while self._aid and self._aid[0].t <= t:
             ta, kind, payload = self._aid.popleft()
-            if kind == 0:
+            if kind is Aid.GPS:
                 if kf1.update_gps(ins.nav, _forward(payload[0], t - ta), payload[1]):
                     ins.correct(kf1.x)
                     kf1.reset()
@@ -308,9 +342,9 @@ class Navigator:
         roll, pitch, heading = attitude(nav)
         rm, rn = earth.radii(lat)
         p = kf1.p
-        self._rows.append((t, lat, lon, h, nav[3], nav[4], nav[5], roll, pitch, heading,
-                           math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat), math.sqrt(p[0, 0]) * (rm + h),
-                           math.sqrt(p[2, 2]), aiding))
+        self._rows.append(Row(t, lat, lon, h, nav[3], nav[4], nav[5], roll, pitch, heading,
+                              math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat), math.sqrt(p[0, 0]) * (rm + h),
+                              math.sqrt(p[2, 2]), aiding))
 
 
     def _heading_forward(self, heading: float, dt: float, samples: Array) -> float:
@@ -345,7 +379,7 @@ def run(method: str, frames: Iterable[Frame], config: NavConfig = NavConfig()) -
     rows.extend(nav._rows)
     out = np.zeros(len(rows), SOLUTION_DTYPE)
     if rows:
-        a = np.array([r[:13] for r in rows], dtype=np.float64)
+        a = np.array([r[:-1] for r in rows], dtype=np.float64)  # every field but aiding
         out["t"], out["lat"], out["lon"], out["height"] = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
         out["vel_enu"] = a[:, 4:7]
         out["roll"], out["pitch"], out["heading"] = a[:, 7], a[:, 8], a[:, 9]
@@ -357,16 +391,17 @@ def frames_from_arrays(imu: np.ndarray, gps: np.ndarray | None = None, heading: 
                        device: str = "sim") -> Iterator[Frame]:
     """Frames of batch arrays (``drivers.frames`` IMU_DTYPE, GPS_DTYPE, HEADING_DTYPE), merged in time
     order as a logger would deliver them (at equal times aiding first). NaN GPS rows are no-fix frames."""
+    imu_kind = len(Aid)  # after the aiding kinds: at equal times aiding goes first
     events: list[tuple[float, int, int]] = []
-    for kind, arr in ((2, imu), (0, gps), (1, heading)):
+    for kind, arr in ((imu_kind, imu), (Aid.GPS, gps), (Aid.COMPASS, heading)):
         if arr is not None:
             events.extend((float(t), kind, i) for i, t in enumerate(arr["t"]))
     events.sort()
     accel, gyro = imu["accel"].tolist(), imu["gyro"].tolist()
     for t, kind, i in events:
-        if kind == 2:
+        if kind == imu_kind:
             yield ImuFrame(device, "S1", t, tuple(accel[i]), tuple(gyro[i]), seq=int(imu["seq"][i]))
-        elif kind == 0:
+        elif kind == Aid.GPS:
             r = gps[i]
             if np.isnan(r["lat"]):
                 yield GpsFrame(device, "fix", t, mode="none")
