@@ -12,6 +12,9 @@ Host bytes are gathered until the line has been quiet for ``QUIET_BYTES`` byte t
 device as one burst (``SimDevice.handle``); the reply goes out at once, at the baud in force before the
 command (a baud change takes effect after its reply). A device never blocks on its host: when nobody
 reads a pty and its buffer is full, the bytes are lost, as on a wire with no listener.
+
+A device's process ends with the process that started it, even one killed by SIGKILL, and at a SIGTERM,
+SIGINT or SIGHUP of its own (``hil.vserial.bind_to_parent``).
 """
 
 from __future__ import annotations
@@ -21,14 +24,14 @@ import multiprocessing as mp
 import os
 import select
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import serial
 
 from drivers import ports
 from firmware_sim.devices import SimDevice
-from hil.vserial import SPIN, line_slices, wait_until
+from hil.vserial import SPIN, bind_to_parent, line_slices, parent_death_signal, wait_until
 
 LOOKAHEAD = 0.005  # s of wall time: output computed this far ahead, so each write is on time
 POLL = 0.02  # s: the longest wait for host bytes between looks at the stop flag
@@ -142,6 +145,11 @@ def serve(device: SimDevice, target: Target, t0: float, speed: float = 1.0, unti
         line.close()
 
 
+def _serve_child(arm: Callable[[], None], *args: Any) -> None:
+    bind_to_parent(arm)
+    serve(*args)
+
+
 class LiveRig:
     """Simulated devices running in their own processes; ``stop()`` ends them. A context manager."""
 
@@ -177,7 +185,8 @@ class LiveRig:
 def start(devices: Mapping[str, SimDevice], targets: Mapping[str, Target], speed: float = 1.0,
           t0: float | None = None, until: float | None = None, lead: float = 0.1) -> LiveRig:
     """Start each device (name -> device) on its port (name -> pty master fd or URL) in its own forked
-    process; simulation time 0 is at monotonic ``t0`` (default ``lead`` s from now)."""
+    process, which ends when this one does; simulation time 0 is at monotonic ``t0`` (default ``lead`` s
+    from now). Call it from the main thread (a child is told when the thread that forked it ends)."""
     if speed <= 0:
         raise ValueError("speed must be positive")
     missing = set(devices) - set(targets)
@@ -188,8 +197,8 @@ def start(devices: Mapping[str, SimDevice], targets: Mapping[str, Target], speed
     t0 = time.monotonic() + lead if t0 is None else t0
     procs = {}
     for name, dev in devices.items():
-        p = ctx.Process(target=serve, args=(dev, targets[name], t0, speed, until, stop), daemon=True,
-                        name=f"navhil-sim-{name}")
+        args = (parent_death_signal(), dev, targets[name], t0, speed, until, stop)
+        p = ctx.Process(target=_serve_child, args=args, daemon=True, name=f"navhil-sim-{name}")
         p.start()
         procs[name] = p
     return LiveRig(procs, stop, t0, speed)

@@ -13,7 +13,8 @@ Replay runs in a process of its own (forked): one interpreter holding the replay
 real-time priority (``realtime=``) for the replayer and, one step above it, the reader.
 
 ``Workers`` (forked processes that open their ports, say so, work and answer over a pipe) also runs the
-receiver of ``hil.timing``.
+receiver of ``hil.timing``. A worker ends when the process that started it dies, even by SIGKILL, and at
+a SIGTERM, SIGINT or SIGHUP of its own (``hil.vserial.bind_to_parent``).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ import numpy as np
 from can.interfaces.slcan import slcanBus
 
 from drivers import ports
-from hil.vserial import SPIN, line_slices
+from hil.vserial import SPIN, bind_to_parent, line_slices, parent_death_signal
 
 BusSpec = str | Mapping[str, Any]  # a drivers.ports.open_can spec, or keyword arguments of can.Bus
 STOP_POLL = 0.05  # s: longest sleep between looks at the stop flag
@@ -112,7 +113,8 @@ class ReplayResult:
 class Workers:
     """Forked processes that each open their ports, say so, work until done or stopped and answer with
     what they did (``work_in_child`` on the child side); ``stop_event`` is shared by all. Forked: start
-    them before the parent starts threads of its own (a fork copies locks other threads may hold)."""
+    them from the main thread before it starts threads of its own (a fork copies locks other threads may
+    hold, and a worker is told when the thread that forked it ends)."""
 
     def __init__(self, target: Callable[..., None], args: Sequence[tuple], name: str,
                  error: type[Exception], realtime: int | None = None) -> None:
@@ -123,8 +125,8 @@ class Workers:
         self._conns: list[mpc.Connection] = []
         for a in args:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(realtime, target, *a, self.stop_event, child),
-                               daemon=True, name=name)
+            proc = ctx.Process(target=_worker, args=(parent_death_signal(), realtime, target, *a,
+                                                     self.stop_event, child), daemon=True, name=name)
             proc.start()
             child.close()
             self._procs.append(proc)
@@ -183,7 +185,8 @@ class Workers:
         return payload
 
 
-def _worker(realtime: int | None, target: Callable[..., None], *args: Any) -> None:
+def _worker(arm: Callable[[], None], realtime: int | None, target: Callable[..., None], *args: Any) -> None:
+    bind_to_parent(arm)
     if realtime is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))

@@ -4,16 +4,23 @@ A pty delivers bytes as fast as they are written, whatever baud is set, so the w
 chunk over its line time (10 bits a byte at 8N1) in slices of a few bytes, on an absolute
 schedule so that errors do not accumulate. It runs in its own process: one interpreter holding both
 the writer and the reader showed 10 ms stalls (ecosystem.md 3.3).
+
+A process forked to play a device or a line (here, ``firmware_sim.live``, ``hil.replay``) calls
+``bind_to_parent`` first: it ends when its parent dies, even by SIGKILL, and at SIGTERM, SIGINT or SIGHUP,
+instead of running on with its ports held open.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 import multiprocessing as mp
 import os
+import signal
+import sys
 import time
 import tty
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +28,8 @@ SPIN = 0.0015  # sleep until this close to a deadline, then spin: removes most w
 SLICE = 0.0003  # line time per write slice (s): a pty hands a slice over at once, a UART byte by byte
 
 Slice = tuple[float, bytes, float | None]  # (write at, bytes, wire start of the chunk on its first slice)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+CHILD_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 
 
 @dataclass
@@ -49,6 +58,43 @@ class PtyPair:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def parent_death_signal(sig: int = signal.SIGTERM) -> Callable[[], None]:
+    """A function that, called in a child process, has the kernel send it ``sig`` when its parent dies
+    (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere it does nothing), and ends the child at once when the
+    parent died before that. Made in the parent, so that the child only makes a system call: usable as
+    ``subprocess.Popen(preexec_fn=...)`` (the setting survives the exec). The signal comes when the
+    parent *thread* that started the child ends: start children from the main thread."""
+    parent = os.getpid()
+    prctl = None
+    if sys.platform.startswith("linux"):
+        try:
+            prctl = ctypes.CDLL(None, use_errno=True).prctl
+            prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+        except (OSError, AttributeError):
+            prctl = None
+
+    def arm() -> None:
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the prctl: nobody would send the signal
+            os._exit(0)
+    return arm
+
+
+def _end_child(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def bind_to_parent(arm: Callable[[], None]) -> None:
+    """In a forked child, first thing: end at SIGTERM, SIGINT or SIGHUP (SystemExit, so ``finally``
+    blocks close the ports; the handlers a child inherits would only act on the parent's copies of its
+    state) and get SIGTERM when the parent dies (``arm``, made by ``parent_death_signal`` before the
+    fork)."""
+    for sig in CHILD_STOP_SIGNALS:
+        signal.signal(sig, _end_child)
+    arm()
 
 
 def open_paths(pid: int) -> set[str]:
@@ -115,9 +161,15 @@ def write_paced(fd: int, times: Sequence[float], chunks: Sequence[bytes], baud: 
 
 def start_paced_writer(fd: int, times: Sequence[float], chunks: Sequence[bytes], baud: int, t0: float,
                        speed: float = 1.0) -> mp.Process:
-    """``write_paced`` in its own process (forked, so it shares ``fd``); returns the started process."""
+    """``write_paced`` in its own process (forked, so it shares ``fd``), which ends with this one;
+    returns the started process."""
     ctx = mp.get_context("fork")
-    proc = ctx.Process(target=write_paced, args=(fd, list(times), list(chunks), baud, t0, speed),
-                       daemon=True)
+    args = (parent_death_signal(), fd, list(times), list(chunks), baud, t0, speed)
+    proc = ctx.Process(target=_write_paced_child, args=args, daemon=True)
     proc.start()
     return proc
+
+
+def _write_paced_child(arm: Callable[[], None], *args: object) -> None:
+    bind_to_parent(arm)
+    write_paced(*args)  # type: ignore[arg-type]

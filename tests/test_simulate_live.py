@@ -1,6 +1,7 @@
 """``navhil simulate --live``: the simulated rig on pty ports at stable paths, as the logger meets it: each
 device answers the logger's ping (``tools.device_setup.PLANS``) among its stream, read with the drivers;
-the command ends at SIGINT or at the drive's end and takes its port links with it."""
+the command ends at SIGINT, SIGHUP or at the drive's end and takes its port links with it, and its
+device processes end with it, even when it is killed."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from drivers import ports, registry
@@ -125,3 +127,57 @@ def test_bad_live_options_are_one_line(tmp_path: Path, capsys: pytest.CaptureFix
         assert main(["simulate", str(scenario), "--live", "--duration", "10", *extra]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and words in err, err
+
+
+def _alive(p: psutil.Process) -> bool:
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def _gone(procs: list[psutil.Process], timeout: float = 20.0) -> list[psutil.Process]:
+    """The processes of ``procs`` still running after ``timeout`` s (an orphan's zombie counts as gone:
+    in a container nobody may reap it)."""
+    deadline = time.monotonic() + timeout
+    while (left := [p for p in procs if _alive(p)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return left
+
+
+def _devices(sim: Sim) -> list[psutil.Process]:
+    """The device processes of ``sim`` once all three run (they start after the ports are printed)."""
+    deadline = time.monotonic() + 30
+    while len(children := psutil.Process(sim.proc.pid).children(recursive=True)) < 3:
+        assert time.monotonic() < deadline and sim.proc.poll() is None, "the devices did not start"
+        time.sleep(0.02)
+    assert len(children) == 3
+    return children
+
+
+def test_sigkill_takes_the_devices_with_it(tmp_path: Path) -> None:
+    sim = Sim(tmp_path)
+    try:
+        devices = _devices(sim)
+        sim.proc.kill()
+        sim.proc.wait(20)
+        assert _gone(devices) == []
+    finally:
+        sim.proc.kill()
+
+
+def test_a_device_ends_at_its_own_sigterm_and_sighup_stops_the_rig(tmp_path: Path) -> None:
+    sim = Sim(tmp_path)
+    try:
+        devices = _devices(sim)
+        devices[0].send_signal(signal.SIGTERM)
+        assert _gone(devices[:1]) == []
+        assert sim.proc.poll() is None and all(_alive(p) for p in devices[1:])  # the others go on
+        sim.proc.send_signal(signal.SIGHUP)
+        rc, out = sim.end()
+    finally:
+        sim.proc.kill()
+    assert rc == 0, out
+    assert "simulate: stopped" in out and "Traceback" not in out
+    assert _gone(devices) == []
+    assert list(sim.dir.iterdir()) == []

@@ -9,8 +9,8 @@ metadata of what was simulated. Time 0 is the scenario's start UTC.
 
 With ``--live`` the three devices run in real time (``firmware_sim.live``), each on a pty reached through
 a stable symlink ``DIR/imu440``, ``DIR/superstar2``, ``DIR/kvh``: they stream at the rig's configuration
-and answer the logger's commands, until SIGINT / SIGTERM or the drive's end, so ``navhil log`` runs here
-as on the rig.
+and answer the logger's commands, until SIGINT / SIGTERM / SIGHUP or the drive's end, so ``navhil log``
+runs here as on the rig. The devices' processes end with this one, however it ends.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from tqdm import tqdm
 from drivers import registry
 from drivers.frames import SolutionFrame
 from hil.vserial import PtyPair
+from tools.atomic import check_output
 from tools.capture import CaptureWriter
 from tools.errors import UserError
 from tools.log_config import SENSORS
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
     from firmware_sim.streams import Drive
 
 TRUTH_RATE = 10.0  # Hz written to /truth/*
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -64,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--duration must be a positive number of seconds")
     if args.live == (args.output is not None):
         raise UserError("give either -o FILE.mcap (a capture) or --live (devices on ports)")
+    if args.output is not None:
+        check_output(args.output, what="capture")
+    if args.live and args.ports_dir is not None:
+        _check_ports_dir(args.ports_dir)
     # Imported here: the simulation's models (scipy) would slow the start-up of every navhil command.
     from firmware_sim.segments import ScenarioError
     from firmware_sim.streams import drive
@@ -78,6 +84,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {path}: {d.metadata['source']}, {d.metadata['duration']:.0f} s, "
           + ", ".join(f"{n} {len(s)} writes" for n, s in d.streams.items()), file=sys.stderr)
     return 0
+
+
+def _check_ports_dir(folder: Path) -> None:
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--ports-dir {folder} is not a directory")
 
 
 def write_capture(d: Drive, output: str | Path, truth_rate: float | None = TRUTH_RATE,
@@ -143,7 +154,11 @@ class LiveSim:
         self._ptys: dict[str, PtyPair] = {}
         self.paths: dict[str, Path] = {}
         try:
-            ports_dir.mkdir(parents=True, exist_ok=True)
+            _check_ports_dir(ports_dir)
+            try:
+                ports_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise UserError(f"cannot make --ports-dir {ports_dir}: {e.strerror}") from None
             for name in names:
                 self._ptys[name] = PtyPair()
                 self.paths[name] = _link(ports_dir / name, self._ptys[name].path)
@@ -187,9 +202,12 @@ def _link(path: Path, target: str) -> Path:
     if path.exists() and not path.is_symlink():
         raise UserError(f"{path} exists and is not a symlink: give another --ports-dir")
     tmp = path.with_name(path.name + ".new")
-    tmp.unlink(missing_ok=True)
-    tmp.symlink_to(target)
-    os.replace(tmp, path)
+    try:
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(target)
+        os.replace(tmp, path)
+    except OSError as e:
+        raise UserError(f"cannot make the port link {path}: {e.strerror}") from None
     return path
 
 
@@ -215,8 +233,8 @@ class _From:
 
 
 def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> int:
-    """``navhil simulate --live``: the ports are printed, then the devices run until SIGINT / SIGTERM or
-    the drive's end."""
+    """``navhil simulate --live``: the ports are printed, then the devices run until SIGINT / SIGTERM /
+    SIGHUP or the drive's end."""
     seconds = check_live(d, speed, start)
     made = ports_dir is None
     folder = Path(tempfile.mkdtemp(prefix="navhil-sim-")) if made else ports_dir
@@ -230,8 +248,10 @@ def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> in
             print("log it with: navhil log " + " ".join(f"--{flags[n]} {p}" for n, p in sim.paths.items())
                   + " -o drive.mcap", flush=True)
             stop = threading.Event()
-            for sig in (signal.SIGINT, signal.SIGTERM):  # before the devices fork: they inherit it, so only
-                signal.signal(sig, lambda *_: stop.set())  # this process stops them
+            for sig in STOP_SIGNALS:
+                if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
+                    continue  # under nohup: meant to outlive the terminal
+                signal.signal(sig, lambda *_: stop.set())
             rig = sim.run(d, speed, start)
             while rig.running and not stop.wait(0.1):
                 pass
