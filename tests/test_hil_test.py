@@ -1,14 +1,20 @@
 """``navhil hil-test``: a simulated capture replayed over ptys into the real logger (both real processes)
-comes back whole and on time; a replay that damages packets on the way is caught packet by packet.
+comes back whole and on time; a replay that damages packets on the way is caught packet by packet, and
+one that sends no frame at all fails. Stopped by SIGTERM or SIGKILL, hil-test leaves no process behind.
 Timing is asserted only with a wide margin (the machine is shared)."""
 
 from __future__ import annotations
 
 import json
+import os
+import random
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from drivers import j1939
@@ -110,3 +116,90 @@ def test_bad_input_is_one_line(tmp_path: Path, capture: Path, capsys: pytest.Cap
     assert main(["hil-test", str(capture), "--speed", "3"]) == 2  # the IMU's line could, not the compass's
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 2 and "cannot read" in err[0] and "kvh needs" in err[1] and "4800 baud" in err[1]
+
+
+def test_a_channel_of_noise_sends_no_frame_and_fails(tmp_path: Path) -> None:
+    """Random bytes on the IMU's raw channel: replayed and recorded whole, but no frame was tested, so
+    the run fails (exit 1), in the JSON (the device's problems) and in the table."""
+    rng = random.Random(11)
+    path = tmp_path / "noise.mcap"
+    with CaptureWriter(path, {"devices": {"imu440": {"baud": 115200}}}) as w:
+        for k in range(100):
+            w.raw("imu440", 0.02 * k, rng.randbytes(30))
+    plan, bauds = hil_test_cmd.schedules(path)
+    assert timing.decode("imu440", plan["imu440"], bauds["imu440"]) == []  # noise indeed
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil-test", str(path), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    got = json.loads(r.stdout)["devices"]["imu440"]
+    assert got["sent"] == got["received"] == 0
+    assert got["problems"] == [hil_test_cmd.NO_FRAMES]
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "hil-test", str(path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = r.stdout.splitlines()
+    row = next(ln for ln in lines if ln.startswith("imu440"))
+    assert row.endswith(f"FAILED: {hil_test_cmd.NO_FRAMES}")
+    assert lines[-1] == f"hil-test: FAILED: imu440: {hil_test_cmd.NO_FRAMES}"
+
+
+def _children_once_replaying(proc: subprocess.Popen, tmp: Path) -> list[psutil.Process]:
+    """hil-test's processes (the logger, the replay) once the replay runs: the logger is recording in
+    the temporary folder under ``tmp`` and a second child (the replay) has started."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        children = psutil.Process(proc.pid).children(recursive=True)
+        if len(children) >= 2 and list(tmp.glob("navhil-hil-*/replayed.mcap.part")):
+            return children
+        time.sleep(0.02)
+    raise AssertionError("the replay did not start")
+
+
+def _still_running(procs: list[psutil.Process], timeout: float = 30.0) -> list[psutil.Process]:
+    deadline = time.monotonic() + timeout
+    while True:
+        left = []
+        for p in procs:
+            try:
+                if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                    left.append(p)
+            except psutil.NoSuchProcess:
+                pass
+        if not left or time.monotonic() > deadline:
+            return left
+        time.sleep(0.05)
+
+
+def test_sigterm_stops_the_logger_and_the_replay_and_removes_the_temporary_folder(capture: Path,
+                                                                                   tmp_path: Path) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil-test", str(capture)], cwd=ROOT,
+                            env={**os.environ, "TMPDIR": str(tmp_path)}, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        children = _children_once_replaying(proc, tmp_path)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, out + err
+    assert err.strip().splitlines()[-1] == "navhil hil-test: interrupted" and "Traceback" not in err
+    assert _still_running(children, timeout=0) == []  # stopped before it exited
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sigkill_takes_the_logger_and_the_replay_with_it(capture: Path, tmp_path: Path) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil-test", str(capture)], cwd=ROOT,
+                            env={**os.environ, "TMPDIR": str(tmp_path)}, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children: list[psutil.Process] = []
+    try:
+        children = _children_once_replaying(proc, tmp_path)
+        proc.kill()
+        proc.wait(20)
+        assert _still_running(children) == []
+    finally:
+        for p in _still_running(children, timeout=0):
+            p.kill()
+    # the logger, told by the parent-death signal (SIGTERM), finished its capture on the way out
+    assert [p.name for p in tmp_path.glob("navhil-hil-*/*.mcap*")] == ["replayed.mcap"]

@@ -1,16 +1,26 @@
-"""``navhil``: one command line for the rig. Each subcommand lives in its own module under tools/."""
+"""``navhil``: one command line for the rig. Each subcommand lives in its own module under tools/.
+
+SIGTERM and SIGHUP (a closed SSH session) mean what Ctrl-C means, for every command: they raise
+KeyboardInterrupt, so a command's clean-up runs (a half-written output is removed, children stopped) and
+it exits 130. The logger and ``simulate --live`` take all three signals as their request to stop.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 
 from drivers.errors import DriverError
 from tools.errors import UserError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+INTERRUPTS = (signal.SIGTERM, signal.SIGHUP)  # besides SIGINT, whose handler Python sets itself
 
 # Subcommand NAME lives in tools/NAME_cmd.py (dashes as underscores) with add_parser(sub) and its run.
 COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate",
@@ -31,20 +41,48 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     return p
 
 
+@contextlib.contextmanager
+def interrupt_on_stop_signals() -> Iterator[None]:
+    """While inside: SIGTERM and SIGHUP raise KeyboardInterrupt, as SIGINT does, unless they are ignored
+    (``nohup``) or handled already; the handlers before are put back on the way out (``main`` also runs
+    in-process, in tests). Signal handlers belong to the main thread: elsewhere this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, *INTERRUPTS)}
+    for sig in INTERRUPTS:
+        if before[sig] == signal.SIG_DFL:
+            signal.signal(sig, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            if handler is not None:
+                signal.signal(sig, handler)
+
+
+def _say(text: str) -> None:
+    try:
+        print(text, file=sys.stderr)
+    except OSError:  # stderr went with the terminal (SIGHUP)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
-    try:
-        return int(args.run(args) or 0)
-    except (UserError, DriverError) as e:
-        print(f"navhil {args.command}: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"navhil {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 0
+    with interrupt_on_stop_signals():
+        try:
+            return int(args.run(args) or 0)
+        except (UserError, DriverError) as e:
+            _say(f"navhil {args.command}: {e}")
+            return EXIT_USAGE
+        except KeyboardInterrupt:
+            _say(f"navhil {args.command}: interrupted")
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:
+            return 0
 
 
 if __name__ == "__main__":

@@ -52,7 +52,8 @@ MAX_HORIZONTAL = 15.0  # m: the live solution's worst horizontal error allowed (
 # cached after): 80 s measured on this 2-core machine under load, against 3-10 s once cached
 LOGGER_START = 300.0
 END_SETTLE = 0.5  # s after the devices' last byte before the logger is stopped
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+STOP_GRACE = 30.0  # s the logger may take to finish its file after SIGTERM when the demo is interrupted
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -72,10 +73,23 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--seconds must be positive")
     if args.speed is not None and not args.speed > 0:
         raise UserError("--speed must be positive")
-    args.out.mkdir(parents=True, exist_ok=True)
+    _make_out(args.out)
     if args.real:
         return run_real(args.out, args.seconds, 2.0 if args.speed is None else args.speed)
     return run_rig(args.out, args.seconds, 1.0 if args.speed is None else args.speed, args.seed)
+
+
+def _make_out(out: Path) -> None:
+    """The output folder, made if missing; UserError when it cannot be made or written."""
+    from tools.atomic import check_output
+
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot make --out {out}: {e.strerror}") from None
+    check_output(out / "drive.mcap")  # probes that files can be made there
 
 
 def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
@@ -102,8 +116,8 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
         try:
             d = drive(SCENARIO, seed=seed, duration=START + seconds)  # while the logger starts up
             logger.wait_open(LOGGER_START)
-            # Ctrl-C reaches the logger too (one process group), which finishes its file; the handler is in
-            # place before the devices fork, so they leave stopping to this process
+            # Ctrl-C reaches the logger too (one process group), which finishes its file; a SIGTERM or
+            # SIGHUP of this process alone stops it here, and the logger is sent SIGINT below
             stop = threading.Event()
             before = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
             try:
@@ -117,7 +131,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
                 for sig, handler in before.items():
                     signal.signal(sig, handler)
         finally:
-            logger.kill()
+            logger.kill(grace=STOP_GRACE)  # interrupted before it was stopped: it finishes its file
     if stop.is_set():
         print(f"demo: interrupted; navhil log exited {rc} (its output: {log_text})")
         return 130

@@ -9,8 +9,14 @@ records the devices as they are), writes a temporary capture and is stopped with
 then decodes both sides and compares them per device: frames sent, received, lost, duplicated and altered
 (all three must be 0), and the arrival-time error of each frame's first byte against the schedule
 (|logger's stamp - scheduled time|, us: p50, p99, max). Exit 1 when anything was lost, duplicated or
-altered. CAN frames are compared by content; their error is the logger's receive time (it stamps a
-frame when python-can returns it) against the scheduled one.
+altered, or when a device's replayed bytes hold no frame at all (nothing was tested): each device's
+``problems`` in the JSON, a note on its line of the table. CAN frames are compared by content; their
+error is the logger's receive time (it stamps a frame when python-can returns it) against the scheduled
+one.
+
+The logger and the replay run as children that end when this process does, even by SIGKILL (a parent-
+death signal); SIGTERM, SIGHUP and SIGINT stop them, remove the temporary folder (``navhil-hil-*``) and
+exit 130.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from drivers import registry
-from hil.vserial import open_paths
+from hil.vserial import open_paths, parent_death_signal
 from tools.atomic import part_path
 from tools.errors import UserError
 from tools.log_config import SENSORS
@@ -57,7 +63,8 @@ class Logger:
     """``navhil log`` as a subprocess on serial ports (device -> path) and optionally an slcan adapter
     (``can``: its pty path, at ``bitrate``), writing ``output``; its stderr goes to ``stderr`` (a file: a
     pipe nobody reads would stall it). ``wait_open`` waits until it holds every port; ``stop`` sends
-    SIGINT and waits for the capture to be finished."""
+    SIGINT and waits for the capture to be finished. It gets SIGTERM (and finishes its capture) when
+    this process dies."""
 
     def __init__(self, ports: Mapping[str, str | Path], bauds: Mapping[str, int], output: Path,
                  extra: Sequence[str], stderr: IO[str], can: str | None = None,
@@ -70,7 +77,8 @@ class Logger:
         self.part = part_path(output)
         self.stderr = stderr
         self.proc = subprocess.Popen([*LOGGER, *args, "-o", str(output), *extra], stdout=subprocess.DEVNULL,
-                                     stderr=stderr, stdin=subprocess.DEVNULL)
+                                     stderr=stderr, stdin=subprocess.DEVNULL,
+                                     preexec_fn=parent_death_signal(signal.SIGTERM))
 
     def wait_open(self, timeout: float = OPEN_TIMEOUT) -> None:
         """Until the logger holds every port open (pyserial flushes a port's input when it opens it: bytes
@@ -112,10 +120,20 @@ class Logger:
             raise UserError(f"the logger did not finish its capture in {timeout:g} s after SIGINT "
                             f"(its threads' stacks: {dump})") from None
 
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+    def kill(self, grace: float = 0.0) -> None:
+        """End the logger if it still runs: SIGTERM and up to ``grace`` s to finish its capture (when
+        ``grace`` is given), then SIGKILL."""
+        if self.proc.poll() is not None:
+            return
+        if grace > 0:
+            self.proc.terminate()
+            try:
+                self.proc.wait(grace)
+                return
+            except subprocess.TimeoutExpired:
+                pass
+        self.proc.kill()
+        self.proc.wait()
 
 
 def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, Any]]],
@@ -204,9 +222,32 @@ def compare(result: Any, got: Mapping[str, Sequence[tuple[float, Any]]],
     return timing.compare({d: result.schedule(d) for d in got}, got, rates)
 
 
+NO_FRAMES = "no frames sent: its replayed bytes decode to nothing"
+
+
+def problems(device: Mapping[str, Any]) -> list[str]:
+    """What failed for one device of ``compare``'s report: frames lost, duplicated, altered, or none
+    sent at all (a channel of bytes no decoder recognises tests nothing)."""
+    out = [f"{device[k]} {k}" for k in BAD if device[k]]
+    if not device["sent"]:
+        out.append(NO_FRAMES)
+    return out
+
+
 def failed(report: Mapping[str, Any]) -> bool:
-    """Whether any device lost, duplicated or altered a frame."""
-    return any(d[k] for d in report["devices"].values() for k in BAD)
+    """Whether any device lost, duplicated or altered a frame, or sent none."""
+    return any(problems(d) for d in report["devices"].values())
+
+
+def table(report: Mapping[str, Any]) -> str:
+    """``hil.timing.table`` with a device's failure beyond its counts (no frames) noted on its line."""
+    from hil import timing
+
+    lines = timing.table(report).splitlines()
+    for k, d in enumerate(report["devices"].values(), start=1):
+        if not d["sent"]:
+            lines[k] += f"  FAILED: {NO_FRAMES}"
+    return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -214,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--speed must be positive")
     if args.duration is not None and not args.duration > 0:
         raise UserError("--duration must be positive")
-    from hil import replay, timing
+    from hil import replay
 
     plan, bauds = schedules(args.capture, args.duration)
     for d, s in plan.items():
@@ -226,11 +267,15 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="navhil-hil-") as tmp:
         result, got, _ = replay_into_logger(plan, bauds, args.speed, Path(tmp))
     report = compare(result, got, bauds)
+    for d in report["devices"].values():
+        d["problems"] = problems(d)
     if args.json:
         print(json.dumps(report))
     else:
         span = max(s[-1][0] for s in plan.values()) - min(s[0][0] for s in plan.values())
         print(f"hil-test: {args.capture} ({span:.1f} s) replayed at {args.speed:g}x into navhil log")
-        print(timing.table(report))
-        print("hil-test: FAILED: frames lost, duplicated or altered" if failed(report) else "hil-test: OK")
+        print(table(report))
+        bad = [f"{name}: {', '.join(d['problems'])}" for name, d in report["devices"].items()
+               if d["problems"]]
+        print("hil-test: FAILED: " + "; ".join(bad) if bad else "hil-test: OK")
     return 1 if failed(report) else 0
