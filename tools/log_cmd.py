@@ -6,36 +6,47 @@ the decoded frames into one capture (MCAP), fuses them live, and sends the solut
 
 Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
 at 10 Hz), its baud searched when the configured one gets no answer. A status line goes to stderr once
-a second. SIGINT or SIGTERM finishes the file (``drive.mcap.part`` renamed to ``drive.mcap``); a port
-that goes away is reopened when it returns; a full disk stops the logger with one line, the ``.part``
-file complete up to the last flush (``navhil recover``).
+a second. SIGINT, SIGTERM or SIGHUP (the SSH session it ran in was lost) finishes the file
+(``drive.mcap.part`` renamed to ``drive.mcap``); a port that goes away is reopened when it returns; a
+full disk stops the logger with one line, the ``.part`` file complete up to the last flush (``navhil
+recover``).
+
+The options and the output are checked before any port is opened. A ``drive.mcap.part`` left by a
+logger stopped before it recorded anything (empty, or an MCAP without a message: nothing ``navhil
+recover`` could save) is removed with one line; one that holds messages is refused.
 """
 
 from __future__ import annotations
 
 import argparse
 import faulthandler
+import math
 import signal
 import sys
 import threading
 from pathlib import Path
 from typing import Any
 
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
 from drivers import registry
 from tools import __version__, log_config
-from tools.atomic import part_path
+from tools.atomic import check_output, is_locked, part_path
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
 from tools.recorder import PortSpec, Session, make_navigator, record
 
 RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
     for name, (device, _) in log_config.SENSORS.items():
         p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
-        p.add_argument(f"--{name}-baud", type=int, metavar="BAUD",
+        p.add_argument(f"--{name}-baud", metavar="BAUD",
                        help=f"its line rate (default {registry.get(device).baud})")
     p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
     p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
@@ -61,8 +72,10 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
         url = _pick(getattr(args, name), table, "port")
         if url is None:
             continue
-        spec = PortSpec(url, _pick(getattr(args, f"{name}_baud"), table, "baud", registry.get(device).baud),
-                        float(table.get("rate_hz", rate)))
+        flag = getattr(args, f"{name}_baud")
+        baud = _baud(flag, f"--{name}-baud") if flag is not None else _baud(
+            table.get("baud", registry.get(device).baud), f"[{name}] baud")
+        spec = PortSpec(url, baud, float(table.get("rate_hz", rate)))
         try:
             RATE_CHECKS[device](spec.rate_hz)
         except ValueError as e:
@@ -75,11 +88,11 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     output = _pick(args.output, cfg, "output")
     if output is None:
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
-    _check_output(Path(output))
     method = _pick(args.method, cfg, "method", "kf")
     duration = _pick(args.duration, cfg, "duration")
-    if duration is not None and duration <= 0:
-        raise UserError("--duration must be positive")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise UserError(f"--duration must be a positive number of seconds, not {duration:g}")
+    _check_output(Path(output))
     fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
@@ -88,15 +101,53 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
 
 
+def _baud(value: Any, where: str) -> int:
+    """A line rate from an option (text) or the configuration (a number): a positive whole number."""
+    try:
+        baud = int(value, 10) if isinstance(value, str) else value
+    except ValueError:
+        baud = None
+    if not isinstance(baud, int) or isinstance(baud, bool) or baud <= 0:
+        raise UserError(f"{where} must be a positive whole number of baud, not {value!r}")
+    return baud
+
+
 def _check_output(path: Path) -> None:
-    """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made."""
+    """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made;
+    remove a ``.part`` that an earlier logger left with nothing in it."""
+    check_output(path, what="capture")
     part = part_path(path)
     if path.exists():
         raise UserError(f"{path} exists: give another name or remove it")
-    if part.exists():
-        raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
-    if not path.parent.is_dir():
-        raise UserError(f"cannot write {path}: {path.parent} is not a directory")
+    if not (part.exists() or part.is_symlink()):
+        return
+    if is_locked(part):
+        raise UserError(f"{part} is being written by another logger: give another name")
+    if part.is_file() and not part.is_symlink() and _holds_no_message(part):
+        part.unlink()
+        print(f"navhil log: removed {part}: left by a logger stopped before it recorded anything",
+              file=sys.stderr, flush=True)
+        return
+    raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
+
+
+def _holds_no_message(path: Path) -> bool:
+    """Whether ``path`` is empty or an MCAP (maybe cut short) in which no message can be read: nothing
+    ``navhil recover`` could save. A file that does not start as an MCAP is not ours to judge."""
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+        if not MCAP_MAGIC.startswith(head):
+            return False
+        if len(head) < len(MCAP_MAGIC):
+            return True  # empty, or cut inside the magic
+        f.seek(0)
+        try:
+            for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                if isinstance(rec, Message):
+                    return False
+        except Exception:  # the file is cut short here (the logger was killed): what came before counts
+            pass
+    return True
 
 
 class _Console:
@@ -106,24 +157,35 @@ class _Console:
         self.tty = sys.stderr.isatty()
         self.quiet = quiet
         self._open = False
+        self._lost = False  # stderr failed
 
     def report(self, text: str) -> None:
         self.end()
-        print(f"navhil log: {text}", file=sys.stderr, flush=True)
+        self._print(f"navhil log: {text}")
 
     def status(self, text: str) -> None:
         if self.quiet:
             return
         if self.tty:
-            print(f"\r\x1b[K{text}", end="", file=sys.stderr, flush=True)
+            self._print(f"\r\x1b[K{text}", end="")
             self._open = True
         else:
-            print(text, file=sys.stderr, flush=True)
+            self._print(text)
 
     def end(self) -> None:
         if self._open:
-            print(file=sys.stderr)
+            self._print("")
             self._open = False
+
+    def _print(self, text: str, end: str = "\n") -> None:
+        """A line on stderr. Once stderr fails (the terminal went with a lost SSH session: EIO) the
+        logger goes on silent: its console must never cost the recording."""
+        if self._lost:
+            return
+        try:
+            print(text, end=end, file=sys.stderr, flush=True)
+        except OSError:
+            self._lost = True
 
 
 def run(args: argparse.Namespace) -> int:
@@ -134,7 +196,9 @@ def run(args: argparse.Namespace) -> int:
     session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"],
                                        imu.rate_hz if imu is not None else None)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
+        if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
+            continue  # started under nohup: the user wants it to outlive the terminal
         signal.signal(sig, lambda *_: stop.set())
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # SIGUSR1: every thread's stack to stderr
     console = _Console(args.quiet)
