@@ -161,11 +161,16 @@ class Workers:
             p.join(5.0)
         return out
 
-    def close(self, wait: Callable[[float], Any]) -> None:
-        """Stop, collect with ``wait`` (given a timeout), and kill what did not end."""
+    def close(self, wait: Callable[[float], Any], interrupted: bool = False) -> None:
+        """Stop, collect with ``wait`` (given a timeout), and kill what did not end. ``interrupted``: an
+        exception (Ctrl-C, SIGTERM) is already on its way out; workers that the same signal ended
+        without an answer are then no error of their own."""
         self.stop_event.set()
         try:
             wait(10.0)
+        except Exception:
+            if not interrupted:
+                raise
         finally:
             self.kill()
 
@@ -258,8 +263,8 @@ class Replay:
     def __enter__(self) -> Replay:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self._workers.close(self.wait)
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self._workers.close(self.wait, interrupted=exc_type is not None)
 
 
 def start(tracks: Sequence[Track], speed: float = 1.0, loops: int | None = 1, span: float | None = None,

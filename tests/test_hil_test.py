@@ -171,14 +171,20 @@ def _still_running(procs: list[psutil.Process], timeout: float = 30.0) -> list[p
         time.sleep(0.05)
 
 
-def test_sigterm_stops_the_logger_and_the_replay_and_removes_the_temporary_folder(capture: Path,
-                                                                                   tmp_path: Path) -> None:
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["sigterm", "ctrl-c"])
+def test_sigterm_stops_the_logger_and_the_replay_and_removes_the_temporary_folder(
+        capture: Path, tmp_path: Path, ctrl_c: bool) -> None:
+    """SIGTERM to hil-test alone, or SIGINT to its whole process group as Ctrl-C on a terminal sends it
+    (the logger and the replay get it too)."""
     proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "hil-test", str(capture)], cwd=ROOT,
-                            env={**os.environ, "TMPDIR": str(tmp_path)}, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp_path)}, text=True, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         children = _children_once_replaying(proc, tmp_path)
-        proc.send_signal(signal.SIGTERM)
+        if ctrl_c:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
