@@ -2,7 +2,8 @@
 
 SIGTERM and SIGHUP (a closed SSH session) mean what Ctrl-C means, for every command: they raise
 KeyboardInterrupt, so a command's clean-up runs (a half-written output is removed, children stopped) and
-it exits 130. The logger and ``simulate --live`` take all three signals as their request to stop.
+it exits 130. The commands that run until stopped (log, simulate --live, demo) take all three signals as
+the request to stop.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     """The parser. Only the command named in ``argv`` is imported (commands pull in numba, scipy, dask:
     seconds of start-up that a logger or a decode must not pay); without one, all are, for the help."""
     chosen = next((a for a in argv if not a.startswith("-")), None)
-    p = argparse.ArgumentParser(prog="navhil", description=__doc__)
+    p = argparse.ArgumentParser(prog="navhil", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         if chosen in COMMANDS and name != chosen:
