@@ -31,7 +31,7 @@ from typing import Any
 import can
 
 from hil.replay import open_bus
-from hil.vserial import PtyPair
+from hil.vserial import PtyPair, bind_to_parent, parent_death_signal
 
 OK = b"\r"
 ERROR = b"\a"
@@ -135,6 +135,12 @@ def frame_bits(line: bytes) -> int:
     return (67 if extended else 47) + 4 * n_hex
 
 
+def _serve_bound(arm: Any, fds: list[int], stop_fd: int) -> None:
+    """``_serve`` in the hub's forked process, which ends with its parent and at its own SIGTERM."""
+    bind_to_parent(arm)
+    _serve(fds, stop_fd)
+
+
 def _serve(fds: list[int], stop_fd: int) -> None:
     """The hub's loop: read each host's lines, answer them, and put frames on the bus one after the
     other at the sender's bit rate: each reaches the other open channels when its last bit would."""
@@ -198,7 +204,8 @@ class SlcanHub:
         self.paths = [p.path for p in self.ptys]
         self._stop_r, self._stop_w = os.pipe()
         ctx = mp.get_context("fork")
-        self._proc = ctx.Process(target=_serve, args=([p.master for p in self.ptys], self._stop_r),
+        self._proc = ctx.Process(target=_serve_bound, args=(parent_death_signal(),
+                                                            [p.master for p in self.ptys], self._stop_r),
                                  daemon=True, name="navhil-slcan-hub")
         self._proc.start()
 

@@ -120,8 +120,8 @@ class Recorder:
     def __enter__(self) -> Recorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self._workers.close(self.wait)
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self._workers.close(self.wait, interrupted=exc_type is not None)
 
 
 def record(sources: Mapping[str, Source], until: float, counts: Mapping[str, int] | None = None,

@@ -159,21 +159,21 @@ def test_which_parts_are_removed_and_which_are_kept(tmp_path, capsys):
     out = tmp_path / "drive.mcap"
     part = out.with_name(out.name + ".part")
     # an MCAP with its metadata and no message (flushed, then the writer stopped): removed
-    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}})
+    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}}, recoverable=True)
     w.flush()
     w.abandon()
     assert part.stat().st_size > 0
     _check(out)
     assert not part.exists() and "removed" in capsys.readouterr().err
     # the same cut short in the middle of a record: removed
-    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}})
+    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}}, recoverable=True)
     w.flush()
     w.abandon()
     os.truncate(part, part.stat().st_size - 5)
     _check(out)
     assert not part.exists()
     # one message reached the disk: kept for navhil recover
-    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}})
+    w = CaptureWriter(out, {"devices": {"imu440": {"baud": 115200}}}, recoverable=True)
     w.raw("imu440", 0.0, b"\x55\x55S1")
     w.flush()
     w.abandon()

@@ -719,6 +719,8 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
     except OSError as e:
         raise CaptureError(f"cannot read {src}: {e.strerror}") from None
     try:
+        if not mf.buf:  # a writer killed before its header reached the disk
+            raise NothingRecovered(f"{src} is empty: nothing recovered")
         if mf.buf[:len(MAGIC)] != MAGIC:
             raise CaptureError(f"{src} is not an MCAP file: nothing to recover")
         kept: dict[str, int] = {}

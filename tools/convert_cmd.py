@@ -128,12 +128,12 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
                          if k not in ("software", "origin_ns", "source", "devices")} | extra
     meta = {**extra, "devices": devices,
             "source": "convert " + " ".join(s.path.name for s in sources)}
-    writer = CaptureWriter(output, meta, origin_ns=origin_ns, inputs=list(by_path))
     summary: dict[str, Any] = {"output": str(output), "inputs": [], "warnings": []}
     bar = tqdm(total=sum(s.size for s in sources), unit="B", unit_scale=True, desc="convert",
                disable=not progress or None, file=sys.stderr)
-    job = _Job(writer, origin_ns, utc_origin, bauds, rates, bar, summary["warnings"])
+    writer = CaptureWriter(output, meta, origin_ns=origin_ns, inputs=list(by_path))
     try:
+        job = _Job(writer, origin_ns, utc_origin, bauds, rates, bar, summary["warnings"])
         for s in sources:
             summary["inputs"].append(_CONVERTERS[s.kind](job, s))
         writer.add_metadata("navhil.convert", {"inputs": json.dumps(summary["inputs"])})
