@@ -24,14 +24,20 @@ bus = "slcan:/dev/ttyACM0@500000"   # recorded to /can/raw
 out = "slcan:/dev/ttyACM1@500000"   # the gateway's J1939 output
 ```
 
-Every key is optional; command-line options override the file. A file that does not parse, an unknown
-key or a value of the wrong type is one line of ``ConfigError``.
+Every key is optional; command-line options override the file. A file that does not parse (or is not
+UTF-8), an unknown key, a value of the wrong type or out of range (a baud, rate or duration that is not
+a finite number above 0) is one line of ``ConfigError``.
+
+``number_arg`` is the same range check for numbers on the command line (an argparse ``type``), shared by
+the commands whose options are seconds, counts or factors.
 """
 
 from __future__ import annotations
 
+import argparse
+import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +52,30 @@ TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list
        "declination_deg": NUMBER, "setup": (bool,)}
 SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
+POSITIVE = {"duration", "baud", "rate_hz"}  # keys whose value must be a finite number above 0
+FINITE = {"declination_deg"}
+
+
+def in_range(value: float, above: float | None = 0.0) -> bool:
+    """Whether ``value`` is finite and (unless ``above`` is None) greater than ``above``."""
+    return math.isfinite(value) and (above is None or value > above)
+
+
+def number_arg(kind: type[int] | type[float] = float, above: float = 0.0) -> Callable[[str], float]:
+    """An argparse ``type``: the option's text as a finite ``kind`` greater than ``above``. NaN, inf,
+    0 or a negative value are refused by argparse, before the command does any work."""
+    what = f"{'a whole number' if kind is int else 'a number'} greater than {above:g}"
+
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}") from None
+        if not in_range(value, above):
+            raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}")
+        return value
+
+    return parse
 
 
 class ConfigError(UserError):
@@ -65,6 +95,9 @@ def _check(table: Mapping[str, Any], keys: Mapping[str, tuple[type, ...]], where
         types = keys[k]
         if (isinstance(v, bool) and bool not in types) or not isinstance(v, types):
             raise ConfigError(f"{where}{k} must be {_type_name(types)}, not {v!r}")
+        if (k in POSITIVE or k in FINITE) and not in_range(v, 0.0 if k in POSITIVE else None):
+            raise ConfigError(f"{where}{k} must be a finite number{' above 0' if k in POSITIVE else ''}, "
+                              f"not {v!r}")
         out[k] = v
     return out
 
@@ -74,9 +107,11 @@ def load(path: str | Path) -> dict[str, Any]:
     ``can``) a dict of its keys."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode()
     except OSError as e:
         raise ConfigError(f"cannot read {path}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}), so not a TOML file") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
