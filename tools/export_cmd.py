@@ -15,7 +15,7 @@ from typing import IO, Any
 
 from google.protobuf.message import Message
 
-from tools.atomic import replacing
+from tools.atomic import check_output, replacing
 from tools.capture import Capture
 from tools.errors import UserError
 
@@ -34,6 +34,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.output != "-":
+        check_output(args.output, [args.file], "CSV")
     with Capture(args.file) as c:
         complete = c.complete
     if args.output == "-":
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         out = Path(args.output)
         try:
-            with replacing(out) as part, open(part, "w", newline="") as f:
+            with replacing(out, [args.file]) as part, open(part, "w", newline="") as f:
                 n = export_csv(args.file, args.topic, f)
         except OSError as e:
             raise UserError(f"cannot write {out}: {e.strerror}") from None

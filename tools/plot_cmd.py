@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    pyplot()
+    check_folder(args.output, "-o")
     written, complete = plot(args.file, args.output)
     print("wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
     if not complete:
@@ -50,6 +54,28 @@ def pyplot(command: str = "plot") -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def check_folder(path: str | Path, option: str) -> Path:
+    """Refuse, before any work, a folder for plots that cannot be written: a file, or a folder (when it
+    does not exist yet: the nearest one above it, where it would be made) in which no file can be made
+    (probed by making one, as ``tools.atomic.check_output`` does: /proc refuses, root passes every
+    permission check)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UserError(f"{option} {path} is a file: give a folder for the plots")
+    base = path
+    while not base.is_dir():
+        if base.exists() or base == base.parent:
+            raise UserError(f"cannot make {path}: {base} is not a folder")
+        base = base.parent
+    try:
+        fd, probe = tempfile.mkstemp(dir=base, prefix=".navhil-plots.", suffix=".probe")
+    except OSError as e:
+        raise UserError(f"cannot write plots to {path}: {e.strerror}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
 
 
 def load(path: str | Path) -> dict[str, Any]:
