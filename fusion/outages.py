@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from drivers.frames import NO_FIX, Frame, GpsFrame
 from fusion import earth
-from fusion.navigator import NavConfig, run
+from fusion.navigator import NavConfig, Navigator, run
 
 Array = NDArray[np.float64]
 
@@ -88,6 +88,19 @@ def _place(cand: Array, n: int, spacing: float, gap: float) -> list[float]:
             break
         starts.append(float(cand[j]))
     return starts
+
+
+def alignment_time(frames: Iterable[Frame], config: NavConfig | None = None) -> float | None:
+    """Time (s, the frames' clock) of the frame at which the navigator aligns on ``frames``, or None when
+    it never does. Every method aligns at the same GPS fix (one whose IMU stage delays the samples a
+    moment later); before it no method has a solution, so an outage that starts earlier has nothing
+    to score."""
+    nav = Navigator("kf", config or NavConfig())
+    for f in frames:
+        nav.step(f)
+        if nav.alignment is not None:
+            return f.t
+    return None
 
 
 def horizontal_error(solution: Any, truth: np.ndarray, t: ArrayLike | None = None) -> Array:

@@ -3,6 +3,7 @@ the table, plots, and one clear line for what a user can get wrong."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from firmware_sim.streams import drive
 from tools.capture import CaptureWriter
 from tools.cli import main
 from tools.evaluate_cmd import load
+from tools.simulate_cmd import write_capture
 
 
 def write_drive_capture(path: Path, scenario: str, seed: int, duration: float, truth: bool = True) -> Path:
@@ -60,13 +62,32 @@ def test_table_and_plots(capture: Path, tmp_path: Path, capsys: pytest.CaptureFi
 @pytest.mark.parametrize(("args", "message"), [
     (["--methods", "nosuch"], "unknown method nosuch"),
     (["--outages", "ten"], "--outages takes auto"),
-    (["--outage-length", "0"], "must be positive"),
 ])
 def test_user_mistakes_get_one_line(capture: Path, args: list[str], message: str,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate", str(capture), *args]) == 2
     err = capsys.readouterr().err
     assert err.startswith("navhil evaluate: ") and message in err and err.count("\n") == 1
+
+
+def test_an_outage_without_a_solution_is_a_dash_and_null_not_nan(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    d = drive("suburban", seed=3, duration=90.0)  # first fix, and the alignment, at 45 s
+    imu = [(t, data) for t, data in d.streams["imu440"] if not 60.0 <= t < 72.0]  # the IMU lost for 12 s
+    path = write_capture(dataclasses.replace(d, streams={**d.streams, "imu440": imu}), tmp_path / "gap.mcap")
+    argv = ["evaluate", str(path), "--methods", "kf", "--outages", "48,61", "--outage-length", "10"]
+    assert main([*argv, "--json"]) == 1  # printed, but not every outage could be scored
+    out = capsys.readouterr()
+    result = json.loads(out.out, parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
+    scored, lost = (o["methods"]["kf"] for o in result["outages"])
+    assert scored["rms"] > 0 and lost == {"max": None, "rms": None}
+    assert result["mean"]["kf"] == {"max": None, "rms": None}
+    assert out.err.strip() == ("navhil evaluate: warning: outage 2 at 61 s: no kf solution inside it (no IMU "
+                               "data?): no error for it, and no mean")
+    assert main(argv) == 1
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[-2].split() == ["Out.", "2", "61", "-", "-"] and rows[-1].split() == ["Mean", "-", "-"]
+    assert "nan" not in "".join(rows)
 
 
 def test_a_capture_without_truth_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

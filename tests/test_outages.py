@@ -10,7 +10,14 @@ from drivers.frames import SOLUTION_DTYPE, GpsFrame, HeadingFrame, ImuFrame
 from fusion import earth
 from fusion.kf import Kf
 from fusion.navigator import METHODS, MethodParts, register, run
-from fusion.outages import auto_outages, evaluate, gps_fix_times, horizontal_error, remove_gps
+from fusion.outages import (
+    alignment_time,
+    auto_outages,
+    evaluate,
+    gps_fix_times,
+    horizontal_error,
+    remove_gps,
+)
 from tests.test_navigator import simulate
 
 
@@ -110,3 +117,15 @@ def test_real_outages_are_the_gaps_with_gps_before_them_stretched_to_the_length(
     # skipped; 500-502: 100 s since 400, and after 210 + 45: kept
     assert real_outages(fixes, 45.0) == [(199.0, 45.0), (499.0, 45.0)]
     assert real_outages(fixes, 5.0, lead=50.0) == [(199.0, 11.0), (299.0, 101.0), (499.0, 5.0)]
+
+
+def test_alignment_time_is_where_the_solutions_begin(drive):
+    # the simulated receiver's first fix comes at 45 s; the navigator aligns on it, not before
+    aligned = alignment_time(drive.frames, drive.config)
+    first_fix = gps_fix_times(drive.frames)[0]
+    sol = run("kf", drive.frames, drive.config)
+    assert first_fix <= aligned < first_fix + 1.0
+    assert aligned <= sol["t"][0] < aligned + 0.1
+    # without GPS it never aligns, and no method has a solution
+    no_gps = list(remove_gps(drive.frames, [(0.0, 1e9)]))
+    assert alignment_time(no_gps, drive.config) is None and len(run("kf", no_gps, drive.config)) == 0

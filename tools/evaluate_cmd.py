@@ -1,10 +1,16 @@
 """``navhil evaluate CAPTURE``: every method through the same GPS outages of a capture, measured against
 its ``/truth/*``: per outage the maximum and RMS horizontal error, and their means (the layout of the
-paper's tables 1-3), as a table or ``--json``; ``--plots DIR`` draws each outage and the error in time."""
+paper's tables 1-3), as a table or ``--json``; ``--plots DIR`` draws each outage and the error in time.
+
+Outage starts given with ``--outages`` must fit: from the navigator's alignment (before it no method has
+a solution) to the end of the capture and its truth, one after the other. Anything else is refused
+before the methods run; the message names the span and the latest start that fits. A cell without a
+solution in its outage (an IMU gap, say) is ``-`` in the table and ``null`` in the JSON."""
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -19,6 +25,9 @@ from fusion import methods as navigator
 from fusion import outages
 from tools.capture import Capture
 from tools.errors import UserError
+from tools.log_config import number_arg
+
+EXIT_NO_SOLUTION = 1  # printed, but some method had no solution in some outage
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,11 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("capture", help="an MCAP capture with /truth/* (navhil simulate, navhil import)")
     p.add_argument("--methods", default="kf,ukf",
                    help="comma-separated, of: " + ", ".join(navigator.names()))
-    p.add_argument("--outage-length", type=float, default=45.0, help="seconds (default 45)")
+    p.add_argument("--outage-length", type=number_arg(), default=45.0, help="seconds (default 45)")
     p.add_argument("--outages", default="auto",
                    help="auto (spread over the drive), real (the capture's own GPS outages, each stretched "
                         "to --outage-length), or comma-separated starts in s from the capture's start")
-    p.add_argument("--count", type=int, default=8, help="with --outages auto: how many (default 8)")
+    p.add_argument("--count", type=number_arg(int), default=8,
+                   help="with --outages auto: how many (default 8)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
     p.set_defaults(run=run)
@@ -45,16 +55,42 @@ def parse_methods(text: str) -> list[str]:
     return names
 
 
-def parse_starts(text: str) -> list[float] | str:
+def parse_starts(text: str, option: str = "--outages") -> list[float] | str:
+    """``auto``, ``real`` or the comma-separated outage starts (s, finite, >= 0) of ``option``."""
     if text in ("auto", "real"):
         return text
     try:
         starts = [float(s) for s in text.split(",") if s.strip()]
     except ValueError:
-        raise UserError(f"--outages takes auto, real or comma-separated seconds, not {text!r}") from None
+        raise UserError(f"{option} takes auto, real or comma-separated seconds, not {text!r}") from None
     if not starts or any(not math.isfinite(s) or s < 0 for s in starts):
-        raise UserError(f"--outages takes auto, real or comma-separated seconds >= 0, not {text!r}")
+        raise UserError(f"{option} takes auto, real or comma-separated seconds >= 0, not {text!r}")
     return starts
+
+
+def check_starts(path: str | Path, starts: Sequence[float], length: float, span: float,
+                 aligned: float | None) -> None:
+    """Refuse outages (starts in s from the capture's start, ``length`` s each) that do not fit: ones that
+    start before the navigator aligns (``aligned``, None: never), run past ``span`` (s of frames and
+    truth both) or overlap another."""
+    if aligned is None:
+        raise UserError(f"{path}: the navigator never aligns (no usable GPS fix), so no method has a "
+                        "solution to lose in an outage")
+    earliest, latest = math.ceil(aligned * 10.0) / 10.0, math.floor((span - length) * 10.0) / 10.0
+    if span - length < aligned:
+        raise UserError(f"{path} has solutions from {aligned:.1f} to {span:.1f} s: too short for a "
+                        f"{length:g} s outage")
+    for s in starts:
+        if s < aligned:
+            raise UserError(f"the outage at {s:g} s starts before the navigator aligns at {aligned:.1f} s "
+                            f"(its first usable GPS fix): give starts from {earliest:g} to {latest:g} s")
+        if s + length > span + 1e-9:
+            raise UserError(f"the {length:g} s outage at {s:g} s runs past the end of {path} (0 to "
+                            f"{span:.1f} s): the latest start that fits is {latest:g} s")
+    for a, b in itertools.pairwise(sorted(starts)):
+        if b < a + length:
+            raise UserError(f"the outages at {a:g} and {b:g} s overlap ({length:g} s each): give starts at "
+                            f"least {length:g} s apart")
 
 
 RATE_TOLERANCE = 0.01  # an IMU within 1 % of the navigator's rate is taken at that nominal rate
@@ -96,17 +132,23 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
                      keep_solutions: bool = False) -> dict[str, Any]:
     """The ``--json`` result for one capture (also what ``navhil batch --run evaluate`` gathers).
     ``starts``: outage starts (s from the capture's start), or "auto" (``count`` spread over the drive)
-    or "real" (the capture's own GPS outages, each stretched to at least ``length`` s)."""
+    or "real" (the capture's own GPS outages, each stretched to at least ``length`` s, those that then
+    fit in the capture). Given starts that do not fit are refused (``check_starts``) before any method
+    runs."""
     frames, truth, config = load(path)
     t0 = next(f.t for f in frames if f.t is not None)
+    t_end = max(f.t for f in frames if f.t is not None)
+    span = min(t_end, float(truth["t"][-1])) - t0  # where both the methods and their truth are
     lengths: float | list[float] = length
     fix_times = outages.gps_fix_times(frames) - t0
     if starts == "auto" or starts is None:
-        t_end = max(f.t for f in frames if f.t is not None)
         starts = outages.auto_outages(t_end - t0, fix_times, length, count)
-    elif starts == "real":
-        found = outages.real_outages(fix_times, length)
+    elif starts == "real":  # a stretched outage must fit too, or its error would be of a shorter one
+        found = [(s, n) for s, n in outages.real_outages(fix_times, length) if s + n <= span]
         starts, lengths = [s for s, _ in found], [n for _, n in found]
+    else:
+        aligned = outages.alignment_time(frames, config)
+        check_starts(path, starts, length, span, None if aligned is None else aligned - t0)
     if not starts:
         raise UserError(f"{path}: no room for a {length:g} s outage with enough GPS before it "
                         "(or no real outage); give --outages explicitly")
@@ -128,8 +170,11 @@ def table(result: dict[str, Any]) -> str:
     lines = [f"{'outage':<9}{'start s':>8} " + "".join(f"{m:>{width}}" for m in methods),
              lead + "".join(f"{'Max':>{width - half}}{'RMS':>{half}}" for _ in methods)]
 
+    def cell(value: float, w: int) -> str:
+        return f"{value:>{w}.2f}" if math.isfinite(value) else f"{'-':>{w}}"
+
     def cells(values: dict[str, dict[str, float]]) -> str:
-        return "".join(f"{values[m]['max']:>{width - half}.2f}{values[m]['rms']:>{half}.2f}" for m in methods)
+        return "".join(cell(values[m]["max"], width - half) + cell(values[m]["rms"], half) for m in methods)
 
     for i, row in enumerate(result["outages"], 1):
         lines.append(f"{'Out. ' + str(i):<9}{row['start']:>8.0f} " + cells(row["methods"]))
@@ -137,23 +182,52 @@ def table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def json_ready(value: Any) -> Any:
+    """``value`` with every NaN or infinite float as None: ``--json`` prints JSON, which has no NaN."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def unscored(result: dict[str, Any]) -> list[str]:
+    """One line per outage in which some method has no solution (its cells are NaN)."""
+    out = []
+    for i, row in enumerate(result["outages"], 1):
+        empty = [m for m, v in row["methods"].items() if not math.isfinite(v["max"])]
+        if empty:
+            out.append(f"outage {i} at {row['start']:g} s: no {', '.join(empty)} solution inside it (no IMU "
+                       "data?): no error for it, and no mean")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     methods = parse_methods(args.methods)
     starts = parse_starts(args.outages)
-    if args.outage_length <= 0:
-        raise UserError("--outage-length must be positive")
-    result = evaluate_capture(args.capture, methods, args.outage_length, starts, args.count,
-                              keep_solutions=bool(args.plots))
-    if args.plots:
-        from tools.evaluate_plots import write_plots
+    plots = None
+    if args.plots:  # refused before the work, not after it
+        from tools.plot_cmd import check_folder, pyplot
 
-        for path in write_plots(result, Path(args.plots)):
-            print(f"wrote {path}", file=sys.stderr)
-        result.pop("solutions", None)
-        result.pop("truth", None)
+        pyplot("evaluate --plots")
+        plots = check_folder(args.plots, "--plots")
+    result = evaluate_capture(args.capture, methods, args.outage_length, starts, args.count,
+                              keep_solutions=plots is not None)
+    shown = {k: v for k, v in result.items() if k not in ("solutions", "truth")}
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps(json_ready(shown), indent=2, allow_nan=False))
     else:
         print(f"{args.capture}: horizontal error in {args.outage_length:g} s GPS outages (m)")
-        print(table(result))
-    return 0
+        print(table(shown))
+    sys.stdout.flush()  # the table stays on the terminal whatever happens to the plots
+    missing = unscored(result)
+    for line in missing:
+        print(f"navhil evaluate: warning: {line}", file=sys.stderr)
+    if plots is not None:
+        from tools.evaluate_plots import write_plots
+
+        for path in write_plots(result, plots):
+            print(f"wrote {path}", file=sys.stderr)
+    return EXIT_NO_SOLUTION if missing else 0

@@ -10,6 +10,7 @@ import numpy as np
 
 from fusion import earth
 from fusion.outages import horizontal_error
+from tools.errors import UserError
 from tools.plot_cmd import pyplot, save_png
 
 MARGIN = 10.0  # s of track shown before and after each outage
@@ -22,7 +23,10 @@ def _en(sol: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
 def write_plots(result: dict[str, Any], out_dir: Path) -> list[Path]:
     """Write ``outage_N.png`` per outage and ``error_vs_time.png``; returns the paths."""
     plt = pyplot("evaluate --plots")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot make {out_dir}: {e.strerror}") from None
     truth, solutions, t0 = result["truth"], result["solutions"], result["t0"]
     written = []
     for i, row in enumerate(result["outages"], 1):
