@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.test_convert import make_dumps
-from tools.batch_cmd import batch, run_one
+from tools.batch_cmd import batch, run_one, write_table
 from tools.capture import Capture
 from tools.cli import main
 
@@ -110,3 +110,10 @@ def test_batch_evaluate(tmp_path: Path, scheduler: str) -> None:
     assert good["ok"], good["error"]
     assert good["outages"] == 1 and 0 < good["mean.kf.rms"] <= good["mean.kf.max"] < 200
     assert not cut["ok"] and "no-truth.mcap" in cut["error"]
+
+
+def test_a_json_table_has_null_where_a_figure_is_missing(tmp_path: Path) -> None:
+    path = tmp_path / "t.json"
+    write_table([{"file": "a.mcap", "ok": True, "mean.kf.rms": float("nan"), "mean.kf.max": 2.5}], path)
+    [row] = json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
+    assert row == {"file": "a.mcap", "ok": True, "mean.kf.rms": None, "mean.kf.max": 2.5}

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import sys
 import time
@@ -22,7 +23,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from tools.atomic import check_output
 from tools.errors import UserError
+from tools.log_config import number_arg
 
 RUNS = ("convert", "info", "evaluate")
 CONNECT_TIMEOUT = 5.0  # s to reach a scheduler before saying it does not answer
@@ -38,15 +41,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                    "*.mcap otherwise)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="tcp://HOST:PORT of a running Dask scheduler (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=2, help="local cluster: worker processes (default 2)")
-    p.add_argument("--timeout", type=float, default=CONNECT_TIMEOUT,
+    p.add_argument("--workers", type=number_arg(int), default=2,
+                   help="local cluster: worker processes (default 2)")
+    p.add_argument("--timeout", type=number_arg(), default=CONNECT_TIMEOUT,
                    help=f"s to reach the scheduler (default {CONNECT_TIMEOUT:g})")
     p.add_argument("--table", default=None,
                    help="write the table to this .csv or .json (default: CSV on stdout)")
     p.add_argument("--methods", default="kf,ukf", help="evaluate: comma-separated methods (default kf,ukf)")
-    p.add_argument("--outage-length", type=float, default=45.0, help="evaluate: s of each GPS outage")
-    p.add_argument("--outages", type=int, default=8, help="evaluate: outages per capture, placed where GPS "
-                                                          "was up before them")
+    p.add_argument("--outage-length", type=number_arg(), default=45.0, help="evaluate: s of each GPS outage")
+    p.add_argument("--outages", type=number_arg(int), default=8,
+                   help="evaluate: outages per capture, placed where GPS was up before them")
     p.add_argument("--outage-starts", default=None, metavar="S,S,...",
                    help="evaluate: outage start times (s) instead of placing them")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -56,10 +60,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.work == "convert" and not args.output:
         raise UserError("batch --run convert needs -o DIR for the captures")
+    check_scheduler(args.scheduler)
+    methods, starts = [m for m in args.methods.split(",") if m], None
+    if args.work == "evaluate":  # the options every file would fail on, refused before the cluster starts
+        from tools.evaluate_cmd import parse_methods, parse_starts
+
+        methods = parse_methods(args.methods)
+        if args.outage_starts is not None:
+            starts = parse_starts(args.outage_starts, "--outage-starts")
     files = inputs(args.dir, args.pattern or ("*" if args.work == "convert" else "*.mcap"))
-    options = {"out_dir": args.output, "methods": [m for m in args.methods.split(",") if m],
-               "outage_length": args.outage_length, "outages": args.outages,
-               "starts": _starts(args.outage_starts)}
+    if args.table is not None:
+        check_output(args.table, files, what="table")
+    options = {"out_dir": args.output, "methods": methods, "outage_length": args.outage_length,
+               "outages": args.outages, "starts": starts}
     rows = batch(files, args.work, options, scheduler=args.scheduler, workers=args.workers,
                  timeout=args.timeout, progress=not args.no_progress)
     write_table(rows, args.table)
@@ -72,13 +85,23 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_SOME_FAILED if failed else 0
 
 
-def _starts(text: str | None) -> list[float] | None:
-    if text is None:
-        return None
+SCHEMES = ("tcp", "tls", "ws", "wss")  # the Dask transports that reach a scheduler on another host
+
+
+def check_scheduler(address: str | None) -> None:
+    """Refuse a scheduler address that is not SCHEME://HOST:PORT before a client is made: a client that
+    fails on its address leaves a half-made object whose clean-up prints a traceback at exit."""
+    if address is None:
+        return
+    from distributed.comm import parse_address, parse_host_port
+
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise UserError(f"--outage-starts wants seconds separated by commas, got {text!r}") from None
+        scheme, location = parse_address(address, strict=True)
+        _, port = parse_host_port(location)
+    except (ValueError, TypeError):
+        scheme, port = None, 0
+    if scheme not in SCHEMES or not 0 < port < 65536:
+        raise UserError(f"not a scheduler address: {address} (want tcp://HOST:PORT)")
 
 
 def inputs(directory: str | Path, pattern: str) -> list[Path]:
@@ -122,7 +145,7 @@ def _summary(path: Path) -> dict[str, Any]:
     r = info(path)
     decoders = r["decoders"].values()
     return {"complete": r["complete"], "duration_s": round(r["duration"], 6), "messages": r["messages"],
-            "channels": len(r["channels"]), "gaps": sum(c["gaps"] for c in r["channels"]),
+            "channels": len(r["channels"]), "gaps": sum(c["gaps"] or 0 for c in r["channels"]),
             "decoded_frames": sum(d["frames"] for d in decoders),
             "checksum_errors": sum(d["checksum_errors"] for d in decoders)}
 
@@ -173,6 +196,7 @@ def client(scheduler: str | None, workers: int, timeout: float) -> tuple[Any, An
     local cluster of ``workers`` processes on loopback without a dashboard."""
     from distributed import Client, LocalCluster
 
+    check_scheduler(scheduler)
     if scheduler:
         try:
             return Client(scheduler, timeout=f"{timeout}s", set_as_default=False), None
@@ -221,8 +245,10 @@ def write_table(rows: Iterable[dict[str, Any]], path: str | Path | None) -> None
     """The rows as CSV (columns: the union, in order of appearance) on stdout or to ``path``
     (``.json``: a list of objects)."""
     rows = list(rows)
-    if path is not None and str(path).endswith(".json"):
-        Path(path).write_text(json.dumps(rows, indent=1))
+    if path is not None and str(path).endswith(".json"):  # JSON has no NaN: a missing figure is null
+        rows = [{k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in r.items()}
+                for r in rows]
+        Path(path).write_text(json.dumps(rows, indent=1, allow_nan=False))
         return
     columns: dict[str, None] = {}
     for r in rows:
