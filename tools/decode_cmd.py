@@ -13,6 +13,7 @@ from typing import BinaryIO
 from drivers import ports, registry
 from drivers.frames import frame_to_dict
 from tools.errors import UserError
+from tools.log_config import number_arg
 
 CHUNK = 1 << 16
 
@@ -20,11 +21,11 @@ CHUNK = 1 << 16
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("decode", help="decode one device's bytes (dump, stdin or port) to JSON lines")
     p.add_argument("--device", required=True, help=f"one of: {', '.join(registry.DEVICES)}")
-    p.add_argument("--baud", type=int, default=None, help="line rate (default: the device's)")
+    p.add_argument("--baud", type=number_arg(int), default=None, help="line rate (default: the device's)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("file", nargs="?", help="raw byte dump, or - for stdin")
     src.add_argument("--port", help="read live from a serial port or pyserial URL")
-    p.add_argument("--duration", type=float, default=None, help="with --port: stop after this many s")
+    p.add_argument("--duration", type=number_arg(), default=None, help="with --port: stop after this many s")
     p.set_defaults(run=run)
 
 
