@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drivers import registry
 from drivers.frames import ImuFrame, MessageFrame
-from tests.test_convert import UTC0, imu_packet, make_dumps
+from tests.test_convert import UTC0, gps_message, imu_packet, make_dumps
 from tools.capture import Capture, CaptureWriter
 from tools.cli import main
 from tools.convert_cmd import convert
@@ -37,7 +38,9 @@ def test_info_counts_rates_span_and_decoders(converted: Path, capsys: pytest.Cap
     assert r["complete"] and r["start"] == 0.0 and r["duration"] == pytest.approx(9.99)
     assert r["start_utc"] == "2026-06-01T08:00:00.000Z"
     assert r["decoders"]["imu440"]["frames"] == 1000 and r["decoders"]["kvh"]["checksum_errors"] == 0
-    assert all(c["gaps"] == 0 for c in r["channels"] if c["topic"] != "/diagnostics")
+    raw = [c for c in r["channels"] if c["schema"] == "(raw bytes)"]
+    assert len(raw) == 3 and all(c["gaps"] is None and c["longest_gaps"] is None for c in raw)
+    assert all(c["gaps"] == 0 for c in r["channels"] if c not in raw and c["topic"] != "/diagnostics")
     assert "counter" in r["devices"]["imu440"]["time"]
     assert main(["info", str(converted)]) == 0
     text = capsys.readouterr().out
@@ -56,6 +59,34 @@ def test_info_finds_the_packets_a_dump_lost(tmp_path: Path) -> None:
     [gap] = imu["longest_gaps"]
     assert gap["t"] == pytest.approx(2.99) and gap["length"] == pytest.approx(2.01)
     assert r["decoders"]["imu440"]["packets_lost"] == 200
+
+
+def test_raw_reads_have_no_gaps_their_decoded_frames_do(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    # as a port delivers a 1 Hz receiver: each message in three reads 4 ms apart, then a second of
+    # silence; seconds 8-12 never came
+    out = tmp_path / "log.mcap"
+    dec = registry.get("superstar2").decoder(19200)
+    with CaptureWriter(out, {"devices": {"superstar2": {"baud": 19200}}}, origin_ns=UTC0 * 10**9) as w:
+        for k in [*range(0, 8), *range(13, 20)]:
+            msg = gps_message(k)
+            for i, t in enumerate((k, k + 0.004, k + 0.008)):
+                chunk = msg[i * len(msg) // 3:(i + 1) * len(msg) // 3]
+                w.raw("superstar2", t, chunk)
+                w.frames(dec.feed(chunk, t))
+    r = info(out)
+    ch = {c["topic"]: c for c in r["channels"]}
+    assert ch["/superstar2/raw"]["messages"] == 45
+    assert (ch["/superstar2/raw"]["gaps"], ch["/superstar2/raw"]["longest_gaps"]) == (None, None)
+    fix = ch["/gps/fix"]
+    assert fix["messages"] == 15 and fix["gaps"] == 1
+    [gap] = fix["longest_gaps"]
+    assert gap["t"] == pytest.approx(7.0) and gap["length"] == pytest.approx(6.0)
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert next(line for line in text if line.startswith("/superstar2/raw")).split()[-1] == "-"
+    assert [line for line in text if line.startswith("gaps ")] == [
+        "gaps /gps/fix: 1 (6.000 s); longest 6.000 s at 7.000"]
 
 
 def test_gaps_longest_first_and_none_in_a_steady_stream() -> None:

@@ -1,5 +1,9 @@
 """``navhil info FILE.mcap [--json]``: what a capture holds: channels, message counts, rates, time span,
-the decoders' statistics on its raw channels, and the gaps in each channel."""
+the decoders' statistics on its raw channels, and the gaps in each decoded channel.
+
+A raw channel has no gaps of its own (``null`` in the JSON, ``-`` in the table): its times are those of
+the port's reads, which come in bursts and pauses of the port's and the operating system's making, not
+at the device's rate. A device that stopped sending shows as a gap in the channels decoded from it."""
 
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from tools.capture import Capture
+from tools.log_config import number_arg
 
 GAP_FACTOR = 5.0  # an interval this many times the channel's median interval is a gap ...
 MIN_GAP = 0.05  # s ... and never shorter than this (reads of one packet come in bursts)
@@ -24,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="channels, counts, rates, span, decoder statistics and gaps of a capture")
     p.add_argument("file", help="the capture (.mcap)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    p.add_argument("--gap-factor", type=float, default=GAP_FACTOR,
+    p.add_argument("--gap-factor", type=number_arg(above=1.0), default=GAP_FACTOR,
                    help=f"a gap is an interval over this many median intervals (default {GAP_FACTOR:g})")
     p.set_defaults(run=run)
 
@@ -66,12 +71,14 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
         for topic, (schema, _) in sorted(topics.items()):
             t = times[topic]
             span = float(t[-1] - t[0]) if len(t) else 0.0
-            found = gaps(t, gap_factor)
+            found = None if not schema else gaps(t, gap_factor)  # raw reads: see the module's docstring
             channels.append({
                 "topic": topic, "schema": schema or "(raw bytes)", "messages": len(t),
                 "start": float(t[0]) if len(t) else None, "end": float(t[-1]) if len(t) else None,
-                "rate_hz": (len(t) - 1) / span if span > 0 else None, "gaps": len(found),
-                "gap_time": sum(g["length"] for g in found), "longest_gaps": found[:GAPS_LISTED]})
+                "rate_hz": (len(t) - 1) / span if span > 0 else None,
+                "gaps": None if found is None else len(found),
+                "gap_time": None if found is None else sum(g["length"] for g in found),
+                "longest_gaps": None if found is None else found[:GAPS_LISTED]})
         starts = [ch["start"] for ch in channels if ch["start"] is not None]
         ends = [ch["end"] for ch in channels if ch["end"] is not None]
         decoders = {d: c.decoder_stats(d) for d in c.raw_devices()}
@@ -107,8 +114,9 @@ def render(r: dict[str, Any]) -> str:
     for ch in r["channels"]:
         rate = f"{ch['rate_hz']:.2f}" if ch["rate_hz"] is not None else "-"
         span = f"{ch['end'] - ch['start']:.3f}" if ch["start"] is not None else "-"
+        n_gaps = "-" if ch["gaps"] is None else ch["gaps"]
         lines.append(f"{ch['topic']:<{width}}  {ch['schema']:<24} {ch['messages']:>9} {rate:>9} {span:>10} "
-                     f"{ch['gaps']:>5}")
+                     f"{n_gaps:>5}")
     for name, stats in sorted(r["decoders"].items()):
         lines.append(f"decoder {name}: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     for ch in r["channels"]:
