@@ -36,6 +36,15 @@ class DatasetError(ValueError):
     """A dataset that cannot be read; the message names the file and what is wrong (one line)."""
 
 
+def check_finite(rows: Array, path: Any, first_line: int) -> None:
+    """Refuse a table with a value that is not a finite number (``nan``, ``inf``, an empty cell), naming
+    the first line with one (``first_line``: the file's line number, from 1, of ``rows[0]``): such a
+    value would reach the encoders of the devices' packets, which have no way to carry it."""
+    bad = np.flatnonzero(~np.isfinite(rows.reshape(len(rows), -1)).all(axis=1))
+    if len(bad):
+        raise DatasetError(f"{path}: line {first_line + int(bad[0])}: a value that is not a finite number")
+
+
 def reference_truth(name: str, t: Array, lat: Array, lon: Array, height: Array, vel_enu: Array) -> Truth:
     """A ``Truth`` of a reference track: ``t`` (s), geodetic ``lat``/``lon`` (rad), ``height`` (m),
     ``vel_enu`` (m/s)."""

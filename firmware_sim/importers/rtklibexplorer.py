@@ -24,7 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_sim.importers.reference import DatasetError, G, imported_drive, imu_samples, reference_truth
+from firmware_sim.importers.reference import (
+    DatasetError,
+    G,
+    check_finite,
+    imported_drive,
+    imu_samples,
+    reference_truth,
+)
 from firmware_sim.streams import Drive
 
 IMU_FILE, TAG_FILE, POS_FILE = "imu_1934.csv", "imu_1934.csv.tag", "gnss_1934_sf.pos"
@@ -71,6 +78,7 @@ def _imu(folder: Path) -> tuple[np.ndarray, np.ndarray]:
         raise DatasetError(f"{folder / IMU_FILE}: {e}") from None
     if rows.ndim != 2 or rows.shape[1] != 7 or len(rows) < 100:
         raise DatasetError(f"{folder / IMU_FILE}: expected 7 columns, 100 Hz rows")
+    check_finite(rows, folder / IMU_FILE, 2)  # lines[0] is skipped
     start, ms, offset = _tag(folder / TAG_FILE)
     # End of each line in the logged (CRLF) byte count: LF file offset + one CR per line so far.
     ends = np.cumsum([len(line) + 2 for line in lines])[1:-1]
@@ -86,14 +94,20 @@ def _tag(path: Path) -> tuple[float, np.ndarray, np.ndarray]:
     if not raw.startswith(b"TIMETAG") or len(raw) < _TAG_HEADER + 16:
         raise DatasetError(f"{path}: not an RTKLIB TIMETAG file")
     _, whole, frac = struct.unpack_from("<IId", raw, _TAG_HEADER)
+    if not 0.0 <= frac < 1.0:
+        raise DatasetError(f"{path}: the start time's fraction of a second is {frac!r}")
     rec = np.frombuffer(raw, "<u4", offset=_TAG_HEADER + 16).reshape(-1, 2)
     return whole + frac, rec[:, 0].astype(float), rec[:, 1].astype(float)
 
 
 def _solution(path: Path) -> np.ndarray:
     """RTKLIB .pos rows: GPST (s since 1970, GPS scale), lat, lon (deg), height (m), vn, ve, vu (m/s)."""
+    try:
+        text = path.read_bytes().decode()
+    except UnicodeDecodeError as e:
+        raise DatasetError(f"{path}: not a text file (byte {e.start} is not UTF-8)") from None
     out = []
-    for line in path.read_text().splitlines():
+    for number, line in enumerate(text.splitlines(), 1):
         if line.startswith("%") or not line.strip():
             continue
         f = line.split()
@@ -104,6 +118,7 @@ def _solution(path: Path) -> np.ndarray:
                         float(f[15]), float(f[16]), float(f[17])])
         except (ValueError, IndexError):
             raise DatasetError(f"{path}: cannot read solution line {line[:40]!r}") from None
+        check_finite(np.array(out[-1:]), path, number)
     if len(out) < 2:
         raise DatasetError(f"{path}: fewer than two solution epochs")
     return np.array(out)

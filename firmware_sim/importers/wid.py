@@ -29,7 +29,13 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.signal import correlate
 
-from firmware_sim.importers.reference import DatasetError, imported_drive, imu_samples, reference_truth
+from firmware_sim.importers.reference import (
+    DatasetError,
+    check_finite,
+    imported_drive,
+    imu_samples,
+    reference_truth,
+)
 from firmware_sim.streams import Drive
 from fusion import earth
 
@@ -88,6 +94,7 @@ def _table(path: Path, skip: int, columns: int) -> np.ndarray:
         raise DatasetError(f"{path}: {e}") from None
     if data.ndim != 2 or len(data) < 100 or np.isnan(data).all(axis=0).any():
         raise DatasetError(f"{path}: expected {columns} numeric columns")
+    check_finite(data, path, skip + 1)  # line numbers as long as the file has no blank lines
     return data
 
 
