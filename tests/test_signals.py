@@ -246,12 +246,12 @@ def test_sigterm_during_recover_leaves_no_output_and_no_temporary(tmp_path, dump
 # -- bad arguments: one line, exit 2, before any port ---------------------------------------------------
 
 @pytest.mark.parametrize(("extra", "words"), [
-    (["--duration", "nan"], "--duration must be a positive number"),
-    (["--duration", "inf"], "--duration must be a positive number"),
-    (["--imu-baud", "0"], "--imu-baud must be a positive whole number"),
-    (["--imu-baud", "-9600"], "--imu-baud must be a positive whole number"),
-    (["--imu-baud", "fast"], "--imu-baud must be a positive whole number"),
-    (["--gps", "/dev/null", "--gps-baud", "19200.5"], "--gps-baud must be a positive whole number"),
+    (["--duration", "nan"], "--duration: must be a number greater than 0"),
+    (["--duration", "inf"], "--duration: must be a number greater than 0"),
+    (["--imu-baud", "0"], "--imu-baud: must be a whole number greater than 0"),
+    (["--imu-baud", "-9600"], "--imu-baud: must be a whole number greater than 0"),
+    (["--imu-baud", "fast"], "--imu-baud: must be a whole number greater than 0"),
+    (["--gps", "/dev/null", "--gps-baud", "19200.5"], "--gps-baud: must be a whole number greater than 0"),
     (["-o", "/proc/x.mcap"], "cannot write /proc/x.mcap"),
     (["-o", "{tmp}"], "is a directory"),
     (["-o", "{tmp}/no/such/folder.mcap"], "is not a directory"),
@@ -275,9 +275,8 @@ def test_bad_log_arguments_are_refused_before_the_device_hears_anything(tmp_path
 def test_a_bad_baud_in_the_configuration_is_one_line(tmp_path):
     cfg = tmp_path / "rig.toml"
     cfg.write_text('[imu]\nport = "/dev/null"\nbaud = 0\n')
-    args = build_parser(["log"]).parse_args(["log", "--config", str(cfg), "-o", str(tmp_path / "x.mcap")])
-    with pytest.raises(UserError, match=r"\[imu\] baud must be a positive whole number"):
-        session_from(args, log_config.load(cfg))
+    with pytest.raises(UserError, match=r"\[imu\] baud must be a finite number above 0, not 0"):
+        log_config.load(cfg)
 
 
 @pytest.mark.parametrize(("argv", "words"), [

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator, Sequence
+from typing import NoReturn
 
 from drivers.errors import DriverError
 from tools.errors import UserError
@@ -28,12 +29,21 @@ COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "pl
             "simulate", "import", "hil-test")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A mistake in the arguments is one line, ``navhil CMD: what is wrong (see navhil CMD --help)``,
+    and exit 2, as every other user error is; the usage stays in ``--help``."""
+
+    def error(self, message: str) -> NoReturn:
+        _say(f"{self.prog}: {message} (see {self.prog} --help)")
+        raise SystemExit(EXIT_USAGE)
+
+
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     """The parser. Only the command named in ``argv`` is imported (commands pull in numba, scipy, dask:
     seconds of start-up that a logger or a decode must not pay); without one, all are, for the help."""
     chosen = next((a for a in argv if not a.startswith("-")), None)
-    p = argparse.ArgumentParser(prog="navhil", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = OneLineParser(prog="navhil", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for name in COMMANDS:
         if chosen in COMMANDS and name != chosen:
             sub.add_parser(name)

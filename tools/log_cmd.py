@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
-import math
 import signal
 import sys
 import threading
@@ -46,15 +45,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
     for name, (device, _) in log_config.SENSORS.items():
         p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
-        p.add_argument(f"--{name}-baud", metavar="BAUD",
+        p.add_argument(f"--{name}-baud", metavar="BAUD", type=log_config.number_arg(int),
                        help=f"its line rate (default {registry.get(device).baud})")
     p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
     p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
     p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
     p.add_argument("--config", type=Path, help="TOML configuration (see tools/log_config.py)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds (default: at SIGINT)")
-    p.add_argument("--method", help="live fusion method: none, kf, ukf, ... (fusion.navigator.METHODS; "
-                                    "default kf when fusion is present, else none)")
+    p.add_argument("--duration", type=log_config.number_arg(),
+                   help="stop after this many seconds (default: at SIGINT)")
+    p.add_argument("--method", help="live fusion method: none, kf, kf-nhc, ... (navhil evaluate --methods "
+                                    "list; default kf)")
     p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.set_defaults(run=run)
@@ -72,9 +72,8 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
         url = _pick(getattr(args, name), table, "port")
         if url is None:
             continue
-        flag = getattr(args, f"{name}_baud")
-        baud = _baud(flag, f"--{name}-baud") if flag is not None else _baud(
-            table.get("baud", registry.get(device).baud), f"[{name}] baud")
+        # the command line's numbers are checked by argparse, the file's by log_config.load
+        baud = _pick(getattr(args, f"{name}_baud"), table, "baud", registry.get(device).baud)
         spec = PortSpec(url, baud, float(table.get("rate_hz", rate)))
         try:
             RATE_CHECKS[device](spec.rate_hz)
@@ -90,8 +89,6 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
     method = _pick(args.method, cfg, "method", "kf")
     duration = _pick(args.duration, cfg, "duration")
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise UserError(f"--duration must be a positive number of seconds, not {duration:g}")
     _check_output(Path(output))
     fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
@@ -99,17 +96,6 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
             "config": str(args.config) if args.config else None}
     setup = not args.no_setup and cfg.get("setup", True)
     return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
-
-
-def _baud(value: Any, where: str) -> int:
-    """A line rate from an option (text) or the configuration (a number): a positive whole number."""
-    try:
-        baud = int(value, 10) if isinstance(value, str) else value
-    except ValueError:
-        baud = None
-    if not isinstance(baud, int) or isinstance(baud, bool) or baud <= 0:
-        raise UserError(f"{where} must be a positive whole number of baud, not {value!r}")
-    return baud
 
 
 def _check_output(path: Path) -> None:
