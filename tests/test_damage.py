@@ -5,6 +5,7 @@ never replaced."""
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import shutil
 import subprocess
@@ -200,6 +201,7 @@ def test_a_recovery_that_keeps_nothing_is_exit_1_and_writes_nothing(tmp_path: Pa
 def test_hostile_bytes_never_raise_and_never_invent_a_message(small_capture: tuple[Path, set], tmp_path: Path,
                                                               data: st.DataObject) -> None:
     src, sent = small_capture
+    data_sent = {d for _, d in sent}
     raw = bytearray(src.read_bytes())
     for _ in range(data.draw(st.integers(1, 4))):
         kind = data.draw(st.sampled_from(["flip", "zero", "garbage", "cut", "insert"]))
@@ -223,8 +225,7 @@ def test_hostile_bytes_never_raise_and_never_invent_a_message(small_capture: tup
     out.unlink(missing_ok=True)
     try:
         with Capture(bad, warn=lambda _: None) as c:
-            got = {(t, d) for t, d in c.raw("kvh")}
-            assert got <= sent
+            assert {d for _, d in c.raw("kvh")} <= data_sent
             c.verify()
     except CaptureError:
         pass
@@ -232,8 +233,8 @@ def test_hostile_bytes_never_raise_and_never_invent_a_message(small_capture: tup
         recover(bad, out)
     except CaptureError:
         return
-    with Capture(out, warn=lambda _: None) as c:
-        assert {(t, d) for t, d in c.raw("kvh")} <= sent
+    with Capture(out, warn=lambda _: None) as c:  # times rest on metadata, which has no CRC: bytes only
+        assert {d for _, d in c.raw("kvh")} <= data_sent
 
 
 @pytest.fixture(scope="module")
@@ -261,3 +262,16 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(drive: Path, small_disk: Pat
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "No space left on device" in lines[0], r.stderr
     assert sorted(p.name for p in small_disk.iterdir()) == before
+
+
+def test_info_lists_the_damage_in_its_json_and_exits_1(drive: Path, tmp_path: Path) -> None:
+    offset, length = middle_chunk(drive)
+    bad = tmp_path / "bad.mcap"
+    flip(drive, bad, offset + length // 2)
+    r = navhil("info", str(bad), "--json")
+    assert r.returncode == 1, r.stderr
+    [d] = json.loads(r.stdout)["damage"]
+    assert d["offset"] == offset and d["messages_lost"] > 0 and d["topics"]["/imu440/raw"] > 0
+    assert "Traceback" not in r.stderr and "navhil recover" in r.stderr
+    r = navhil("info", str(drive), "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["damage"] == []

@@ -494,14 +494,14 @@ class Capture:
         if raw is None:
             self._mcap.close()
             raise CaptureError(f"{self.path} has no navhil metadata: not a navhil capture")
-        self.metadata: dict[str, Any] = {k: _json_or_text(v) for k, v in raw.items()}
-        origin, devices = self.metadata.get("origin_ns", 0), self.metadata.get("devices", {})
-        if not isinstance(origin, int) or not isinstance(devices, dict):
+        meta = navhil_metadata(raw)
+        if meta is None:
             self._mcap.close()
-            raise CaptureError(f"{self.path}: its navhil metadata is damaged (origin_ns {origin!r}, "
-                               f"devices {type(devices).__name__})")
-        self.origin_ns = origin
-        self.devices: dict[str, dict[str, Any]] = devices
+            raise CaptureError(f"{self.path}: its navhil metadata is damaged (origin_ns "
+                               f"{raw.get('origin_ns')!r}): navhil recover can rewrite it with POSIX times")
+        self.metadata: dict[str, Any] = meta
+        self.origin_ns: int = meta.get("origin_ns", 0)
+        self.devices: dict[str, dict[str, Any]] = meta.get("devices", {})
         self._tell()
 
     def _tell(self) -> None:
@@ -657,6 +657,16 @@ class Capture:
         self.close()
 
 
+def navhil_metadata(raw: Mapping[str, str]) -> dict[str, Any] | None:
+    """The ``navhil`` metadata record's values (JSON text each), or None when the ones reading depends
+    on do not parse (metadata records carry no CRC: a flipped bit shows here)."""
+    meta = {k: _json_or_text(v) for k, v in raw.items()}
+    origin, devices = meta.get("origin_ns", 0), meta.get("devices", {})
+    if not isinstance(origin, int) or isinstance(origin, bool) or not isinstance(devices, dict):
+        return None
+    return meta
+
+
 def _frame_time(f: Frame) -> float:
     return f.t if f.t is not None else -math.inf
 
@@ -730,6 +740,7 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                 out = _Out(f, f"navhil/{__version__} recover")
                 schemas: dict[int, int] = {}
                 channels: dict[int, tuple[int, str]] = {}
+                names: set[str] = set()  # the metadata records written
 
                 def keep(records: list[Any]) -> None:
                     nonlocal orphaned
@@ -745,7 +756,9 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                             if r.id not in schemas:
                                 schemas[r.id] = out.schema(r.name, r.encoding, r.data)
                         elif type(r) is Metadata:
-                            out.metadata(r.name, r.metadata)
+                            if r.name != "navhil" or navhil_metadata(r.metadata) is not None:
+                                out.metadata(r.name, r.metadata)
+                                names.add(r.name)
                         elif r.id not in channels:
                             channels[r.id] = (out.channel(r.topic, r.message_encoding,
                                                           schemas.get(r.schema_id, 0), r.metadata), r.topic)
@@ -753,13 +766,11 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                 w = walk(mf.buf, keep)
                 if not kept:
                     raise NothingRecovered(f"{src}: no message could be verified: nothing recovered")
-                meta = next((m.metadata for m in w.metadata if m.name == "navhil"), None)
-                if meta is None:  # its record was in the damage: the times stay POSIX (origin 0)
-                    meta = {"source": json.dumps(f"recover {src.name}: the navhil metadata was lost"),
-                            "origin_ns": "0"}
-                    out.metadata("navhil", meta)
-                origin = _json_or_text(meta.get("origin_ns", "0"))
-                origin_ns = origin if isinstance(origin, int) else 0
+                meta = next((navhil_metadata(m.metadata) for m in w.metadata if m.name == "navhil"), None)
+                if "navhil" not in names or meta is None:  # damaged or lost: the times stay POSIX
+                    meta = {"source": f"recover {src.name}: the navhil metadata was lost", "origin_ns": 0}
+                    out.metadata("navhil", {k: json.dumps(v) for k, v in meta.items()})
+                origin_ns = meta["origin_ns"]
                 lost = [damage_entry(d, w.channels, origin_ns) for d in w.damage]
                 out.metadata("navhil.recover", {"source": json.dumps(src.name), "lost": json.dumps(lost),
                                                 "orphaned": json.dumps(orphaned), "tail": json.dumps(w.tail)})

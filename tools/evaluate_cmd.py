@@ -109,8 +109,10 @@ def nav_config(metadata: dict[str, Any]) -> navigator.NavConfig:
     return navigator.NavConfig(**fields)
 
 
-def load(path: str | Path) -> tuple[list[Frame], np.ndarray, navigator.NavConfig]:
-    """A capture's frames, truth and navigator settings; one clear error when it has no truth."""
+def load(path: str | Path, damage: list[dict[str, Any]] | None = None
+         ) -> tuple[list[Frame], np.ndarray, navigator.NavConfig]:
+    """A capture's frames, truth and navigator settings; one clear error when it has no truth. The
+    damaged parts the reading skipped go into ``damage`` when a list is given."""
     with Capture(path) as c:
         truth = c.solutions("truth")
         if len(truth) < 2:
@@ -118,6 +120,8 @@ def load(path: str | Path) -> tuple[list[Frame], np.ndarray, navigator.NavConfig
                             "(navhil simulate and navhil import write one)")
         frames = list(c.frames())
         config = nav_config(c.metadata)
+        if damage is not None:
+            damage.extend(c.damage())
     if not frames:
         raise UserError(f"{path}: no device frames decode from its raw channels")
     rate = navigator.imu_rate(frames)
@@ -134,7 +138,8 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
     or "real" (the capture's own GPS outages, each stretched to at least ``length`` s, those that then
     fit in the capture). Given starts that do not fit are refused (``check_starts``) before any method
     runs."""
-    frames, truth, config = load(path)
+    damage: list[dict[str, Any]] = []
+    frames, truth, config = load(path, damage)
     t0 = next(f.t for f in frames if f.t is not None)
     t_end = max(f.t for f in frames if f.t is not None)
     span = min(t_end, float(truth["t"][-1])) - t0  # where both the methods and their truth are
@@ -155,6 +160,7 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
                               keep_solutions=keep_solutions)
     result["capture"] = str(path)
     result["t0"] = t0
+    result["damage"] = damage  # parts of the capture skipped as damaged (each told on stderr too)
     if keep_solutions:
         result["truth"] = truth
     return result

@@ -136,8 +136,11 @@ class Logger:
         self.proc.wait()
 
 
-def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, list[tuple[float, Any]]],
-                                                                     dict[str, int]]:
+Schedules = dict[str, list[tuple[float, Any]]]
+
+
+def schedules(capture: Path, duration: float | None = None, damage: list | None = None
+              ) -> tuple[Schedules, dict[str, int]]:
     """The capture's raw channels as replay schedules (the first ``duration`` s of the capture when
     given): ``(t s, bytes)`` per serial device and ``(t s, can.Message)`` for ``can``; and the line rate
     of each (baud; bit/s for CAN)."""
@@ -154,6 +157,8 @@ def schedules(capture: Path, duration: float | None = None) -> tuple[dict[str, l
         if CAN_DEVICE in out:
             _, _, bitrate = str(c.devices.get(CAN_DEVICE, {}).get("bus", "")).partition("@")
             rates[CAN_DEVICE] = int(bitrate) if bitrate.isdigit() else CAN_BITRATE
+        if damage is not None:
+            damage.extend(c.damage())  # skipped, and told on stderr: the replay plays what verified
     out = {d: s for d, s in out.items() if s}
     if not out:
         raise UserError(f"{capture} has no raw channel to replay")
@@ -257,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--duration must be positive")
     from hil import replay
 
-    plan, bauds = schedules(args.capture, args.duration)
+    damage: list[dict[str, Any]] = []
+    plan, bauds = schedules(args.capture, args.duration, damage)
     for d, s in plan.items():
         if d not in FLAGS:
             continue  # a CAN bus's load is the slcan hub's to keep
@@ -267,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="navhil-hil-") as tmp:
         result, got, _ = replay_into_logger(plan, bauds, args.speed, Path(tmp))
     report = compare(result, got, bauds)
+    report["damage"] = damage
     for d in report["devices"].values():
         d["problems"] = problems(d)
     if args.json:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.capture import Capture
+from tools.capture import Capture, describe
 from tools.log_config import number_arg
 
 GAP_FACTOR = 5.0  # an interval this many times the channel's median interval is a gap ...
@@ -43,8 +43,13 @@ def run(args: argparse.Namespace) -> int:
     if not report["complete"]:
         print(f"navhil info: {args.file} is truncated (no MCAP summary): read up to where it ends",
               file=sys.stderr)
-        return EXIT_INCOMPLETE
-    return 0
+    if report["damage"]:
+        lost = [d["messages_lost"] for d in report["damage"]]
+        known = sum(n for n in lost if n is not None)
+        print(f"navhil info: {args.file} has {len(lost)} damaged part(s), skipped: {known} messages lost"
+              + (" and more that no index counts" if None in lost else "")
+              + f" (navhil recover {args.file} -o NEW.mcap keeps the rest)", file=sys.stderr)
+    return EXIT_INCOMPLETE if not report["complete"] or report["damage"] else 0
 
 
 def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict[str, float]]:
@@ -65,6 +70,7 @@ def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict[str, float]]:
 def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
     """The report ``navhil info`` prints, as a dict (times in s on the capture clock)."""
     with Capture(path) as c:
+        damage = c.verify()  # every chunk opened once: all of the damage is listed, not what a read met
         topics = c.topics()
         times = c.times(topics)
         channels = []
@@ -89,7 +95,7 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
             "start_utc": _utc(c.origin_ns + round(t0 * 1e9)) if starts else None,
             "start": t0, "end": t1, "duration": t1 - t0, "messages": sum(ch["messages"] for ch in channels),
             "source": c.metadata.get("source", ""), "software": c.metadata.get("software", ""),
-            "devices": c.devices, "channels": channels, "decoders": decoders,
+            "devices": c.devices, "channels": channels, "decoders": decoders, "damage": damage,
         }
 
 
@@ -103,6 +109,8 @@ def render(r: dict[str, Any]) -> str:
              f"{r['messages']} messages, {r['duration']:.3f} s from t = {r['start']:.3f} s"
              + (f" ({r['start_utc']})" if r["start_utc"] else ""),
              f"source: {r['source']}   software: {r['software']}"]
+    for d in r.get("damage", []):
+        lines.append(f"DAMAGED: {describe(d)}")
     for name, dev in sorted(r["devices"].items()):
         detail = ", ".join(f"{k} {v}" for k, v in dev.items() if k in ("baud", "file", "format", "chosen"))
         lines.append(f"device {name}: {detail}")

@@ -75,6 +75,7 @@ def number_arg(kind: type[int] | type[float] = float, above: float = 0.0) -> Cal
             raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}")
         return value
 
+    parse.__name__ = kind.__name__  # what the option takes, as for a plain type=int or type=float
     return parse
 
 
