@@ -275,3 +275,18 @@ def test_info_lists_the_damage_in_its_json_and_exits_1(drive: Path, tmp_path: Pa
     assert "Traceback" not in r.stderr and "navhil recover" in r.stderr
     r = navhil("info", str(drive), "--json")
     assert r.returncode == 0 and json.loads(r.stdout)["damage"] == []
+
+
+def test_evaluate_says_in_its_json_what_it_skipped(tmp_path: Path) -> None:
+    from firmware_sim.streams import drive as make_drive
+    from tools.simulate_cmd import write_capture
+
+    good = tmp_path / "drive.mcap"
+    write_capture(make_drive("suburban", seed=1, duration=150.0), good)
+    offset, length = middle_chunk(good)
+    bad = tmp_path / "bad.mcap"
+    flip(good, bad, offset + length // 2)
+    r = navhil("evaluate", str(bad), "--methods", "kf", "--outage-length", "20", "--outages", "120", "--json")
+    assert r.returncode == 0, r.stderr
+    [d] = json.loads(r.stdout)["damage"]
+    assert d["offset"] == offset and "damaged" in r.stderr

@@ -70,7 +70,7 @@ def test_truth_at_ten_hertz(simulated):
 
 @pytest.mark.parametrize("argv, message", [
     (["simulate", "no-such-scenario"], "no scenario 'no-such-scenario'"),
-    (["simulate", "suburban", "--duration", "-1"], "--duration must be a positive"),
+    (["simulate", "suburban", "--duration", "-1"], "--duration: must be a number greater than 0"),
     (["import", "nonsense", "."], "unknown dataset 'nonsense'"),
     (["import", "wid", "/nonexistent/trial02"], "no CAR.csv"),
 ])

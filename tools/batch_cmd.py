@@ -23,9 +23,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from tools.arguments import number_arg
 from tools.atomic import check_output
 from tools.errors import UserError
-from tools.log_config import number_arg
 
 RUNS = ("convert", "info", "evaluate")
 CONNECT_TIMEOUT = 5.0  # s to reach a scheduler before saying it does not answer

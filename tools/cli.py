@@ -82,7 +82,10 @@ def _say(text: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # a usage error (one line, 2) or --help (0): an exit code, also in-process
+        return e.code if isinstance(e.code, int) else EXIT_USAGE
     with interrupt_on_stop_signals():
         try:
             return int(args.run(args) or 0)

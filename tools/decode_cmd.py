@@ -12,8 +12,8 @@ from typing import BinaryIO
 
 from drivers import ports, registry
 from drivers.frames import frame_to_dict
+from tools.arguments import number_arg
 from tools.errors import UserError
-from tools.log_config import number_arg
 
 CHUNK = 1 << 16
 

@@ -34,6 +34,7 @@ from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, frame_to_di
 from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
 from hil.vserial import PtyPair, start_paced_writer
+from tools.arguments import SEED, number_arg
 from tools.errors import UserError
 
 if TYPE_CHECKING:
@@ -58,10 +59,10 @@ STOP_GRACE = 30.0  # s the logger may take to finish its file after SIGTERM when
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the whole rig end to end: simulated devices on ptys, navhil log, fusion")
-    p.add_argument("--seconds", type=float, default=20.0, help="seconds of drive to run (default 20)")
-    p.add_argument("--speed", type=float, default=None,
+    p.add_argument("--seconds", type=number_arg(), default=20.0, help="seconds of drive to run (default 20)")
+    p.add_argument("--speed", type=number_arg(), default=None,
                    help="speed factor (default 1; with --real 2: its 115200 baud line carries at most 3.5)")
-    p.add_argument("--seed", type=int, default=0, help="which simulated units (default 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="which simulated units (default 0)")
     p.add_argument("--real", action="store_true",
                    help="instead: a real drive's IMU through a paced pty, checked bit-exact")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="where to write (default out/demo)")
@@ -69,10 +70,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.seconds > 0:
-        raise UserError("--seconds must be positive")
-    if args.speed is not None and not args.speed > 0:
-        raise UserError("--speed must be positive")
     _make_out(args.out)
     if args.real:
         return run_real(args.out, args.seconds, 2.0 if args.speed is None else args.speed)

@@ -22,9 +22,9 @@ import numpy as np
 
 from drivers.frames import Frame
 from fusion import methods, navigator, outages
+from tools.arguments import number_arg
 from tools.capture import Capture
 from tools.errors import UserError
-from tools.log_config import number_arg
 
 EXIT_NO_SOLUTION = 1  # printed, but some method had no solution in some outage
 
@@ -160,7 +160,8 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
                               keep_solutions=keep_solutions)
     result["capture"] = str(path)
     result["t0"] = t0
-    result["damage"] = damage  # parts of the capture skipped as damaged (each told on stderr too)
+    if damage:  # parts of the capture skipped as damaged (each told on stderr too)
+        result["damage"] = damage
     if keep_solutions:
         result["truth"] = truth
     return result

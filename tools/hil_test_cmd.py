@@ -36,6 +36,7 @@ from typing import IO, Any
 
 from drivers import registry
 from hil.vserial import open_paths, parent_death_signal
+from tools.arguments import number_arg
 from tools.atomic import part_path
 from tools.errors import UserError
 from tools.log_config import SENSORS
@@ -54,8 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("hil-test", help="replay a capture into the real logger over ptys and compare")
     p.add_argument("capture", type=Path, help="the capture (.mcap) whose raw channels are replayed")
     p.add_argument("--json", action="store_true", help='print {"devices": {...}} as JSON, not a table')
-    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1)")
-    p.add_argument("--duration", type=float, help="replay only the first S seconds of the capture")
+    p.add_argument("--speed", type=number_arg(), default=1.0, help="replay speed factor (default 1)")
+    p.add_argument("--duration", type=number_arg(), help="replay only the first S seconds of the capture")
     p.set_defaults(run=run)
 
 
@@ -256,10 +257,6 @@ def table(report: Mapping[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.speed > 0:
-        raise UserError("--speed must be positive")
-    if args.duration is not None and not args.duration > 0:
-        raise UserError("--duration must be positive")
     from hil import replay
 
     damage: list[dict[str, Any]] = []
@@ -273,7 +270,8 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="navhil-hil-") as tmp:
         result, got, _ = replay_into_logger(plan, bauds, args.speed, Path(tmp))
     report = compare(result, got, bauds)
-    report["damage"] = damage
+    if damage:  # only then: the report's keys are a contract ({"devices"})
+        report["damage"] = damage
     for d in report["devices"].values():
         d["problems"] = problems(d)
     if args.json:

@@ -13,6 +13,7 @@ import argparse
 import importlib
 import sys
 
+from tools.arguments import SEED
 from tools.errors import UserError
 from tools.simulate_cmd import write_capture
 
@@ -24,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", help=f"one of: {', '.join(LOADERS)}")
     p.add_argument("path", help="the dataset's folder (rtklibexplorer drive_0708, or a WID trialNN)")
     p.add_argument("-o", "--output", required=True, help="the capture (.mcap) to write")
-    p.add_argument("--seed", type=int, default=0, help="draws of the synthesised GPS and compass errors")
+    p.add_argument("--seed", type=SEED, default=0, help="draws of the synthesised GPS and compass errors")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from tools.arguments import number_arg
 from tools.capture import Capture, describe
-from tools.log_config import number_arg
 
 GAP_FACTOR = 5.0  # an interval this many times the channel's median interval is a gap ...
 MIN_GAP = 0.05  # s ... and never shorter than this (reads of one packet come in bursts)

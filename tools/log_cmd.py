@@ -31,6 +31,7 @@ from mcap.stream_reader import StreamReader
 
 from drivers import registry
 from tools import __version__, log_config
+from tools.arguments import number_arg
 from tools.atomic import check_output, is_locked, part_path
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
@@ -45,13 +46,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
     for name, (device, _) in log_config.SENSORS.items():
         p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
-        p.add_argument(f"--{name}-baud", metavar="BAUD", type=log_config.number_arg(int),
+        p.add_argument(f"--{name}-baud", metavar="BAUD", type=number_arg(int),
                        help=f"its line rate (default {registry.get(device).baud})")
     p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
     p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
     p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
     p.add_argument("--config", type=Path, help="TOML configuration (see tools/log_config.py)")
-    p.add_argument("--duration", type=log_config.number_arg(),
+    p.add_argument("--duration", type=number_arg(),
                    help="stop after this many seconds (default: at SIGINT)")
     p.add_argument("--method", help="live fusion method: none, kf, kf-nhc, ... (navhil evaluate --methods "
                                     "list; default kf)")

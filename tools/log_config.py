@@ -34,15 +34,14 @@ the commands whose options are seconds, counts or factors.
 
 from __future__ import annotations
 
-import argparse
-import math
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tools.arguments import in_range
 from tools.errors import UserError
 
 # [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
@@ -54,29 +53,6 @@ SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
 POSITIVE = {"duration", "baud", "rate_hz"}  # keys whose value must be a finite number above 0
 FINITE = {"declination_deg"}
-
-
-def in_range(value: float, above: float | None = 0.0) -> bool:
-    """Whether ``value`` is finite and (unless ``above`` is None) greater than ``above``."""
-    return math.isfinite(value) and (above is None or value > above)
-
-
-def number_arg(kind: type[int] | type[float] = float, above: float = 0.0) -> Callable[[str], float]:
-    """An argparse ``type``: the option's text as a finite ``kind`` greater than ``above``. NaN, inf,
-    0 or a negative value are refused by argparse, before the command does any work."""
-    what = f"{'a whole number' if kind is int else 'a number'} greater than {above:g}"
-
-    def parse(text: str) -> float:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}") from None
-        if not in_range(value, above):
-            raise argparse.ArgumentTypeError(f"must be {what}, not {text!r}")
-        return value
-
-    parse.__name__ = kind.__name__  # what the option takes, as for a plain type=int or type=float
-    return parse
 
 
 class ConfigError(UserError):

@@ -16,6 +16,7 @@ runs here as on the rig. The devices' processes end with this one, however it en
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -30,6 +31,7 @@ from tqdm import tqdm
 from drivers import registry
 from drivers.frames import SolutionFrame
 from hil.vserial import PtyPair
+from tools.arguments import SEED, number_arg
 from tools.atomic import check_output
 from tools.capture import CaptureWriter
 from tools.errors import UserError
@@ -48,13 +50,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="a simulated drive (scenario) as a capture: raw, decoded and truth")
     p.add_argument("scenario", help="a shipped scenario (suburban, urban-ring) or a scenario TOML file")
     p.add_argument("-o", "--output", help="the capture (.mcap) to write")
-    p.add_argument("--seed", type=int, default=0, help="which simulated units (sensor errors; default 0)")
-    p.add_argument("--duration", type=float, default=None, help="only the first S seconds of the drive")
+    p.add_argument("--seed", type=SEED, default=0, help="which simulated units (sensor errors; default 0)")
+    p.add_argument("--duration", type=number_arg(), default=None,
+                   help="only the first S seconds of the drive")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--live", action="store_true",
                    help="run the devices live on pty ports (until SIGINT or the drive's end), no capture")
-    p.add_argument("--speed", type=float, default=1.0, help="with --live: simulation speed (default 1)")
-    p.add_argument("--start", type=float, default=0.0,
+    p.add_argument("--speed", type=number_arg(), default=1.0,
+                   help="with --live: simulation speed (default 1)")
+    p.add_argument("--start", type=number_arg(above=-math.inf), default=0.0,
                    help="with --live: begin S s into the drive (the rig was powered up S s before)")
     p.add_argument("--ports-dir", type=Path,
                    help="with --live: where the port symlinks go (default: a new temporary directory)")
@@ -62,8 +66,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.duration is not None and not args.duration > 0:
-        raise UserError("--duration must be a positive number of seconds")
     if args.live == (args.output is not None):
         raise UserError("give either -o FILE.mcap (a capture) or --live (devices on ports)")
     if args.output is not None:
