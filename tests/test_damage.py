@@ -290,3 +290,22 @@ def test_evaluate_says_in_its_json_what_it_skipped(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     [d] = json.loads(r.stdout)["damage"]
     assert d["offset"] == offset and "damaged" in r.stderr
+
+
+@pytest.mark.parametrize("command", ["plot", "evaluate", "convert", "export"])
+def test_a_message_that_does_not_decode_with_its_schema_is_one_line(tmp_path: Path, command: str) -> None:
+    from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+
+    path = tmp_path / "garbled.mcap"
+    w = CaptureWriter(path, {"source": "test"})
+    channel = w._channel("/truth/fix", "protobuf", w._schema(LocationFix.DESCRIPTOR))
+    for k in range(20):
+        w._add(channel, k * 10**8, b"\xff\xff\xff garbage, not a LocationFix")
+    w.close()
+    argv = {"plot": ["plot", str(path), "-o", str(tmp_path / "plots")],
+            "evaluate": ["evaluate", str(path)],
+            "convert": ["convert", str(path), "--no-progress", "-o", str(tmp_path / "out.mcap")],
+            "export": ["export", str(path), "--topic", "/truth/fix", "--csv", "-o", str(tmp_path / "x.csv")]}
+    r = navhil(*argv[command])
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "does not decode" in r.stderr, r.stderr
