@@ -233,28 +233,32 @@ def _num(v: float | None) -> float:
 
 def to_array(frames: Iterable[Frame], kind: type) -> np.ndarray:
     """Pack the frames of one navigation type into its structured array (others are skipped)."""
-    sel = [f for f in frames if isinstance(f, kind)]
     if kind is ImuFrame:
-        arr = np.zeros(len(sel), IMU_DTYPE)
-        for i, f in enumerate(sel):
-            arr[i] = (_num(f.t), f.accel, f.gyro, _num(f.temperature), f.status,
-                      -1 if f.seq is None else f.seq)
+        imus = [f for f in frames if isinstance(f, ImuFrame)]
+        arr = np.zeros(len(imus), IMU_DTYPE)
+        for i, imu in enumerate(imus):
+            arr[i] = (_num(imu.t), imu.accel, imu.gyro, _num(imu.temperature), imu.status,
+                      -1 if imu.seq is None else imu.seq)
     elif kind is GpsFrame:
-        arr = np.zeros(len(sel), GPS_DTYPE)
-        for i, f in enumerate(sel):
-            vel = f.vel_enu if f.vel_enu is not None else (np.nan,) * 3
-            arr[i] = (_num(f.t), _num(f.lat), _num(f.lon), _num(f.height), vel, _num(f.hfom),
-                      _num(f.vfom), _num(f.hdop), -1 if f.sats is None else f.sats,
-                      GPS_MODES.index(f.mode))
+        fixes = [f for f in frames if isinstance(f, GpsFrame)]
+        arr = np.zeros(len(fixes), GPS_DTYPE)
+        for i, fix in enumerate(fixes):
+            vel = fix.vel_enu if fix.vel_enu is not None else (np.nan,) * 3
+            arr[i] = (_num(fix.t), _num(fix.lat), _num(fix.lon), _num(fix.height), vel, _num(fix.hfom),
+                      _num(fix.vfom), _num(fix.hdop), -1 if fix.sats is None else fix.sats,
+                      GPS_MODES.index(fix.mode))
     elif kind is HeadingFrame:
-        arr = np.zeros(len(sel), HEADING_DTYPE)
-        for i, f in enumerate(sel):
-            arr[i] = (_num(f.t), f.heading, f.true)
+        headings = [f for f in frames if isinstance(f, HeadingFrame)]
+        arr = np.zeros(len(headings), HEADING_DTYPE)
+        for i, hdg in enumerate(headings):
+            arr[i] = (_num(hdg.t), hdg.heading, hdg.true)
     elif kind is SolutionFrame:
-        arr = np.zeros(len(sel), SOLUTION_DTYPE)
-        for i, f in enumerate(sel):
-            std = f.pos_std_enu if f.pos_std_enu is not None else (np.nan,) * 3
-            arr[i] = (_num(f.t), f.lat, f.lon, f.height, f.vel_enu, f.roll, f.pitch, f.heading, std)
+        sols = [f for f in frames if isinstance(f, SolutionFrame)]
+        arr = np.zeros(len(sols), SOLUTION_DTYPE)
+        for i, sol in enumerate(sols):
+            std = sol.pos_std_enu if sol.pos_std_enu is not None else (np.nan,) * 3
+            arr[i] = (_num(sol.t), sol.lat, sol.lon, sol.height, sol.vel_enu, sol.roll, sol.pitch,
+                      sol.heading, std)
     else:
         raise TypeError(f"no array layout for {kind.__name__}")
     return arr
