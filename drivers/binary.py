@@ -62,7 +62,7 @@ class TableCodec:
         decoder's hot path that builds its frames itself)."""
         return self._plans[kind].struct
 
-    def decode(self, kind: str, payload: bytes | memoryview, t: float | None) -> Any:
+    def decode(self, kind: str, payload: bytes | bytearray | memoryview, t: float | None) -> Any:
         """The frame for one payload. Raises ValueError (or struct.error) if it does not fit."""
         plan = self._plans[kind]
         raw = plan.struct.unpack_from(payload, 0)

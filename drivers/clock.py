@@ -56,6 +56,7 @@ class DeviceClock:
         self._since_refit += 1
 
     def _sum(self, d: float, g: float, sign: float) -> None:
+        assert self._ref is not None, "add() sets the origin before the first sum"
         x, y = d - self._ref[0], g - self._ref[1]
         self._sx += sign * x
         self._sy += sign * y

@@ -145,8 +145,10 @@ def _kept(frame: GpsFrame, keys: Sequence[str], mode_of: Callable[..., str], der
 
 
 # -- GGA: time, position, fix quality, satellites, HDOP, altitude MSL ---------------------------------
-_GGA_3D = {1: "3d", 3: "3d", 2: "dgps-3d", 4: "dgps-3d", 5: "dgps-3d", 6: "dead-reckoning"}
-_GGA_2D = {1: "2d", 3: "2d", 2: "dgps-2d", 4: "dgps-2d", 5: "dgps-2d", 6: "dead-reckoning"}
+# navigation modes by a sentence's code; an empty field (None) is in no table, so ``.get`` gives "none"
+_Modes = dict[int | None, str]
+_GGA_3D: _Modes = {1: "3d", 3: "3d", 2: "dgps-3d", 4: "dgps-3d", 5: "dgps-3d", 6: "dead-reckoning"}
+_GGA_2D: _Modes = {1: "2d", 3: "2d", 2: "dgps-2d", 4: "dgps-2d", 5: "dgps-2d", 6: "dead-reckoning"}
 _QUALITY_OF_MODE = {"none": 0, "init": 0, "2d": 1, "3d": 1, "dgps-2d": 2, "dgps-3d": 2,
                     "dead-reckoning": 6, "base": 1}
 
@@ -255,7 +257,7 @@ def _enc_vtg(fr: GpsFrame) -> list[str]:
 
 
 # -- GSA: selection mode, fix type, PRNs used, PDOP/HDOP/VDOP ----------------------------------------
-_GSA_MODE = {2: "2d", 3: "3d"}
+_GSA_MODE: _Modes = {2: "2d", 3: "3d"}
 _FIX_OF_MODE = {"none": 1, "init": 1, "2d": 2, "dgps-2d": 2, "dead-reckoning": 2, "3d": 3, "dgps-3d": 3,
                 "base": 3}
 
