@@ -27,7 +27,15 @@ from drivers.stream import DecoderStats
 
 DBC_PATH = Path(__file__).with_name("navhil.dbc")
 PGN_MASK = 0x03FFFF00  # data page, PDU format and PDU specific: the PGN of a PDU2 id without its address
-DB = cantools.database.load_file(DBC_PATH, frame_id_mask=PGN_MASK)
+
+
+def _load() -> cantools.database.can.Database:
+    db = cantools.database.load_file(DBC_PATH, frame_id_mask=PGN_MASK)
+    assert isinstance(db, cantools.database.can.Database), "a DBC file loads as a CAN database"
+    return db
+
+
+DB = _load()
 DEVICE = "j1939"
 
 
@@ -63,9 +71,13 @@ def _plan(p: Pgn) -> tuple[Any, list[_Row], str | None]:
     rows = []
     for spn in p.spns:
         sig = msg.get_signal_by_name(spn.signal)
+        # every signal of navhil.dbc has its J1939 valid range and no value table
+        assert sig.minimum is not None and sig.maximum is not None, f"{sig.name} has no range in the DBC"
+        not_available = sig.conversion.raw_to_scaled((1 << sig.length) - 1)
+        assert isinstance(not_available, int | float), f"{sig.name} has a value table in the DBC"
         key, _, rest = spn.target.partition("[")
         rows.append(_Row(sig.name, key, int(rest[:-1]) if rest else None, key in names, spn.unit, spn.shift,
-                         sig.minimum, sig.maximum, sig.conversion.raw_to_scaled((1 << sig.length) - 1)))
+                         sig.minimum, sig.maximum, not_available))
     return msg, rows, mapping
 
 
@@ -175,8 +187,9 @@ class Decoder:
             self.stats.count("bad_dlc")
             return []
         sa = frame_id_unpack(msg.arbitration_id).source_address
-        frames = self._frames(BY_NAME[dbm.name], sa, msg.timestamp, dbm.decode(bytes(msg.data),
-                                                                               decode_choices=False))
+        values = dbm.decode(bytes(msg.data), decode_choices=False)
+        assert isinstance(values, dict), "navhil.dbc has no container messages"
+        frames = self._frames(BY_NAME[dbm.name], sa, msg.timestamp, values)
         self.stats.frames += len(frames)
         return frames
 

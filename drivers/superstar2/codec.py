@@ -84,9 +84,12 @@ def encode(frame: Frame) -> bytes:
     msg_id = ID_OF.get(frame.kind)
     if msg_id is None:
         raise ValueError(f"superstar2 has no message {frame.kind!r}")
+    # the message table gives each kind one frame type: #20 is a GpsFrame, #23 a MessageFrame
     if msg_id == NAV_LLA:
+        assert isinstance(frame, GpsFrame), f"{frame.kind} is a GpsFrame"
         return packet(msg_id, CODEC.encode(dataclasses.replace(frame, extra=_nav_wire(frame))))
     if msg_id == MEASUREMENTS:
+        assert isinstance(frame, MessageFrame), f"{frame.kind} is a MessageFrame"
         fields = {**frame.fields, "count": len(frame.fields.get("measurements", ()))}
         return packet(msg_id, CODEC.encode(dataclasses.replace(frame, fields=fields)))
     return packet(msg_id, CODEC.encode(frame))
