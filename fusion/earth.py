@@ -10,6 +10,8 @@ Angles in radians, lengths in metres, heights above the ellipsoid. Every functio
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -26,6 +28,9 @@ _K_SOMIGLIANA = B * GAMMA_P / (A * GAMMA_E) - 1.0
 _M = OMEGA_E**2 * A**2 * B / GM
 
 Array = NDArray[np.float64]
+# a height, added to a radius as it comes: a real number or an array of them (``ArrayLike`` would also
+# admit strings, which ``+`` does not take)
+Height = float | np.floating[Any] | np.integer[Any] | NDArray[np.floating[Any] | np.integer[Any]]
 
 
 def radii(lat: ArrayLike) -> tuple[Array, Array]:
@@ -54,7 +59,7 @@ def earth_rate_enu(lat: ArrayLike) -> Array:
     return np.stack([np.zeros_like(lat), OMEGA_E * np.cos(lat), OMEGA_E * np.sin(lat)], axis=-1)
 
 
-def transport_rate_enu(lat: ArrayLike, height: ArrayLike, vel_enu: ArrayLike) -> Array:
+def transport_rate_enu(lat: ArrayLike, height: Height, vel_enu: ArrayLike) -> Array:
     """Rotation rate of the ENU frame over the earth while moving at ``vel_enu`` (m/s), omega_en^n (rad/s):
     [-vn / (RM + h), ve / (RN + h), ve tan(lat) / (RN + h)]."""
     v = np.asarray(vel_enu, dtype=float)
@@ -63,7 +68,7 @@ def transport_rate_enu(lat: ArrayLike, height: ArrayLike, vel_enu: ArrayLike) ->
     return np.stack([-vn / (rm + height), ve / (rn + height), ve * np.tan(lat) / (rn + height)], axis=-1)
 
 
-def llh_rates(lat: ArrayLike, height: ArrayLike, vel_enu: ArrayLike) -> Array:
+def llh_rates(lat: ArrayLike, height: Height, vel_enu: ArrayLike) -> Array:
     """Time derivatives [dlat/dt, dlon/dt, dh/dt] (rad/s, rad/s, m/s) of a point moving at ``vel_enu``."""
     v = np.asarray(vel_enu, dtype=float)
     rm, rn = radii(lat)
@@ -71,7 +76,7 @@ def llh_rates(lat: ArrayLike, height: ArrayLike, vel_enu: ArrayLike) -> Array:
                     axis=-1)
 
 
-def llh_to_ecef(lat: ArrayLike, lon: ArrayLike, height: ArrayLike) -> Array:
+def llh_to_ecef(lat: ArrayLike, lon: ArrayLike, height: Height) -> Array:
     """ECEF position (m, ``(..., 3)``) of geodetic latitude, longitude (rad) and height (m)."""
     _, rn = radii(lat)
     cl = np.cos(lat)
@@ -125,7 +130,7 @@ def enu_to_ecef(enu: ArrayLike, lat0: float, lon0: float, h0: float) -> Array:
     return np.asarray(enu, dtype=float) @ ecef_to_enu_matrix(lat0, lon0) + llh_to_ecef(lat0, lon0, h0)
 
 
-def llh_to_enu(lat: ArrayLike, lon: ArrayLike, height: ArrayLike, lat0: float, lon0: float,
+def llh_to_enu(lat: ArrayLike, lon: ArrayLike, height: Height, lat0: float, lon0: float,
                h0: float) -> Array:
     """Local ENU coordinates (m) of geodetic points relative to the origin ``lat0, lon0, h0``."""
     return ecef_to_enu(llh_to_ecef(lat, lon, height), lat0, lon0, h0)
