@@ -16,9 +16,17 @@ from types import ModuleType
 
 def refresh(namespace: Mapping[str, object], *modules: ModuleType) -> None:
     """Flush the cache of every kernel in ``namespace`` whose index predates a change to ``modules``."""
-    changed = max(os.stat(m.__file__).st_mtime for m in modules)
+    changed = max(os.stat(_source(m)).st_mtime for m in modules)
     for obj in namespace.values():
         cache = getattr(obj, "_cache", None)
+        if cache is None:  # not a kernel, or a kernel compiled without cache=True
+            continue
         index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
         if index is not None and os.path.exists(index) and os.stat(index).st_mtime < changed:
             cache.flush()
+
+
+def _source(module: ModuleType) -> str:
+    """The file a kernel module was loaded from (kernel modules are always plain source files)."""
+    assert module.__file__ is not None, f"{module.__name__} has no source file"
+    return module.__file__

@@ -121,7 +121,8 @@ def update(x: np.ndarray, p: np.ndarray, y: np.ndarray, h: np.ndarray, r: np.nda
     s = h @ p @ h.T + r
     s_inv = np.linalg.inv(s)
     yg = y[:gated]
-    chi2 = yg @ np.linalg.solve(s[:gated, :gated], yg)
+    # 1-D @ 1-D is a scalar; numpy's stubs type every @ as an array
+    chi2: float = yg @ np.linalg.solve(s[:gated, :gated], yg)  # type: ignore[assignment]
     if chi2 > gate:
         return chi2
     k = p @ h.T @ s_inv

@@ -19,12 +19,13 @@ def interpreted(module_name: str) -> ModuleType:
     if spec is None or spec.loader is None:
         raise ImportError(f"no module {module_name}")
     twin = importlib.util.module_from_spec(spec)
-    was = numba.config.DISABLE_JIT
-    numba.config.DISABLE_JIT = True
+    # numba.config sets its options from the environment at import, out of the type checker's sight
+    was = numba.config.DISABLE_JIT  # type: ignore[attr-defined]
+    numba.config.DISABLE_JIT = True  # type: ignore[attr-defined]
     try:
         spec.loader.exec_module(twin)
     finally:
-        numba.config.DISABLE_JIT = was
+        numba.config.DISABLE_JIT = was  # type: ignore[attr-defined]
     for name, value in vars(twin).items():
         if isinstance(value, ModuleType) and value.__name__.endswith("_kernels"):
             setattr(twin, name, interpreted(value.__name__))

@@ -147,7 +147,8 @@ def correct(x: np.ndarray, p: np.ndarray, pts: np.ndarray, zs: np.ndarray, y: np
     dz = zs - zm
     pxz = W_COV0 * np.outer(dx[0], dz[0]) + W * (dx[1:].T @ dz[1:])
     yg = y[:gated]
-    chi2 = yg @ np.linalg.solve(pzz[:gated, :gated], yg)
+    # 1-D @ 1-D is a scalar; numpy's stubs type every @ as an array
+    chi2: float = yg @ np.linalg.solve(pzz[:gated, :gated], yg)  # type: ignore[assignment]
     if chi2 > gate:
         return chi2
     k = pxz @ np.linalg.inv(pzz)

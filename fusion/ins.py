@@ -54,8 +54,8 @@ def dcm_quat(c: Array) -> Array:
         q[1 + i] = s
         q[1 + j] = (c[j, i] + c[i, j]) / (4 * s)
         q[1 + m] = (c[m, i] + c[i, m]) / (4 * s)
-    q = np.array(q)
-    return q / np.linalg.norm(q) * (1.0 if q[0] >= 0 else -1.0)
+    quat = np.array(q)
+    return quat / np.linalg.norm(quat) * (1.0 if quat[0] >= 0 else -1.0)
 
 
 def nav_state(lat: float, lon: float, height: float, vel_enu: ArrayLike, roll: float, pitch: float,
