@@ -57,7 +57,7 @@ from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
 from fusion.kf import metres_to_state
 from fusion.methods import IMU_STAGES, Method, parse
-from fusion.narx import NarxLayout, NarxTDL, Regressor, SecondMean, regressor
+from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
 from fusion.navigator import EpochView, MethodParts, NavConfig
 
 Array = NDArray[np.float64]
@@ -71,6 +71,7 @@ MIN_ROWS = 10  # a window cut short by an outage trains the model if it has this
 GUARD = 0.5
 MIN_WINDOWS = 3  # windows in the training set before a guarded model may be used
 TOL = 1e-6  # s: epoch times are sums of 10 ms periods
+_STARTED = "the navigator begins the KF2 / A-INS window before its first epoch"
 FRAMES = ("enu", "window")
 
 
@@ -200,7 +201,7 @@ class HybridConfig:
             raise ValueError(f"frame must be one of {', '.join(FRAMES)}; got {self.frame!r}")
 
 
-def free_run(model: Regressor, x: Array, q: int) -> Array:
+def free_run(model: Predictor, x: Array, q: int) -> Array:
     """Prediction mode over one window's rows ``x`` (n, d): the inner inputs (the first 3 q columns, zero
     before the start) replaced by the model's own earlier outputs, as in an outage. (n, 3) m."""
     g = x.copy()
@@ -272,6 +273,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
 
 def delta_p_e(view: EpochView) -> Array:
     """The learning target (m, east north up): A-INS minus INS position, minus KF2's delta P_C."""
+    assert view.window.ains is not None, _STARTED
     a, i = view.window.ains.nav, view.ins.nav
     rm, rn = earth.radii(i[0])
     diff = np.array([(a[1] - i[1]) * (rn + i[2]) * math.cos(i[0]), (a[0] - i[0]) * (rm + i[2]), a[2] - i[2]])
@@ -332,7 +334,7 @@ class Hybrid:
         self._trusted = False
         self._heading = 0.0  # rad: the vehicle's heading at the window's start (``HybridConfig.frame``)
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
-        self.constraints = None
+        self.constraints: tuple[Constraints, Constraints] | None = None  # for KF1 and KF2
         if config.constraints is not None:
             nav = nav or NavConfig()
             self.stops = StopDetector(nav.imu, nav.imu_rate)
@@ -345,15 +347,17 @@ class Hybrid:
             self._mean.add(row)
         if self.constraints is not None:
             self._constrain(view)
-        for ev in self.schedule.epoch(view.t, view.window.start, view.outage):
-            if type(ev) is Tick:
+        window = view.window
+        assert window.ains is not None and window.start is not None, _STARTED
+        for ev in self.schedule.epoch(view.t, window.start, view.outage):
+            if isinstance(ev, Tick):
                 self._tick(view, ev)
-            elif type(ev) is Begin:
+            elif isinstance(ev, Begin):
                 self.tdl.start()
                 self._rows = []
                 self._pred.clear()
                 self._trusted = ev.trusted
-                self._heading = attitude(view.window.ains.nav)[2]
+                self._heading = attitude(window.ains.nav)[2]
             elif not ev.outage:
                 self._commit(view.last_gps)
         if not view.outage or not self._pred:
@@ -361,6 +365,7 @@ class Hybrid:
         return self._corrected(view)
 
     def _constrain(self, view: EpochView) -> None:
+        assert self.constraints is not None  # called only with constraints
         kf1_rules, kf2_rules = self.constraints
         self.stops.add(view.samples)
         if view.gps_used:
@@ -372,6 +377,7 @@ class Hybrid:
         view.ins.correct(view.kf1.x)
         view.kf1.reset()
         w = view.window
+        assert w.kf is not None and w.ains is not None, _STARTED
         kf2_rules.apply(w.kf, w.ains.nav, view.t, self.stops.still(w.ains.nav), r, r is not None)
 
     def _tick(self, view: EpochView, tick: Tick) -> None:
@@ -402,6 +408,7 @@ class Hybrid:
         self.picks += self.model is not None
 
     def _corrected(self, view: EpochView) -> tuple[float, float, float]:
+        assert view.window.ains is not None and view.window.start is not None, _STARTED
         tau = view.t - view.window.start
         tau1, y1 = self._pred[-1]
         if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch

@@ -215,18 +215,26 @@ class CompassWindow:
         self.kf.reset()
         self.start = t
 
+    def _running(self) -> tuple[Strapdown, Kf]:
+        """The A-INS and KF2 of the window ``restart`` began."""
+        assert self.ains is not None and self.kf is not None, "no window before the first restart"
+        return self.ains, self.kf
+
     def propagate(self, samples: Array) -> None:
         """One epoch of the A-INS and KF2's time update."""
-        self.kf.propagate(self.ains, samples)
+        ains, kf = self._running()
+        kf.propagate(ains, samples)
 
     def update_heading(self, heading: float) -> bool:
         """KF2's compass update (true heading, rad)."""
-        return self.kf.update_heading(self.ains.nav, heading)
+        ains, kf = self._running()
+        return kf.update_heading(ains.nav, heading)
 
     @property
     def delta_p_c(self) -> Array:
-        return self.kf.x[0:3].copy()
+        return self._running()[1].x[0:3].copy()
 
     @property
     def delta_p_c_enu(self) -> Array:
-        return position_enu(self.kf.x, self.ains.nav[0], self.ains.nav[2])
+        ains, kf = self._running()
+        return position_enu(kf.x, ains.nav[0], ains.nav[2])

@@ -144,6 +144,13 @@ class Regressor(Protocol):
     def predict(self, x: ArrayLike) -> NDArray[np.float64]: ...
 
 
+class Predictor(Protocol):
+    """What prediction mode needs of a trained model: ``predict(g)`` of one TDL input row (a trained
+    ``Regressor``, or one wrapped to bound its outputs)."""
+
+    def predict(self, g: NDArray[np.float64], /) -> NDArray[np.float64]: ...
+
+
 REGRESSORS: dict[str, type] = {"lssvm": LSSVM, "rbf": RBFNetwork}
 
 
@@ -205,7 +212,7 @@ class NarxTDL:
             self._dpe.append(np.asarray(dpe, dtype=np.float64).reshape(N_OUT).copy())
         self._waiting = False
 
-    def predict(self, imu: ArrayLike, tau: float, model: Regressor) -> NDArray[np.float64]:
+    def predict(self, imu: ArrayLike, tau: float, model: Predictor) -> NDArray[np.float64]:
         """Prediction mode, one second: g(t) from the lines, delta P_E(t) = model(g(t)), fed back; (3,) m."""
         y = np.asarray(model.predict(self.step(imu, tau)), dtype=np.float64).reshape(N_OUT)
         self.feed(y)

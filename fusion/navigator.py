@@ -32,7 +32,7 @@ from enum import IntEnum
 from typing import NamedTuple, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from drivers.frames import (
     GPS_MODES,
@@ -230,7 +230,9 @@ class Navigator:
         return out
 
     def _feed(self, frame: Frame) -> None:
+        # the flow runs on the gateway clock: every frame it uses is timed (the logger stamps them all)
         if type(frame) is ImuFrame:
+            assert frame.t is not None, "an IMU sample without a time"
             stage = self.parts.imu_stage
             if stage is None:
                 self._imu(frame.t, frame.accel, frame.gyro)
@@ -240,6 +242,7 @@ class Navigator:
         elif type(frame) is GpsFrame:
             if frame.mode in NO_FIX or frame.lat is None or frame.height is None or frame.vel_enu is None:
                 return
+            assert frame.t is not None, "a GPS fix without a time"
             aid = self.config.aiding
             sig_h = frame.hfom if aid.use_fom and frame.hfom else aid.gps_position
             sig_v = frame.vfom if aid.use_fom and frame.vfom else aid.gps_position
@@ -248,6 +251,7 @@ class Navigator:
             self._aid.append(_Aiding(frame.t - self.config.gps_latency, Aid.GPS,
                                      (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
         elif type(frame) is HeadingFrame:
+            assert frame.t is not None, "a heading without a time"
             true = frame.heading
             if not frame.true:  # magnetic: the sentence's own deviation and variation where it has them
                 true += (frame.deviation or 0.0) + (
@@ -261,15 +265,15 @@ class Navigator:
 
     # --- INS time -------------------------------------------------------------------------------------
 
-    def _imu(self, t: float, accel: object, gyro: object) -> None:
+    def _imu(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> None:
         if self.ins is None:
             self._align(t, accel, gyro)
             return
         samples = self._buffer.add(t, accel, gyro)
         if samples is not None:
-            self._epoch(self._buffer.t_last, samples)
+            self._epoch(t, samples)  # the epoch ends at its newest sample, this one
 
-    def _align(self, t: float, accel: object, gyro: object) -> None:
+    def _align(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> None:
         self._aligner.add_imu(t, accel, gyro)
         while self._aid and self._aid[0].t <= t:
             ta, kind, payload = self._aid.popleft()
@@ -282,7 +286,7 @@ class Navigator:
                 self._start(t, accel, gyro, result)
                 return
 
-    def _start(self, t: float, accel: object, gyro: object, a: Alignment) -> None:
+    def _start(self, t: float, accel: ArrayLike, gyro: ArrayLike, a: Alignment) -> None:
         cfg = self.config
         self.alignment = a
         self._buffer.add(t, accel, gyro)
@@ -297,6 +301,8 @@ class Navigator:
     def _epoch(self, t: float, samples: Array) -> None:
         cfg = self.config
         ins, kf1, window = self.ins, self.kf1, self.window
+        # an epoch comes only after _start: it set the INS and KF1 and began the window
+        assert ins is not None and kf1 is not None and window.start is not None
         kf1.propagate(ins, samples)
         if window.active:
             window.propagate(samples)
@@ -350,7 +356,9 @@ class Navigator:
     def _heading_forward(self, heading: float, dt: float, samples: Array) -> float:
         """A compass heading (rad) brought ``dt`` s forward at the epoch's turn rate: heading (clockwise)
         changes at minus the rate about the local vertical."""
-        w_n = dcm(self.ins.nav) @ (self._mount @ samples[:, 4:7].mean(axis=0) - self.ins.nav[13:16])
+        ins = self.ins
+        assert ins is not None, "headings are brought forward in epochs, after the INS started"
+        w_n = dcm(ins.nav) @ (self._mount @ samples[:, 4:7].mean(axis=0) - ins.nav[13:16])
         return heading - w_n[2] * dt
 
 
@@ -402,14 +410,17 @@ def frames_from_arrays(imu: np.ndarray, gps: np.ndarray | None = None, heading: 
         if kind == imu_kind:
             yield ImuFrame(device, "S1", t, tuple(accel[i]), tuple(gyro[i]), seq=int(imu["seq"][i]))
         elif kind == Aid.GPS:
+            assert gps is not None  # its events are there only with its array
             r = gps[i]
             if np.isnan(r["lat"]):
                 yield GpsFrame(device, "fix", t, mode="none")
             else:
+                ve, vn, vu = map(float, r["vel_enu"])
                 yield GpsFrame(device, "fix", t, float(r["lat"]), float(r["lon"]), float(r["height"]),
-                               tuple(map(float, r["vel_enu"])), hfom=_num(r["hfom"]), vfom=_num(r["vfom"]),
+                               (ve, vn, vu), hfom=_num(r["hfom"]), vfom=_num(r["vfom"]),
                                mode=GPS_MODES[int(r["mode"])])
         else:
+            assert heading is not None  # its events are there only with its array
             true = bool(heading["true"][i])
             yield HeadingFrame(device, "HDT" if true else "HDM", t, float(heading["heading"][i]), true)
 
