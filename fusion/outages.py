@@ -27,7 +27,8 @@ Array = NDArray[np.float64]
 def remove_gps(frames: Iterable[Frame], windows: Sequence[tuple[float, float]]) -> Iterator[Frame]:
     """The frames with every GPS fix inside a window [start, end) (absolute times, s) made a no-fix frame."""
     for f in frames:
-        if type(f) is GpsFrame and any(a <= f.t < b for a, b in windows):
+        # a capture's frames are all timed (its decoders are fed timed reads)
+        if type(f) is GpsFrame and any(a <= f.t < b for a, b in windows):  # type: ignore[operator]
             yield GpsFrame(f.device, f.kind, f.t, mode="none", utc=f.utc, tod=f.tod, week=f.week, tow=f.tow)
         else:
             yield f
@@ -129,7 +130,8 @@ def evaluate(frames: Sequence[Frame], truth: np.ndarray, outages: Sequence[float
     evaluate --json``. ``truth``: SOLUTION_DTYPE on the frames' clock. ``keep_solutions`` adds
     "solutions": {m: SOLUTION_DTYPE array} (for plots)."""
     t0 = next(f.t for f in frames if f.t is not None)
-    lengths = [float(length)] * len(outages) if np.isscalar(length) else [float(x) for x in length]
+    # np.isscalar narrows to numpy's scalar union (str too) and not at all when false
+    lengths = [float(length)] * len(outages) if np.isscalar(length) else [float(x) for x in length]  # type: ignore[arg-type, union-attr]
     if len(lengths) != len(outages):
         raise ValueError(f"{len(outages)} outages but {len(lengths)} lengths")
     windows = [(t0 + s, t0 + s + n) for s, n in zip(outages, lengths, strict=True)]
