@@ -1,10 +1,10 @@
-# The README's two commands: `make demo` and `make test`, both from a fresh clone.
+# The README's two commands: `make demo` and `make test`, both from a fresh clone. `make help` lists all.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: help demo test lint typecheck bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -16,17 +16,24 @@ $(STAMP): $(BIN)/python pyproject.toml
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from tools.recorder import make_navigator; make_navigator('kf')"
 	touch $(STAMP)
 
-demo: $(STAMP)
+# Each target's `## text` is its line in `make help`, which reads this file and needs nothing installed.
+help: ## list the targets
+	@awk -F ':.*## ' '/^[a-z][a-z-]*:.*## / { printf "  %-10s %s\n", $$1, $$2 }' $(firstword $(MAKEFILE_LIST))
+
+demo: $(STAMP) ## set up .venv (once) and run `navhil demo`
 	$(BIN)/navhil demo
 
-test: $(STAMP)
+test: $(STAMP) ## the whole test suite
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
-lint: $(STAMP)
+lint: $(STAMP) ## ruff check (rules in pyproject.toml)
 	$(BIN)/ruff check .
 
-bench: $(STAMP)
+typecheck: $(STAMP) ## mypy on drivers/ and fusion/ (settings in pyproject.toml)
+	$(BIN)/mypy
+
+bench: $(STAMP) ## every benchmark, each against its baseline
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run_all.py
 
-clean:
+clean: ## remove .venv and the build outputs
 	rm -rf $(VENV) build *.egg-info
