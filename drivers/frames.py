@@ -85,7 +85,7 @@ class AttitudeFrame:
     t_dev: float | None = None
 
 
-# Navigation modes of a GPS fix, in increasing order of quality (DESIGN.md).
+# Navigation modes of a GPS fix, in increasing order of quality (docs/architecture.md#frames).
 GPS_MODES = ("none", "init", "dead-reckoning", "2d", "3d", "dgps-2d", "dgps-3d", "base")
 NO_FIX = ("none", "init")  # the modes in which a receiver's position is not a fix
 
@@ -159,7 +159,7 @@ class MessageFrame:
 
 @dataclass(frozen=True, slots=True)
 class SolutionFrame:
-    """A navigation solution (fused, or simulation truth): the flow's output (DESIGN.md).
+    """A navigation solution (fused, or simulation truth): the flow's output (docs/architecture.md#data-flow).
 
     WGS-84 ``lat``/``lon`` (rad) and ``height`` (m above the ellipsoid); ``vel_enu`` (m/s); attitude of the
     body (x forward, y left, z up) as ``roll`` (rad, right side down positive), ``pitch`` (rad, nose up)

@@ -15,7 +15,7 @@ from drivers.stream import StreamDecoder
 class Device:
     name: str
     module: str
-    baud: int  # the rig's default line rate (see protocols.md for why)
+    baud: int  # the rig's default line rate (see docs/devices.md#defaults for why)
     description: str
 
     def decoder(self, baud: int | None = None) -> StreamDecoder:

@@ -4,11 +4,11 @@ Per triad (3 gyros, 3 accelerometers), in the order applied::
 
     y = saturate(quantise((I + S + M) x + b0 + b_flicker + b_gm + k_T (T - T_cal) + w + v))
 
-x: true rate or specific force in sensor axes; S: scale factor errors; M: misalignment (off-diagonal);
-b0: turn-on bias; b_flicker: bias instability (1/f noise); b_gm: first-order Gauss-Markov drift (the
-paper's eq. 5); k_T: temperature coefficient; w: white noise (angle / velocity random walk); v: vibration
-(``vibration.py``). Quantisation to the S1 packet's resolution (protocols.md 1.4/1.6), saturation at the
-part's physical range (+-200 deg/s, +-4 g).
+x: true rate or specific force in sensor axes; S: scale factor errors; M: misalignment (off-diagonal); b0:
+turn-on bias; b_flicker: bias instability (1/f noise); b_gm: first-order Gauss-Markov drift (the paper's eq.
+5); k_T: temperature coefficient; w: white noise (angle / velocity random walk); v: vibration
+(``vibration.py``). Quantisation to the S1 packet's resolution (docs/devices.md#imu-440-payloads-and-scales),
+saturation at the part's physical range (+-200 deg/s, +-4 g).
 
 Figures (``IMU440``): [DATASHEET] = Crossbow IMU440 datasheet 6020-0090-02 as used by GAVLab's IMU440
 noise model (ARW < 4.5 deg/sqrt(h), VRW < 1 m/s/sqrt(h), bias limits 0.75 deg/s and 15 mg, scale factor

@@ -1,6 +1,6 @@
 """The simulated devices live on ports, in real time: each streams at its configuration and answers the
 commands that arrive on its port, in a process of its own so that its timing holds (one interpreter
-running writer and reader showed 10 ms stalls, ecosystem.md 3.3).
+running writer and reader showed 10 ms stalls, docs/architecture.md#threads-and-processes).
 
 A port is a pty master fd (``hil.vserial.PtyPair.master``; the logger opens ``PtyPair.path``) or any
 pyserial URL / device path (a USB adapter wired to the logger, ``socket://``...). Simulation time

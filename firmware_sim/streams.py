@@ -5,8 +5,8 @@ and then through the simulated firmware (``devices``) at the rig's configuration
 
 | device | output | bytes / write | baud | line time | period | line busy |
 |---|---|---|---|---|---|---|
-| imu440 | S1, 100 Hz | 31 (24 + 7, protocols.md 1.2) | 115200 | 2.69 ms | 10 ms | 27 % |
-| superstar2 | #20, 1 Hz | 77 (71 + 6, protocols.md 2.1) | 19200 | 40.1 ms | 1000 ms | 4 % |
+| imu440 | S1, 100 Hz | 31 (24 + 7, docs/devices.md) | 115200 | 2.69 ms | 10 ms | 27 % |
+| superstar2 | #20, 1 Hz | 77 (71 + 6, docs/devices.md) | 19200 | 40.1 ms | 1000 ms | 4 % |
 | kvh | $HCHDM, 10 Hz | 19 (``$HCHDM,ddd.d,M*hh`` CR LF) | 4800 | 39.6 ms | 100 ms | 40 % |
 
 (8N1: 10 bits a byte.) Each line carries its stream with room to spare; ``line_use`` measures it on

@@ -5,9 +5,9 @@
 rate of an ideal IMU there, Earth rotation, transport rate and Coriolis included. The trajectory itself is
 deterministic (no seed); the sensor error models take the seeds.
 
-Frames: navigation ENU; body x forward, y left, z up (DESIGN.md). Attitude is C_b^n = Rz(yaw) Ry(-pitch)
-Rx(roll): yaw counter-clockwise from east, pitch positive nose up, roll positive right side down. The
-IMU-440's sensor axes are x forward, y right, z down: ``BODY_TO_SENSOR``.
+Frames: navigation ENU; body x forward, y left, z up (docs/method.md#frames-and-axes). Attitude is C_b^n =
+Rz(yaw) Ry(-pitch) Rx(roll): yaw counter-clockwise from east, pitch positive nose up, roll positive right side
+down. The IMU-440's sensor axes are x forward, y right, z down: ``BODY_TO_SENSOR``.
 
 The vehicle moves along its body x axis (no side slip); it pitches with the road grade and, on its
 suspension, with longitudinal acceleration, and rolls with lateral acceleration (``Vehicle``).

@@ -1,4 +1,4 @@
-"""The LSSVM-NARX/KF hybrid (the paper's section 2, Fig. 1, and section 5; issue #7) as navigator methods.
+"""The LSSVM-NARX/KF hybrid (the paper's section 2, Fig. 1, and section 5) as navigator methods.
 
 The navigator runs the INS with KF1 (closed loop, GPS + compass) and the KF2 / A-INS window
 (``fusion.kf.CompassWindow``: restarted every 45 s while GPS is up, and at the start of an outage;

@@ -1,4 +1,4 @@
-"""Strapdown INS in ENU at 20 Hz, fed 100 Hz IMU samples (the paper, section 6.1; DESIGN.md).
+"""Strapdown INS in ENU at 20 Hz, fed 100 Hz IMU samples (the paper, section 6.1; docs/method.md#ins).
 
 The IMU reports specific force and angular rate in its own axes; ``mount`` (sensor -> body, default the
 IMU-440's x forward, y right, z down to the body's x forward, y left, z up) turns them into body axes.

@@ -1,4 +1,5 @@
-"""The Navigator: frames in (as a live logger delivers them), 20 Hz solutions out (DESIGN.md).
+"""The Navigator: frames in (as a live logger delivers them), 20 Hz solutions out
+(docs/architecture.md#data-flow).
 
 ``Navigator(method, config).step(frame)`` takes ImuFrame (100 Hz), GpsFrame (1 Hz; mode "none" / "init"
 or no position = no fix) and HeadingFrame (10 Hz) in time order and returns the SolutionFrames that became
@@ -13,8 +14,8 @@ Pipeline per method (``MethodParts``, built from its name by ``fusion.methods``)
    aiding measurements wait in a queue until the INS time reaches theirs and are applied at the epoch
    that ends at or after them (GPS position brought forward by its velocity to the epoch's time, a
    compass heading by the epoch's turn rate).
-3. Output: the INS solution, unless the method's ``corrector`` (the hybrid of issue #7) returns a
-   corrected position from the ``EpochView`` it is shown each epoch.
+3. Output: the INS solution, unless the method's ``corrector`` (the LSSVM-NARX hybrid, ``fusion.hybrid``)
+   returns a corrected position from the ``EpochView`` it is shown each epoch.
 
 KF2 / A-INS windows: while GPS is up a window restarts every ``window`` s (at a GPS update); when no fix
 was accepted for ``gps_timeout`` s an outage window starts (its ``start`` is the last fix's time) and
@@ -170,8 +171,9 @@ _WARM: set[type] = set()
 
 
 def warm_up(filter_class: type[Kf]) -> None:
-    """Compile (or load from numba's cache) every kernel the flow calls with this filter, once per
-    process: the first-call compile is paid at start-up, never inside the live loop (DESIGN.md)."""
+    """Compile (or load from numba's cache) every kernel the flow calls with this filter, once per process:
+    the first-call compile is paid at start-up, never inside the live loop
+    (docs/architecture.md#real-time-budget)."""
     if filter_class in _WARM:
         return
     ins = Strapdown(nav_state(0.5, 2.0, 10.0, (1.0, 2.0, 0.0), 0.0, 0.0, 0.3), (0.0, 0.0, -9.8, 0, 0, 0))

@@ -1,4 +1,4 @@
-"""Evaluation core of ``navhil evaluate`` (issue #4): simulated GPS outages and horizontal errors.
+"""Evaluation core of ``navhil evaluate``: simulated GPS outages and horizontal errors.
 
 Outages are ``length`` s windows given by their start, in seconds from the first frame's time. Inside each
 the GPS frames are replaced by no-fix frames (what a receiver sends when it has lost the sky; outages the

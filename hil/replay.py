@@ -6,11 +6,11 @@ first byte, s, any clock) or ``(t, can.Message)`` for a CAN bus. Every item is d
 never accumulates. Serial bytes are paced at each port's line rate (``hil.vserial.line_slices``): ptys
 deliver at once whatever baud is set, a UART does not.
 
-Replay runs in a process of its own (forked): one interpreter holding the replayer and a reader showed
-10 ms stalls (ecosystem.md 3.3). By default one process holds every port of a run: a process per port
-(``per_port=True``) measured no better on this 2-core machine and spins a core per port
-(``benchmarks/replay_timing.py``). On a machine busy with other work what keeps p99 under 0.5 ms is
-real-time priority (``realtime=``) for the replayer and, one step above it, the reader.
+Replay runs in a process of its own (forked): one interpreter holding the replayer and a reader showed 10 ms
+stalls (docs/architecture.md#threads-and-processes). By default one process holds every port of a run: a
+process per port (``per_port=True``) measured no better on this 2-core machine and spins a core per port
+(``benchmarks/replay_timing.py``). On a machine busy with other work what keeps p99 under 0.5 ms is real-time
+priority (``realtime=``) for the replayer and, one step above it, the reader.
 
 ``Workers`` (forked processes that open their ports, say so, work and answer over a pipe) also runs the
 receiver of ``hil.timing``. A worker ends when the process that started it dies, even by SIGKILL, and at

@@ -3,7 +3,7 @@
 A pty delivers bytes as fast as they are written, whatever baud is set, so the writer spreads each
 chunk over its line time (10 bits a byte at 8N1) in slices of a few bytes, on an absolute
 schedule so that errors do not accumulate. It runs in its own process: one interpreter holding both
-the writer and the reader showed 10 ms stalls (ecosystem.md 3.3).
+the writer and the reader showed 10 ms stalls (docs/architecture.md#threads-and-processes).
 
 A process forked to play a device or a line (here, ``firmware_sim.live``, ``hil.replay``) calls
 ``bind_to_parent`` first: it ends when its parent dies, even by SIGKILL, and at SIGTERM, SIGINT or SIGHUP,

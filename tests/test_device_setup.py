@@ -36,7 +36,8 @@ def answers(device: SimDevice, cmd: Command, t: float = 1.0) -> list[bool | None
 
 
 def test_commands_are_the_documented_bytes():
-    # protocols.md's worked examples: the framed ping, #20 requested at 1 Hz, SF divider 10 + S1
+    # the worked examples of docs/devices.md#worked-examples: the framed ping, #20 requested at 1 Hz, SF
+    # divider 10 + S1
     assert PLANS["imu440"].ping.data == bytes.fromhex("55 55 50 4B 00 9E F4")
     assert PLANS["superstar2"].configure(1.0)[0].data == bytes.fromhex("01 94 6B 00 00 01")
     assert PLANS["imu440"].configure(10.0)[0].data == bytes.fromhex("5555534609020001000A00035331CAAC")

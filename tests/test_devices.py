@@ -1,5 +1,5 @@
 """Simulated firmware: the real command bytes in, the documented reply out, and changes that show up in
-the stream (protocols.md 1.7, 2.4, 3.1)."""
+the stream (docs/devices.md#simulated-firmware)."""
 
 import math
 
@@ -83,7 +83,7 @@ def test_imu_set_rate_and_type_take_effect():
     dev = Imu440(SAMPLES)
     before = streamed(dev, 0.0, 1.0)
     assert len(before) == 100 and all(f.kind == "S1" for f in before)
-    # protocols.md's worked example: divider 10, continuous type S1
+    # the worked example of docs/devices.md#worked-examples: divider 10, continuous type S1
     reply = dev.handle(bytes.fromhex("5555534609020001000A00035331CAAC"), 1.0)
     assert frames("imu440", reply) == [MessageFrame("imu440", "SF", None, {"ids": (1, 3)})]
     after = streamed(dev, 1.0, 2.0)
@@ -162,7 +162,7 @@ def test_gps_request_rate_stop_version_and_refusal():
     reply = frames("superstar2", dev.handle(superstar2.packet(0x94, b"\x05"), 0.5))
     assert reply == [MessageFrame("superstar2", "ss2-126", None, {"data": bytes([20, 0, 0, 0, 0])})]
     assert [f.utc - UTC0 for f in streamed(dev, 0.5, 21.0)] == [5, 10, 15, 20]
-    # gpsd's bare request (protocols.md 2.1 worked example): back to 1 Hz
+    # gpsd's bare request (the worked example in docs/devices.md#worked-examples): back to 1 Hz
     dev.handle(bytes.fromhex("01946B000001"), 21.0)
     assert len(streamed(dev, 21.0, 26.0)) == 5
     dev.handle(superstar2.packet(0x94, b"\xff"), 26.0)

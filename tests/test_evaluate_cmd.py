@@ -1,4 +1,4 @@
-"""navhil evaluate on a simulated capture: the --json layout of issue #4, errors that grow in an outage,
+"""navhil evaluate on a simulated capture: its --json layout, errors that grow in an outage,
 the table, plots, and one clear line for what a user can get wrong."""
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ def decode(data: bytes, **kw) -> tuple[list, Decoder]:
     return frames, dec
 
 
-# -- the worked examples (protocols.md 3.1) ----------------------------------------------------------
+# -- the worked examples (docs/devices.md#worked-examples) ---------------------------------------------------
 def test_worked_examples():
     (hdm,), _ = decode(b"$HCHDM,123.4,M*2D\r\n")
     (hdt,), _ = decode(b"$HCHDT,123.4,T*2D\r\n")

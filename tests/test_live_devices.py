@@ -73,7 +73,7 @@ def test_imu_ping_configure_stream(rig_on_pty):
     h.send(b"UUPK")
     got = h.read_for(1.0, until=lambda f: f.kind == "PK")
     assert any(f.kind == "PK" for f in got)
-    # protocols.md's worked example: divider 10, continuous S1
+    # the worked example of docs/devices.md#worked-examples: divider 10, continuous S1
     h.send(bytes.fromhex("5555534609020001000A00035331CAAC"))
     got = h.read_for(1.0, until=lambda f: f.kind == "SF")
     got += h.read_for(1.0)

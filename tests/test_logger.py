@@ -325,7 +325,7 @@ def test_baud_search_finds_a_device_at_another_rate(tmp_path):
     """An IMU-440 left at 57600 baud answers the logger, configured for 115200, once it tries 57600."""
     host = Port(tmp_path / "imu440")
     dev = PtyPair()
-    imu = Imu440(DRIVE.imu, {FIELD_BAUD: 3})  # code 3: 57600 (protocols.md 1.1)
+    imu = Imu440(DRIVE.imu, {FIELD_BAUD: 3})  # code 3: 57600 (docs/devices.md#imu-440-commands-and-fields)
     assert imu.baud == 57600
     stop = threading.Event()
     wire = threading.Thread(target=uart, args=(dev.slave, host, 57600, stop), daemon=True)

@@ -1,5 +1,5 @@
-"""Superstar II codec: protocols.md's worked examples, every message and sentence both ways, streaming,
-resync and corruption on mixed binary + NMEA streams."""
+"""Superstar II codec: the worked examples of docs/devices.md#worked-examples, every message and sentence both
+ways, streaming, resync and corruption on mixed binary + NMEA streams."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ from drivers.superstar2.nmea_sentences import SENTENCES
 from tests.streamcheck import check_corruption, check_split_invariant, decode_all
 
 DEV = "superstar2"
-# Message #20's data as protocols.md 2.3 lays it out, written out here independently of messages.py.
+# Message #20's data as docs/devices.md#superstar-ii-messages lays it out, written out here independently of
+# messages.py.
 NAV20 = struct.Struct("<BBdBBHddffffffffHHBBBH")
 
 
@@ -35,7 +36,7 @@ def nav20_data(hours: int = 12, minute: int = 34, sec: float = 56.25, day: int =
                       op_mode, reserved)
 
 
-# -- protocols.md worked examples and hand-built packets ----------------------------------------------
+# -- the worked examples of docs/devices.md#worked-examples and hand-built packets ---------------------------
 def test_request_worked_examples() -> None:
     req20 = bytes.fromhex("01 94 6B 00 00 01")
     req23 = bytes.fromhex("01 97 68 01 00 01 01")
@@ -46,7 +47,7 @@ def test_request_worked_examples() -> None:
         MessageFrame(DEV, "request", None, {"id": 23, "data": b"\x00"})]
 
 
-def test_nav20_fields_land_where_protocols_md_puts_them() -> None:
+def test_nav20_fields_land_where_the_message_table_puts_them() -> None:
     wire = packet(20, nav20_data(hours=12 | 0x20))
     assert len(wire) == 77 and wire[3] == 71
     [f] = Decoder().feed(wire)

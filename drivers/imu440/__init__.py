@@ -1,5 +1,5 @@
 """MEMSIC / Crossbow IMU-440 ("440 series") serial protocol: 0x5555 framing, CRC-16/AUG-CCITT,
-big-endian payloads (``../shared/protocols.md`` section 1)."""
+big-endian payloads (docs/devices.md#imu-440)."""
 
 from drivers.imu440.codec import Decoder, encode, packet
 from drivers.imu440.crc import crc16

@@ -1,4 +1,5 @@
-"""The 440 series' packet table (NAV440 User Manual, Table 13 and the payload tables; protocols.md 1.4-1.7).
+"""The 440 series' packet table (NAV440 User Manual, Table 13 and the payload tables;
+docs/devices.md#imu-440-packet-table).
 
 Names follow the manual. Scales turn raw counts into SI units: accelerations in m/s^2 (the manual's
 20/2^16 g with g = 9.80665), rates in rad/s, temperatures in deg C, magnetic field in gauss, angles in

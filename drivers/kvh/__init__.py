@@ -1,5 +1,5 @@
 """KVH C100 compass engine: NMEA heading sentences, the ``=b/=t/=r`` host commands and the ``>`` reply
-(``../shared/protocols.md`` section 3)."""
+(docs/devices.md#kvh-c100)."""
 
 from drivers.kvh.codec import Decoder, encode
 

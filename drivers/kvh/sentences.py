@@ -1,9 +1,9 @@
-"""What the KVH C100 compass says and is told (``../shared/protocols.md`` section 3).
+"""What the KVH C100 compass says and is told (docs/devices.md#kvh-c100).
 
 Compass -> host: NMEA-0183 heading sentences (KVH TracVision manuals' conventions: talker ``HC``, heading
 in degrees with tenths, zero-padded to three integer digits), the one-character ``>`` acknowledgement of a
 command (UiS Subsea C100 driver), and the proprietary ``%ddd.d`` of output type 1 (an assumption: the
-C100's own layout was not found, see protocols.md 3.2).
+C100's own layout was not found, see docs/devices.md#kvh-sentences).
 
 Host -> compass: ``=<letter>,<number>`` lines ending in CR (UiS Subsea C100 driver).
 """

@@ -1,5 +1,5 @@
 """Framing of the Superstar II port: ``SOH | ID | ~ID | N | data(N) | sum16 (low byte first)`` binary
-messages and NMEA sentences interleaved on one line (protocols.md 2.1, 2.5).
+messages and NMEA sentences interleaved on one line (docs/devices.md#superstar-ii-framing-and-checksum).
 
 Sync is SOH followed by an ID / ones'-complement pair, then N must be the ID's length (requests, ID
 with bit 7 set, carry 0 or 1 data byte); the checksum is the 16-bit sum of every byte before it. Any

@@ -1,5 +1,5 @@
-"""The Superstar II binary message table (protocols.md 2.3; names after the firmware reference manual
-OM-20000086 where its transcript shows them, after gpsd/RTKLIB otherwise).
+"""The Superstar II binary message table (docs/devices.md#superstar-ii-messages; names after the firmware
+reference manual OM-20000086 where its transcript shows them, after gpsd/RTKLIB otherwise).
 
 Frame kinds are ``ss2-<id>``; a host request (ID with bit 7 set) is kind ``request``. Values are SI:
 angles in rad, times in s, speeds in m/s, C/N0 in dB-Hz. Bits whose meaning no source gives are kept

@@ -1,4 +1,5 @@
-"""The receiver's NMEA-0183 sentences GGA, RMC, VTG and GSA <-> ``GpsFrame`` (protocols.md 2.5).
+"""The receiver's NMEA-0183 sentences GGA, RMC, VTG and GSA <-> ``GpsFrame``
+(docs/devices.md#superstar-ii-nmea).
 
 A sentence's kind is its type (``GGA`` ...), its talker (any two letters, ``GP`` for this receiver)
 is kept in ``extra``. Fields a sentence lacks are None in the frame; an empty field is None too.

@@ -1,25 +1,25 @@
 """IMU-440CA-200 firmware: the 440 series' host commands and its continuous S1/S2 output
-(``../shared/protocols.md`` 1.2-1.7).
+(docs/devices.md#imu-440).
 
-Commands answered (protocols.md 1.5/1.7): ``PK`` (framed, and the bare ``UUPK``) -> framed ``PK``
-[ASSUMPTION, protocols.md 1.2: the reply is the framed packet]; ``CH`` -> echo; ``GP`` -> the requested
-S1, S2, ID, VR or T0, ``NAK`` for any other type; ``SR`` -> ``SR``, then the unit restarts with its
-EEPROM settings and its counter at 0; ``SF``/``WF`` -> the IDs set (RAM now / EEPROM at the next
-restart), plus a ``NAK`` when any field or value was refused (the manual: both may come from one
-command); ``GF``/``RF`` -> (ID, value) pairs from RAM / EEPROM, ``NAK`` for an unknown field; ``AR``,
-``WC`` and anything else (VG/AHRS/NAV commands, unknown types) -> ``NAK`` with the failed type.
+Commands answered (docs/devices.md#imu-440-commands-and-fields): ``PK`` (framed, and the bare ``UUPK``) ->
+framed ``PK`` [ASSUMPTION, docs/devices.md#imu-440-framing-and-crc: the reply is the framed packet]; ``CH`` ->
+echo; ``GP`` -> the requested S1, S2, ID, VR or T0, ``NAK`` for any other type; ``SR`` -> ``SR``, then the
+unit restarts with its EEPROM settings and its counter at 0; ``SF``/``WF`` -> the IDs set (RAM now / EEPROM at
+the next restart), plus a ``NAK`` when any field or value was refused (the manual: both may come from one
+command); ``GF``/``RF`` -> (ID, value) pairs from RAM / EEPROM, ``NAK`` for an unknown field; ``AR``, ``WC``
+and anything else (VG/AHRS/NAV commands, unknown types) -> ``NAK`` with the failed type.
 
-Fields (protocols.md 1.7, python-openimu's IDs): 1 rate divider (0 quiet, 1, 2, 4, 5, 10, 20, 25, 50:
-100 Hz / divider), 2 baud code (``BAUD_CODES``), 3 continuous packet type (S1 or S2: the IMU variant
-has no attitude packets), 5/6 low-pass settings (kept and reported; the simulated samples already carry
-the sensor's own bandwidth, so they do not filter again), 7 orientation (only 0: the samples are in the
-unit's default axes). A baud change takes effect after the reply, which goes out at the old baud
-[ASSUMPTION]. The EEPROM holds the rig's configuration (S1, 100 Hz, 115200); the factory's (38400 baud,
-25 Hz) is itself an assumption in protocols.md.
+Fields (docs/devices.md#imu-440-commands-and-fields, python-openimu's IDs): 1 rate divider (0 quiet, 1, 2, 4,
+5, 10, 20, 25, 50: 100 Hz / divider), 2 baud code (``BAUD_CODES``), 3 continuous packet type (S1 or S2: the
+IMU variant has no attitude packets), 5/6 low-pass settings (kept and reported; the simulated samples already
+carry the sensor's own bandwidth, so they do not filter again), 7 orientation (only 0: the samples are in the
+unit's default axes). A baud change takes effect after the reply, which goes out at the old baud [ASSUMPTION].
+The EEPROM holds the rig's configuration (S1, 100 Hz, 115200); the factory's (38400 baud, 25 Hz) is itself an
+assumption in docs/devices.md#defaults.
 
-T0 is 28 zero bytes and BITstatus 0 ("all passed") [ASSUMPTION, protocols.md 1.6]. S2 integrates over
-the packet period (continuous) or since the previous poll (polled), by the rectangle rule over the
-samples.
+T0 is 28 zero bytes and BITstatus 0 ("all passed") [ASSUMPTION, docs/devices.md#imu-440-payloads-and-scales].
+S2 integrates over the packet period (continuous) or since the previous poll (polled), by the rectangle rule
+over the samples.
 """
 
 from __future__ import annotations

@@ -1,15 +1,15 @@
 """KVH C100 compass engine firmware: heading output from simulated readings and the ``=r``/``=t``/``=b``
-host commands, each answered with ``>`` (``../shared/protocols.md`` 3.1-3.2).
+host commands, each answered with ``>`` (docs/devices.md#kvh-c100).
 
-``=r,N``: N messages per minute (6, 60, 600 in the source: 0.1, 1, 10 Hz); any N up to 9999 is taken,
-but the compass measures 10 times a second, so beyond 600 it repeats no reading and sends at most
-10 Hz [ASSUMPTION]; 0 stops the output. ``=t,0`` NMEA ``$HCHDM,ddd.d,M*hh`` (the rig's), ``=t,1`` KVH
-``%ddd.d`` [ASSUMPTION, protocols.md 3.2], ``=t,2``/``=t,3`` raw X/Y as ``xxxx,yyyy`` CR LF
-[ASSUMPTION, protocols.md 3.2: the layout is unknown; here the horizontal field in counts of 1/1000 of
-its magnitude, corrected = along the reported heading, uncorrected = the same before the residual
-deviation, which is not separated in the readings, so both are alike]. ``=b,48``/``=b,96``: 4800 /
-9600 baud after the ``>``, which goes at the old rate [ASSUMPTION]. A command not understood gets no
-answer [ASSUMPTION: the source does not say].
+``=r,N``: N messages per minute (6, 60, 600 in the source: 0.1, 1, 10 Hz); any N up to 9999 is taken, but the
+compass measures 10 times a second, so beyond 600 it repeats no reading and sends at most 10 Hz [ASSUMPTION];
+0 stops the output. ``=t,0`` NMEA ``$HCHDM,ddd.d,M*hh`` (the rig's), ``=t,1`` KVH ``%ddd.d`` [ASSUMPTION,
+docs/devices.md#kvh-sentences], ``=t,2``/``=t,3`` raw X/Y as ``xxxx,yyyy`` CR LF [ASSUMPTION,
+docs/devices.md#kvh-sentences: the layout is unknown; here the horizontal field in counts of 1/1000 of its
+magnitude, corrected = along the reported heading, uncorrected = the same before the residual deviation, which
+is not separated in the readings, so both are alike]. ``=b,48``/``=b,96``: 4800 / 9600 baud after the ``>``,
+which goes at the old rate [ASSUMPTION]. A command not understood gets no answer [ASSUMPTION: the source does
+not say].
 
 Rig defaults: NMEA at 600 per minute (10 Hz) and 4800 baud; the C100's own (UiS driver) are 60 per
 minute, NMEA, 4800.

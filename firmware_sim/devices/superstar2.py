@@ -1,18 +1,18 @@
 """NovAtel Superstar II firmware: message #20 (navigation data, LLA) from simulated fixes, the host's
-binary requests and the #126 ACK (``../shared/protocols.md`` 2.1-2.4).
+binary requests and the #126 ACK (docs/devices.md#superstar-ii).
 
-Requests (ID with bit 7 set) [ASSUMPTION, protocols.md 2.4, implemented exactly as proposed there]:
-no data byte -> output that message continuously at the default 1 Hz; one data byte -> its output
-interval: 0 = the default 1 Hz (gpsd's form, ``01 97 68 01 00 ..`` for #23), 1-60 = one message every so
-many seconds, 255 = stop. Every request is answered with #126 [ASSUMPTION for its 5 data bytes, whose
+Requests (ID with bit 7 set) [ASSUMPTION, docs/devices.md#superstar-ii-requests, implemented exactly as
+proposed there]: no data byte -> output that message continuously at the default 1 Hz; one data byte -> its
+output interval: 0 = the default 1 Hz (gpsd's form, ``01 97 68 01 00 ..`` for #23), 1-60 = one message every
+so many seconds, 255 = stop. Every request is answered with #126 [ASSUMPTION for its 5 data bytes, whose
 meaning no source gives: the requested ID, 0 = accepted / 1 = not available here, then three zeros].
 Continuous here: #20. #45 (version) is sent once after its ACK. Other IDs are not available.
 
-#20 without a fix (before the first fix, in a tunnel, while reacquiring) [ASSUMPTION: how the receiver
-fills the fields then is not documented]: the NAV mode code says so (0 "init required" after losing the
-fix, 1 "initialized" before the first, protocols.md 2.3), satellites used 0, operating mode 0 (gpsd takes
-a fix only with operating mode 3), the last position held (zeros before the first fix), velocities 0,
-HFOM/VFOM 9999 m, DOPs 99.9. UTC is valid throughout (the receiver keeps time on its RTC). The message
+#20 without a fix (before the first fix, in a tunnel, while reacquiring) [ASSUMPTION: how the receiver fills
+the fields then is not documented]: the NAV mode code says so (0 "init required" after losing the fix, 1
+"initialized" before the first, docs/devices.md#superstar-ii-messages), satellites used 0, operating mode 0
+(gpsd takes a fix only with operating mode 3), the last position held (zeros before the first fix), velocities
+0, HFOM/VFOM 9999 m, DOPs 99.9. UTC is valid throughout (the receiver keeps time on its RTC). The message
 leaves the port ``LATENCY`` s after its epoch [ASSUMPTION].
 """
 
