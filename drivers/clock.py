@@ -4,7 +4,7 @@ A device counts time on its own oscillator (the IMU-440's packet counter, a GPS 
 gateway stamps arrivals on its clock, late by a delay that is never negative and mostly small. The
 mapping ``t_gateway = offset + rate * t_device`` is fitted online over a sliding window: ``rate`` by
 least squares, ``offset`` along the lower envelope of the arrivals (the least-delayed ones), so read
-jitter and bursts do not bias it late. Counters that wrap are unwrapped first.
+jitter and bursts do not bias it late. A counter that wraps is followed with ``counter_step``.
 """
 
 from __future__ import annotations
@@ -12,24 +12,12 @@ from __future__ import annotations
 from collections import deque
 
 
-class Unwrapper:
-    """Turns a wrapping counter (``modulus`` values) into a monotonic count. A step backwards of
-    less than half the modulus is taken as a wrap; the caller resets on a device restart."""
-
-    def __init__(self, modulus: int) -> None:
-        self.modulus = modulus
-        self._last: int | None = None
-        self._turns = 0
-
-    def __call__(self, value: int) -> int:
-        if self._last is not None and value < self._last and self._last - value > self.modulus // 2:
-            self._turns += 1
-        self._last = value
-        return self._turns * self.modulus + value
-
-    def reset(self) -> None:
-        self._last = None
-        self._turns = 0
+def counter_step(last: int, value: int, modulus: int) -> int | None:
+    """How far a counter that wraps at ``modulus`` went from ``last`` to ``value``: the forward step (0 is
+    a repeat), or None when it went backwards by less than half the modulus, i.e. the device restarted
+    and counts again from 0. The one rule the IMU-440 decoder and convert's retiming both use."""
+    step = (value - last) % modulus
+    return step if step < modulus // 2 else None
 
 
 class DeviceClock:

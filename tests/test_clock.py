@@ -2,30 +2,33 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 
 import pytest
 
-from drivers.clock import DeviceClock, Unwrapper
+from drivers.clock import DeviceClock, counter_step
 
 
-def test_unwrapper_counts_wraps_of_the_imu_counter() -> None:
-    u = Unwrapper(65536)
-    seq = [65530, 65534, 2, 10, 65535, 0]
-    assert [u(s) for s in seq] == [65530, 65534, 65538, 65546, 131071, 131072]
-    u.reset()
-    assert u(5) == 5
+def test_counter_steps_through_wraps_and_tells_a_restart() -> None:
+    seq = [65530, 65534, 2, 10, 10, 11]
+    assert [counter_step(a, b, 65536) for a, b in itertools.pairwise(seq)] == [4, 4, 8, 0, 1]
+    assert counter_step(11, 3, 65536) is None  # backwards: the unit restarted
+    assert counter_step(3, 3 + 32767, 65536) == 32767 and counter_step(3, 3 + 32768, 65536) is None
 
 
 def test_fit_recovers_offset_and_drift_through_wraps_and_jitter() -> None:
     rng = random.Random(3)
     rate, offset = 1 + 80e-6, 1234.5  # an oscillator 80 ppm fast; gateway clock far from device time
-    clock, unwrap = DeviceClock(), Unwrapper(65536)  # a 30 s window at 100 Hz
+    clock = DeviceClock()  # a 30 s window at 100 Hz
     period = 0.01
     errors = []
+    count, last = 0, 0
     for k in range(100_000):  # 1000 s at 100 Hz: the 16-bit counter wraps once
         counter = k % 65536
-        t_dev = unwrap(counter) * period
+        count += counter_step(last, counter, 65536) or 0
+        last = counter
+        t_dev = count * period
         true_gw = offset + rate * t_dev
         delay = 0.0002 + rng.expovariate(1 / 0.0005) + (0.02 if rng.random() < 0.01 else 0.0)
         clock.add(t_dev, true_gw + delay)

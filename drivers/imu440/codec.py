@@ -8,6 +8,7 @@ wraps, and also takes the host's bare ``UUPK`` ping.
 from __future__ import annotations
 
 from drivers.binary import TableCodec
+from drivers.clock import counter_step
 from drivers.frames import Frame, MessageFrame
 from drivers.imu440.crc import crc16
 from drivers.imu440.messages import FIXED_LENGTH, KIND_OF, MESSAGES, MIN_LENGTH, TYPE_BYTES
@@ -18,6 +19,7 @@ PREAMBLE = b"UU"
 BARE_PING = b"UUPK"
 CODEC = TableCodec(DEVICE, MESSAGES, big_endian=True)
 COUNTED = ("S1", "S2")  # packets that carry the output counter
+COUNTER_MODULUS = 1 << 16  # the counter is a U2: it wraps from 65535 to 0
 
 
 def packet(kind: str, payload: bytes = b"") -> bytes:
@@ -109,13 +111,13 @@ class Decoder(StreamDecoder):
         self._last_seq[kind] = seq
         if last is None:
             return
-        step = (seq - last) & 0xFFFF
-        if seq < last and step < 0x8000:
+        step = counter_step(last, seq, COUNTER_MODULUS)
+        if step is None:
+            self.stats.count("counter_resets")  # went backwards: the unit restarted (SR)
+            return
+        if seq < last:
             self.stats.count("counter_wraps")
         if step == 0:
             self.stats.count("counter_repeats")
-        elif step < 0x8000:
-            if step > 1:
-                self.stats.count("packets_lost", step - 1)
-        else:
-            self.stats.count("counter_resets")  # went backwards: the unit restarted (SR)
+        elif step > 1:
+            self.stats.count("packets_lost", step - 1)
