@@ -5,9 +5,9 @@
 rate of an ideal IMU there, Earth rotation, transport rate and Coriolis included. The trajectory itself is
 deterministic (no seed); the sensor error models take the seeds.
 
-Frames: navigation ENU; body x forward, y left, z up (docs/method.md#frames-and-axes). Attitude is C_b^n =
-Rz(yaw) Ry(-pitch) Rx(roll): yaw counter-clockwise from east, pitch positive nose up, roll positive right side
-down. The IMU-440's sensor axes are x forward, y right, z down: ``BODY_TO_SENSOR``.
+Frames: navigation ENU; body x forward, y left, z up (docs/method.md#frames-and-axes). Attitude as
+``drivers.attitude`` defines it, with yaw (counter-clockwise from east) kept beside the heading. The
+IMU-440's sensor axes are x forward, y right, z down: ``BODY_TO_SENSOR``.
 
 The vehicle moves along its body x axis (no side slip); it pitches with the road grade and, on its
 suspension, with longitudinal acceleration, and rolls with lateral acceleration (``Vehicle``).
@@ -20,23 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers import attitude
 from firmware_sim.segments import Plan, Scenario, load_scenario, plan
 from fusion import earth
 
 Array = NDArray[np.float64]
 BODY_TO_SENSOR = np.diag([1.0, -1.0, -1.0])  # C_b^s: forward-left-up -> forward-right-down
-
-
-def euler_to_dcm(roll: Array, pitch: Array, yaw: Array) -> Array:
-    """C_b^n (``(..., 3, 3)``) of roll, pitch, yaw (rad) in this module's convention."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    return np.stack([
-        np.stack([cy * cp, -sy * cr - cy * sp * sr, sy * sr - cy * sp * cr], axis=-1),
-        np.stack([sy * cp, cy * cr - sy * sp * sr, -cy * sr - sy * sp * cr], axis=-1),
-        np.stack([sp, cp * sr, cp * cr], axis=-1),
-    ], axis=-2)
 
 
 @dataclass(frozen=True)
@@ -68,12 +57,12 @@ class Truth:
     @property
     def heading(self) -> Array:
         """True heading (rad, clockwise from north, in [0, 2 pi))."""
-        return np.mod(0.5 * np.pi - self.yaw, 2 * np.pi)
+        return attitude.heading(self.yaw)
 
     @property
     def dcm(self) -> Array:
         """C_b^n, body to ENU (``(n, 3, 3)``)."""
-        return euler_to_dcm(self.roll, self.pitch, self.yaw)
+        return attitude.dcm(self.roll, self.pitch, self.yaw)
 
     def sensor_axes(self, body_to_sensor: Array = BODY_TO_SENSOR) -> tuple[Array, Array]:
         """Specific force (m/s^2) and angular rate (rad/s) in the IMU's own axes (default IMU-440:
@@ -109,7 +98,7 @@ def generate(scenario: Scenario | str, rate: float = 100.0) -> Truth:
 
     lat, lon, height = _integrate_position(t, vel, st.lat, st.lon, st.height)
 
-    c_nb = euler_to_dcm(roll, pitch, yaw)
+    c_nb = attitude.dcm(roll, pitch, yaw)
     w_ie = earth.earth_rate_enu(lat)
     w_en = earth.transport_rate_enu(lat, height, vel)
     g = np.zeros((n, 3))

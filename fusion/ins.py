@@ -10,7 +10,7 @@ sculling) and advances position, velocity and attitude with earth rate, transpor
 
 The navigation state is a float64[16] array (``_ins_kernels`` says the layout); ``nav_state`` builds
 one, ``attitude`` / ``dcm`` read it. Attitude: roll (right side down positive), pitch (nose up) and
-heading (clockwise from true north) of the body, C_b^n = Rz(pi/2 - heading) Ry(-pitch) Rx(roll).
+heading (clockwise from true north) of the body, as ``drivers.attitude`` defines them.
 """
 
 from __future__ import annotations
@@ -21,22 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from drivers import attitude as attitude_
 from fusion import _ins_kernels as _k
 
 Array = NDArray[np.float64]
 NAV_SIZE = _k.NAV_SIZE
 # C_s^b of the IMU-440 (x forward, y right, z down) in a body x forward, y left, z up.
 IMU440_TO_BODY = np.diag([1.0, -1.0, -1.0])
-
-
-def euler_dcm(roll: float, pitch: float, heading: float) -> Array:
-    """C_b^n of roll, pitch, heading (rad)."""
-    yaw = 0.5 * math.pi - heading
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([[cy * cp, -sy * cr - cy * sp * sr, sy * sr - cy * sp * cr],
-                     [sy * cp, cy * cr - sy * sp * sr, -cy * sr - sy * sp * cr],
-                     [sp, cp * sr, cp * cr]])
 
 
 def dcm_quat(c: Array) -> Array:
@@ -66,7 +57,7 @@ def nav_state(lat: float, lon: float, height: float, vel_enu: ArrayLike, roll: f
     nav = np.empty(NAV_SIZE)
     nav[0:3] = lat, lon, height
     nav[3:6] = vel_enu
-    nav[6:10] = dcm_quat(euler_dcm(roll, pitch, heading))
+    nav[6:10] = dcm_quat(attitude_.dcm(roll, pitch, attitude_.yaw(heading)))
     nav[10:13] = accel_bias
     nav[13:16] = gyro_bias
     return nav
@@ -79,11 +70,7 @@ def dcm(nav: Array) -> Array:
 
 def attitude(nav: Array) -> tuple[float, float, float]:
     """Roll, pitch, heading (rad; heading in [0, 2 pi)) of a navigation state."""
-    c = dcm(nav)
-    pitch = math.asin(max(-1.0, min(1.0, c[2, 0])))
-    roll = math.atan2(c[2, 1], c[2, 2])
-    heading = (0.5 * math.pi - math.atan2(c[1, 0], c[0, 0])) % (2 * math.pi)
-    return roll, pitch, heading
+    return attitude_.euler(dcm(nav))
 
 
 @dataclass
