@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from firmware_sim.streams import drive
-from tools.batch_cmd import batch, client, run_one
+from tools.capture.batch import batch, client, run_one
 
 
 def main() -> None:

@@ -21,8 +21,8 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from firmware_sim.streams import drive
-from tools.mcap_scan import McapFile
-from tools.simulate_cmd import write_capture
+from tools.capture.mcap_scan import McapFile
+from tools.capture.simulated import write_capture
 
 
 def ours(path: Path) -> list[tuple[int, int]]:

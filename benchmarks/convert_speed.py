@@ -20,9 +20,9 @@ import numpy as np
 
 from drivers import registry
 from firmware_sim.streams import drive
-from tools.capture import Capture
-from tools.convert_cmd import convert
-from tools.dumps import CHUNK
+from tools.capture.convert import convert
+from tools.capture.dumps.raw import CHUNK
+from tools.capture.reader import Capture
 
 
 def decode_only(paths: dict[str, Path]) -> tuple[float, int]:

@@ -45,7 +45,7 @@ from drivers import imu440, ports, registry  # noqa: E402
 from firmware_sim.segments import scenario_from_dict  # noqa: E402
 from firmware_sim.streams import Drive, drive  # noqa: E402
 from hil.vserial import PtyPair, open_paths, start_paced_writer  # noqa: E402
-from tools.capture import Capture  # noqa: E402
+from tools.capture.reader import Capture  # noqa: E402
 
 FLAGS = {"imu440": "--imu", "superstar2": "--gps", "kvh": "--compass"}
 START = 46.0  # s into the drive: past the GPS's time to first fix (firmware_sim.gps_model, 45 s)

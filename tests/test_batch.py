@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from tests.test_convert import make_dumps
-from tools.batch_cmd import batch, run_one, write_table
-from tools.capture import Capture
+from tools.batch_cmd import write_table
+from tools.capture.batch import batch, run_one
+from tools.capture.reader import Capture
 from tools.cli import main
 
 distributed = pytest.importorskip("distributed")
@@ -98,7 +99,7 @@ def test_one_file_failing_is_a_row_not_an_exception(tmp_path: Path) -> None:
 @pytest.mark.slow  # the navigator's numba kernels compile on a cold cache
 def test_batch_evaluate(tmp_path: Path, scheduler: str) -> None:
     from firmware_sim.streams import drive
-    from tools.simulate_cmd import write_capture
+    from tools.capture.simulated import write_capture
 
     d = tmp_path / "captures"
     d.mkdir()

@@ -16,7 +16,10 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from drivers import imu440, kvh, superstar2
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, MessageFrame, SolutionFrame
-from tools.capture import Capture, CaptureError, CaptureWriter, recover
+from tools.capture import CaptureError
+from tools.capture.reader import Capture
+from tools.capture.recover import recover
+from tools.capture.writer import CaptureWriter
 
 ORIGIN = calendar.timegm((2026, 6, 1, 8, 0, 0)) * 10**9
 
@@ -195,7 +198,7 @@ def test_discard_leaves_nothing_behind(tmp_path: Path) -> None:
 
 def test_generated_protobuf_module_matches_the_proto(tmp_path: Path) -> None:
     pytest.importorskip("grpc_tools")
-    from tools.schemas.__main__ import HERE, generate
+    from tools.capture.schemas.__main__ import HERE, generate
 
     assert generate(tmp_path).read_text() == (HERE / "navhil_pb2.py").read_text()
 

@@ -46,7 +46,7 @@ COMMANDS = _subcommands()
 def files(tmp_path_factory) -> dict[str, Path]:
     """Hostile files, and one small good capture to damage."""
     from firmware_sim.streams import drive
-    from tools.simulate_cmd import write_capture
+    from tools.capture.simulated import write_capture
 
     d = tmp_path_factory.mktemp("hostile")
     good = d / "good.mcap"

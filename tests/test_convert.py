@@ -20,10 +20,12 @@ from mcap_protobuf.decoder import DecoderFactory
 from drivers import imu440, kvh, superstar2
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from drivers.j1939.codec import imu_messages
-from tools.capture import Capture, CaptureWriter
+from tools.capture.convert import convert
+from tools.capture.dumps.classify import classify
+from tools.capture.dumps.raw import Retimer
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.convert_cmd import convert
-from tools.dumps import Retimer, classify
 
 UTC0 = calendar.timegm((2026, 6, 1, 8, 0, 0))
 

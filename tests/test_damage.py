@@ -17,8 +17,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.frames import ImuFrame
-from tools.capture import Capture, CaptureError, CaptureWriter, recover
-from tools.mcap_scan import McapFile
+from tools.capture import CaptureError
+from tools.capture.mcap_scan import McapFile
+from tools.capture.reader import Capture
+from tools.capture.recover import recover
+from tools.capture.writer import CaptureWriter
 
 ROOT = Path(__file__).resolve().parents[1]
 NAVHIL = [sys.executable, "-m", "tools.cli"]
@@ -32,7 +35,7 @@ def navhil(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def drive(tmp_path_factory) -> Path:
     from firmware_sim.streams import drive as make_drive
-    from tools.simulate_cmd import write_capture
+    from tools.capture.simulated import write_capture
 
     path = tmp_path_factory.mktemp("drive") / "drive.mcap"
     write_capture(make_drive("suburban", seed=1, duration=SECONDS), path)
@@ -279,7 +282,7 @@ def test_info_lists_the_damage_in_its_json_and_exits_1(drive: Path, tmp_path: Pa
 
 def test_evaluate_says_in_its_json_what_it_skipped(tmp_path: Path) -> None:
     from firmware_sim.streams import drive as make_drive
-    from tools.simulate_cmd import write_capture
+    from tools.capture.simulated import write_capture
 
     good = tmp_path / "drive.mcap"
     write_capture(make_drive("suburban", seed=1, duration=150.0), good)

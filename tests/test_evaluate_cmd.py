@@ -11,10 +11,10 @@ import pytest
 
 from drivers.frames import SolutionFrame
 from firmware_sim.streams import drive
-from tools.capture import CaptureWriter
+from tools.capture.evaluation import load
+from tools.capture.simulated import write_capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.evaluate_cmd import load
-from tools.simulate_cmd import write_capture
 
 
 def write_drive_capture(path: Path, scenario: str, seed: int, duration: float, truth: bool = True) -> Path:

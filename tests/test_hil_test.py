@@ -23,9 +23,9 @@ from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from hil import timing
 from tools import hil_test_cmd
-from tools.capture import CaptureWriter
+from tools.capture.simulated import write_capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.simulate_cmd import write_capture
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = scenario_from_dict({

@@ -14,11 +14,12 @@ import pytest
 from drivers import registry
 from drivers.frames import ImuFrame, MessageFrame
 from tests.test_convert import UTC0, gps_message, imu_packet, make_dumps
-from tools.capture import Capture, CaptureWriter
+from tools.capture.convert import convert
+from tools.capture.export import export_csv
+from tools.capture.info import gaps, info
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.convert_cmd import convert
-from tools.export_cmd import export_csv
-from tools.info_cmd import gaps, info
 
 
 @pytest.fixture

@@ -40,7 +40,8 @@ from fusion import navigator
 from hil.canlink import SlcanHub
 from hil.vserial import PtyPair, open_paths, write_paced
 from tools import log_config
-from tools.capture import Capture, CaptureWriter
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import build_parser
 from tools.cli import main as cli_main
 from tools.errors import UserError

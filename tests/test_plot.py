@@ -12,9 +12,9 @@ import pytest
 from drivers.frames import SolutionFrame
 from fusion.earth import llh_to_enu
 from tests.test_convert import UTC0, make_dumps
-from tools.capture import CaptureWriter
+from tools.capture.convert import convert
+from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.convert_cmd import convert
 from tools.plot_cmd import horizontal_error, load
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -32,7 +32,8 @@ from tests.test_logger import (
     write_streams,
 )
 from tools import log_config
-from tools.capture import Capture, CaptureWriter
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
 from tools.cli import build_parser
 from tools.errors import UserError
 from tools.log_cmd import session_from

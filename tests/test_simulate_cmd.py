@@ -8,7 +8,7 @@ import pytest
 
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from firmware_sim.streams import drive
-from tools.capture import Capture
+from tools.capture.reader import Capture
 from tools.cli import main
 
 RTK = Path(__file__).parent / "data" / "rtklibexplorer-drive0708"

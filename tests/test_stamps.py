@@ -21,7 +21,8 @@ from drivers.frames import ImuFrame
 from drivers.ports import RATE_WINDOW, LineRateCheck, TimedReader
 from hil.vserial import PtyPair, start_paced_writer
 from tests import test_logger as logger
-from tools.capture import Capture, CaptureWriter
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
 from tools.port_readers import SerialReader
 
 S1 = 31  # bytes of one S1 packet

@@ -13,7 +13,7 @@ from drivers import ports
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from drivers.imu440 import Decoder, packet
 from hil.vserial import PtyPair, start_paced_writer
-from tools.capture import Capture
+from tools.capture.reader import Capture
 
 ROOT = Path(__file__).resolve().parent.parent
 

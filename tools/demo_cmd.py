@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _make_out(out: Path) -> None:
     """The output folder, made if missing; UserError when it cannot be made or written."""
-    from tools.atomic import check_output
+    from tools.capture.atomic import check_output
 
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} is not a directory")
@@ -93,7 +93,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
     """The simulated rig live on ptys, recorded by ``navhil log`` with live fusion, then checked."""
     from firmware_sim.segments import load_scenario
     from firmware_sim.streams import drive
-    from tools.atomic import part_path
+    from tools.capture.atomic import part_path
     from tools.hil_test_cmd import Logger
     from tools.simulate_cmd import LiveSim
 
@@ -144,7 +144,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
 
 def _report_rig(output: Path, d: Drive, t0: float, speed: float, seconds: float, log_text: Path) -> int:
     from fusion.outages import horizontal_error
-    from tools.capture import Capture
+    from tools.capture.reader import Capture
 
     failures = []
     with Capture(output) as c:

@@ -37,7 +37,7 @@ from typing import IO, Any
 from drivers import registry
 from hil.vserial import open_paths, parent_death_signal
 from tools.arguments import number_arg
-from tools.atomic import part_path
+from tools.capture.atomic import part_path
 from tools.errors import UserError
 from tools.log_config import SENSORS
 
@@ -145,7 +145,9 @@ def schedules(capture: Path, duration: float | None = None, damage: list | None 
     """The capture's raw channels as replay schedules (the first ``duration`` s of the capture when
     given): ``(t s, bytes)`` per serial device and ``(t s, can.Message)`` for ``can``; and the line rate
     of each (baud; bit/s for CAN)."""
-    from tools.capture import CAN_DEVICE, Capture, can_message
+    from tools.capture import CAN_DEVICE
+    from tools.capture.codecs import can_message
+    from tools.capture.reader import Capture
 
     out: dict[str, list[tuple[float, Any]]] = {}
     with Capture(capture) as c:
@@ -178,7 +180,9 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: M
     from hil import replay
     from hil.canlink import SlcanHub
     from hil.vserial import PtyPair
-    from tools.capture import CAN_DEVICE, Capture, can_message
+    from tools.capture import CAN_DEVICE
+    from tools.capture.codecs import can_message
+    from tools.capture.reader import Capture
 
     output = workdir / "replayed.mcap"
     serial = [d for d in plan if d != CAN_DEVICE]

@@ -14,8 +14,8 @@ import importlib
 import sys
 
 from tools.arguments import SEED
+from tools.capture.simulated import write_capture
 from tools.errors import UserError
-from tools.simulate_cmd import write_capture
 
 LOADERS = ("rtklibexplorer", "wid")  # modules of firmware_sim.importers, each with load(path, seed)
 

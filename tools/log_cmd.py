@@ -32,7 +32,7 @@ from mcap.stream_reader import StreamReader
 from drivers import registry
 from tools import __version__, log_config
 from tools.arguments import number_arg
-from tools.atomic import check_output, is_locked, part_path
+from tools.capture.atomic import check_output, is_locked, part_path
 from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
 from tools.recorder import PortSpec, Session, make_navigator, record

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from drivers.frames import ImuFrame
-from tools.atomic import replacing
-from tools.capture import Capture
+from tools.capture.atomic import replacing
+from tools.capture.reader import Capture
 from tools.errors import UserError
 
 EXIT_INCOMPLETE = 1  # drawn, but from a capture cut short
@@ -59,7 +59,7 @@ def pyplot(command: str = "plot") -> Any:
 def check_folder(path: str | Path, option: str) -> Path:
     """Refuse, before any work, a folder for plots that cannot be written: a file, or a folder (when it
     does not exist yet: the nearest one above it, where it would be made) in which no file can be made
-    (probed by making one, as ``tools.atomic.check_output`` does: /proc refuses, root passes every
+    (probed by making one, as ``tools.capture.atomic.check_output`` does: /proc refuses, root passes every
     permission check)."""
     path = Path(path)
     if path.exists() and not path.is_dir():

@@ -4,7 +4,7 @@
 registry decoder at the recorded baud, the frames on), ``can`` (one CAN frame, through the J1939
 decoder) and ``frame`` (a decoded frame: into its channel, into the navigator, solutions to ``/nav/*``
 and the CAN output). A batch run feeds a capture's raw channels through the same steps and gets the same
-frames, because ``tools.capture.Capture.frames`` decodes with the same decoders at the same baud.
+frames, because ``tools.capture.reader.Capture.frames`` decodes with the same decoders at the same baud.
 
 ``record`` runs a live session: one reader thread per port (``tools.port_readers``) sets its device up
 and queues every read; the capture is opened once every device has been set up (so its metadata holds
@@ -31,7 +31,8 @@ import numpy as np
 
 from drivers import j1939, ports, registry
 from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
-from tools.capture import CAN_DEVICE, CaptureError, CaptureWriter
+from tools.capture import CAN_DEVICE, CaptureError
+from tools.capture.writer import CaptureWriter
 from tools.device_setup import SetupResult
 from tools.errors import UserError
 from tools.port_readers import CanReader, SerialReader

@@ -13,8 +13,9 @@ import argparse
 import json
 import sys
 
-from tools.atomic import is_locked
-from tools.capture import NothingRecovered, describe, recover
+from tools.capture.atomic import is_locked
+from tools.capture.reader import describe
+from tools.capture.recover import NothingRecovered, recover
 
 EXIT_NOTHING = 1
 

@@ -25,15 +25,10 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-from tqdm import tqdm
-
-from drivers import registry
-from drivers.frames import SolutionFrame
 from hil.vserial import PtyPair
 from tools.arguments import SEED, number_arg
-from tools.atomic import check_output
-from tools.capture import CaptureWriter
+from tools.capture.atomic import check_output
+from tools.capture.simulated import write_capture
 from tools.errors import UserError
 from tools.log_config import SENSORS
 
@@ -42,7 +37,6 @@ if TYPE_CHECKING:
     from firmware_sim.live import LiveRig
     from firmware_sim.streams import Drive
 
-TRUTH_RATE = 10.0  # Hz written to /truth/*
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
@@ -91,41 +85,6 @@ def run(args: argparse.Namespace) -> int:
 def _check_ports_dir(folder: Path) -> None:
     if folder.exists() and not folder.is_dir():
         raise UserError(f"--ports-dir {folder} is not a directory")
-
-
-def write_capture(d: Drive, output: str | Path, truth_rate: float | None = TRUTH_RATE,
-                  progress: bool = False) -> Path:
-    """Write drive ``d`` as the capture ``output``: raw channels, decoded channels, truth (every row of
-    ``d.truth`` thinned to ``truth_rate`` Hz; all rows when None or when they are sparser) and metadata.
-    A capture that fails half-way leaves nothing behind."""
-    devices = {name: {**info, "port": "simulated"} for name, info in d.devices.items()}
-    meta = {**d.metadata, "devices": devices}
-    w = CaptureWriter(output, meta, origin_ns=round(d.utc0 * 1e9))
-    try:
-        total = sum(len(s) for s in d.streams.values())
-        with tqdm(total=total, unit="write", disable=not progress, desc="capture") as bar:
-            for name, schedule in d.streams.items():
-                dec = registry.get(name).decoder(d.devices[name]["baud"])
-                for t, data in schedule:
-                    w.raw(name, t, data)
-                    w.frames(dec.feed(data, t))
-                w.frames(dec.finish())
-                bar.update(len(schedule))
-        for s in _truth_frames(d.truth, truth_rate):
-            w.frame(s)
-    except BaseException:
-        w.discard()
-        raise
-    return w.close()
-
-
-def _truth_frames(truth: np.ndarray, rate: float | None) -> list[SolutionFrame]:
-    step = 1
-    if rate is not None and len(truth) > 1:
-        step = max(1, round(1.0 / (rate * float(np.median(np.diff(truth["t"]))))))
-    return [SolutionFrame("truth", "truth", float(r["t"]), float(r["lat"]), float(r["lon"]),
-                          float(r["height"]), tuple(float(v) for v in r["vel_enu"]), float(r["roll"]),
-                          float(r["pitch"]), float(r["heading"])) for r in truth[::step]]
 
 
 RIG = ("imu440", "superstar2", "kvh")  # the devices of a simulated rig (drivers.registry names)

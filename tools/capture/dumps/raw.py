@@ -1,11 +1,4 @@
-"""The inputs ``navhil convert`` reads: what a file is, which device a raw dump came from, and the times of
-a dump that carries none.
-
-Formats: an MCAP capture (the logger's raw channels, with times); a CAN log python-can reads (candump
-``.log``, ``.asc``, ``.blf``); a ``timestamp,hex`` text dump (one read a line: seconds, then its bytes);
-and a raw byte dump of one device (no times). A raw dump's device is named (``--device NAME=FILE``) or
-guessed: each registry decoder reads the first 64 KiB, and the one with frames and no checksum errors
-(most frames first) wins.
+"""Raw byte dumps of one device (no times): split into messages, one a frame, and timed.
 
 Times of a raw dump (``Retimer``), from the device's own time tags and its baud (8N1, 10 bits a byte):
 IMU-440 by its S1/S2 packet counter at the streaming rate (100 Hz at the rig's settings), Superstar II by
@@ -17,153 +10,20 @@ has gone down the line, so a time earlier than that is raised to it (counted as 
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import can
-
 from drivers import registry
 from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame, with_time
-from tools.capture import MAGIC
-from tools.errors import UserError
+from tools.capture.dumps import InputError
 
-HEAD = 64 * 1024  # bytes a device guess reads
 CHUNK = 1 << 16
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
-CAN_SUFFIXES = (".log", ".asc", ".blf")
 IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (divider 1)
 KVH_RATE = 10.0  # Hz: the rig's compass output (=r): by the baud alone its 40 %-busy line runs 2.5x fast
 COUNTER_MODULUS = 1 << 16
-POSIX_SINCE = 1e9  # s: timestamps at least this large are POSIX times (after 2001), smaller ones relative
-_TIMED_LINE = re.compile(rb"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*,\s*([0-9A-Fa-f]*)\s*$")
-_CANDUMP_LINE = re.compile(rb"\s*\(\d+(\.\d*)?\)\s+\S+\s+[0-9A-Fa-f]+#")  # candump -l: (ts) can0 ID#DATA
-_HEADER = re.compile(rb"^\s*(#.*|timestamp\s*,\s*hex\s*|)$", re.IGNORECASE)
-
-
-class InputError(UserError):
-    """An input that cannot be converted as asked (one line, naming the file)."""
-
-
-@dataclass
-class Source:
-    """One input of a conversion. ``kind``: ``capture``, ``can``, ``timed`` or ``raw``; ``device`` the
-    registry name of a dump's decoder; ``chosen`` how it was chosen (``named``, or the guess's scores)."""
-
-    path: Path
-    kind: str
-    device: str | None = None
-    chosen: str = ""
-    size: int = 0
-
-
-def head(path: Path, n: int = HEAD) -> bytes:
-    try:
-        with open(path, "rb") as f:
-            return f.read(n)
-    except OSError as e:
-        raise InputError(f"cannot read {path}: {e.strerror}") from None
-
-
-def guess_device(data: bytes) -> tuple[str | None, dict[str, dict[str, int]]]:
-    """The registry device whose decoder reads ``data`` with frames and no checksum errors (most frames
-    wins; None when none does), and every decoder's statistics."""
-    scores = {}
-    for name, dev in registry.DEVICES.items():
-        dec = dev.decoder(OFFSET_BAUD)
-        dec.feed(data, 0.0)
-        dec.finish()
-        scores[name] = dec.stats.as_dict()
-    fits = [n for n, s in scores.items() if s["frames"] and not s["checksum_errors"]]
-    best = max(fits, key=lambda n: scores[n]["frames"], default=None)
-    return best, scores
-
-
-def _is_timed_text(data: bytes) -> bool:
-    lines = [ln for ln in data.splitlines()[:50] if not _HEADER.match(ln)]
-    if data and len(data) == HEAD:
-        lines = lines[:-1]  # may be cut in the middle
-    return bool(lines) and all(_TIMED_LINE.match(ln) for ln in lines)
-
-
-def classify(path: Path, device: str | None = None) -> Source:
-    """What ``path`` is, and (for a dump) which decoder reads it. ``device`` names it (``--device``)."""
-    try:
-        size = path.stat().st_size
-    except OSError as e:
-        raise InputError(f"cannot read {path}: {e.strerror}") from None
-    data = head(path)
-    if device is not None:
-        registry.get(device)  # an unknown name is one clear line
-    if data.startswith(MAGIC):
-        if device is not None:
-            raise InputError(f"{path} is an MCAP capture: --device names the decoder of a dump")
-        return Source(path, "capture", size=size)
-    suffix = path.suffix.lower()
-    if suffix in (".asc", ".blf") or (suffix == ".log" and _CANDUMP_LINE.match(data)):
-        return Source(path, "can", "can", "suffix", size)
-    if _is_timed_text(data):
-        kind = "timed"
-        sample = b"".join(bytes.fromhex(m.group(2).decode()) for ln in data.splitlines()[:2000]
-                          if (m := _TIMED_LINE.match(ln)))
-    elif path.suffix.lower() == ".mcap":
-        raise InputError(f"{path} is not an MCAP file (no MCAP magic at its start)")
-    else:
-        kind, sample = "raw", data
-    if device is not None:
-        return Source(path, kind, device, "named", size)
-    best, scores = guess_device(sample)
-    if best is None:
-        tried = ", ".join(f"{n} {s['frames']} frames" for n, s in scores.items())
-        raise InputError(f"{path}: unknown format, nothing decodes it: not an MCAP capture, a CAN log "
-                         f"({', '.join(CAN_SUFFIXES)}), a timestamp,hex dump, or a dump any decoder reads "
-                         f"({tried})")
-    s = scores[best]
-    return Source(path, kind, best, f"guessed from content: {s['frames']} frames, no checksum errors", size)
-
-
-def read_timed(path: Path) -> Iterator[tuple[float, bytes]]:
-    """(t, bytes) of each line of a ``timestamp,hex`` dump; a line that is neither is one clear error."""
-    try:
-        with open(path, "rb") as f:
-            for n, line in enumerate(f, 1):
-                m = _TIMED_LINE.match(line)
-                if m is None:
-                    if _HEADER.match(line):
-                        continue
-                    raise InputError(f"{path}:{n}: not a 'timestamp,hex' line")
-                if len(m.group(2)) % 2:
-                    raise InputError(f"{path}:{n}: odd number of hex digits")
-                yield float(m.group(1)), bytes.fromhex(m.group(2).decode())
-    except OSError as e:
-        raise InputError(f"cannot read {path}: {e.strerror}") from None
-
-
-def read_can(path: Path) -> Iterator[can.Message]:
-    """The messages of a CAN log, as python-can reads it (its ``timestamp`` in s, POSIX or relative)."""
-    try:
-        reader = can.LogReader(str(path))
-    except Exception as e:  # python-can raises what its reader raises: say which file, in one line
-        raise InputError(f"{path}: python-can cannot read it as a CAN log ({e})") from None
-    n = 0
-    try:
-        for msg in reader:
-            n += 1
-            yield msg
-    except Exception as e:  # a log cut short or damaged: python-can's own error, with where it broke
-        raise InputError(f"{path}: CAN log unreadable after {n} messages ({e})") from None
-    finally:
-        reader.stop()
-
-
-def first_time(source: Source) -> float | None:
-    """The first time a timed input (text dump, CAN log) carries, without reading it all."""
-    it: Iterator[Any] = read_timed(source.path) if source.kind == "timed" else read_can(source.path)
-    for item in it:
-        return float(item[0] if source.kind == "timed" else item.timestamp)
-    return None
 
 
 def first_utc(path: Path, device: str, baud: int) -> float | None:
@@ -361,14 +221,3 @@ def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
                 yield chunk
     except OSError as e:
         raise InputError(f"cannot read {path}: {e.strerror}") from None
-
-
-def split_device_args(items: Iterable[str], option: str) -> list[tuple[str, str]]:
-    """``NAME=VALUE`` options (``--device``, ``--baud``, ``--rate``) as (NAME, VALUE) pairs."""
-    out = []
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name or not value:
-            raise InputError(f"{option} wants NAME=VALUE, got {item!r}")
-        out.append((name, value))
-    return out

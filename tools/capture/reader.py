@@ -1,0 +1,263 @@
+"""Captures read back: a capture's channels, its metadata, and its frames decoded afresh from the raw
+channels by the drivers (so a decoder fix reaches old captures), with damaged chunks skipped and told.
+
+Times are seconds on the capture's clock, as ``writer`` wrote them (``origin_ns`` in the metadata).
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import sys
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from google.protobuf.message import DecodeError
+
+from drivers import registry
+from drivers.frames import SOLUTION_DTYPE, Frame
+from drivers.j1939 import Decoder as J1939Decoder
+from tools.capture import CAN_DEVICE, CaptureError, raw_topic
+from tools.capture.codecs import MESSAGE_CLASSES, attitude, can_message
+from tools.capture.mcap_scan import MAGIC, Damage, McapFile, Message
+
+
+def warn_on_stderr(text: str) -> None:
+    print(f"navhil: warning: {text}", file=sys.stderr, flush=True)
+
+
+class Capture:
+    """Read a capture. A truncated file (no summary) is read up to where it ends; ``complete`` says
+    which it was. A chunk that fails its CRC or does not decompress is skipped: ``warn`` is told once
+    (default: a line on stderr), ``damage()`` lists it with the messages it held, and reading goes on
+    with the next chunk."""
+
+    def __init__(self, path: str | Path, warn: Any = warn_on_stderr) -> None:
+        self.path = Path(path)
+        self._warn = warn
+        self._told: set[int] = set()
+        try:
+            self._mcap = McapFile(self.path)
+        except OSError as e:
+            raise CaptureError(f"cannot read {self.path}: {e.strerror}") from None
+        if self._mcap.buf[:len(MAGIC)] != MAGIC:
+            self._mcap.close()
+            raise CaptureError(f"{self.path} is not an MCAP file")
+        self.complete = self._mcap.complete
+        self._metadata = {m.name: m.metadata for m in self._mcap.metadata}
+        raw = self._metadata.get("navhil")
+        if raw is None:
+            self._mcap.close()
+            raise CaptureError(f"{self.path} has no navhil metadata: not a navhil capture")
+        meta = navhil_metadata(raw)
+        if meta is None:
+            self._mcap.close()
+            raise CaptureError(f"{self.path}: its navhil metadata is damaged (origin_ns "
+                               f"{raw.get('origin_ns')!r}): navhil recover can rewrite it with POSIX times")
+        self.metadata: dict[str, Any] = meta
+        self.origin_ns: int = meta.get("origin_ns", 0)
+        self.devices: dict[str, dict[str, Any]] = meta.get("devices", {})
+        self._tell()
+
+    def _tell(self) -> None:
+        for offset, d in self._mcap.damage.items():
+            if offset not in self._told:
+                self._told.add(offset)
+                self._warn(f"{self.path}: {describe(self._damage_dict(d))}")
+
+    def _messages(self, topics: list[str]) -> Iterator[tuple[Any, Message]]:
+        """(channel, message) in log-time order, damaged chunks skipped (and told)."""
+        for item in self._mcap.messages(topics):
+            if len(self._mcap.damage) != len(self._told):
+                self._tell()
+            yield item
+        self._tell()
+
+    def verify(self) -> list[dict[str, Any]]:
+        """Open every chunk once; the damage found (``damage()``)."""
+        self._mcap.verify()
+        self._tell()
+        return self.damage()
+
+    def damage(self) -> list[dict[str, Any]]:
+        """What was skipped so far: one entry per damaged chunk or region, with the messages it held
+        (per topic, when its index says) and its time span on the capture clock."""
+        return [self._damage_dict(d) for _, d in sorted(self._mcap.damage.items())]
+
+    def _damage_dict(self, d: Damage) -> dict[str, Any]:
+        return damage_entry(d, self._mcap.channels, self.origin_ns)
+
+    def t(self, log_time: int) -> float:
+        return (log_time - self.origin_ns) / 1e9
+
+    def topics(self) -> dict[str, tuple[str, int]]:
+        """{topic: (schema name, message count)} ('' for the raw channels). A complete file's counts
+        are its summary's; a truncated one's, those of the chunks that verified."""
+        counts = self._mcap.counts or {}
+        out: dict[str, tuple[str, int]] = {}
+        for cid, ch in self._mcap.channels.items():
+            schema = self._mcap.schemas.get(ch.schema_id)
+            name, n = out.get(ch.topic, (schema.name if schema else "", 0))
+            out[ch.topic] = (name, n + counts.get(cid, 0))
+        return out
+
+    def times(self, topics: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+        """Log times (s, capture clock, ascending) of the messages of each topic, read without
+        decoding them: rates and gaps."""
+        names = list(self.topics()) if topics is None else list(topics)
+        out: dict[str, list[int]] = {t: [] for t in names}
+        for channel, m in self._messages(names):
+            out[channel.topic].append(m.log_time)
+        return {t: (np.asarray(v, dtype=np.int64) - self.origin_ns) / 1e9 for t, v in out.items()}
+
+    def raw(self, device: str) -> Iterator[tuple[float, bytes]]:
+        """The bytes of each read from ``device``, with the arrival time of its first byte."""
+        for _, m in self._messages([raw_topic(device)]):
+            yield self.t(m.log_time), m.data
+
+    def reads(self, device: str) -> Iterator[tuple[float, float | None, bytes]]:
+        """Each read from ``device`` as (arrival of its first byte, when the read returned it or None
+        where the capture does not say, bytes)."""
+        for _, m in self._messages([raw_topic(device)]):
+            t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
+            yield self.t(m.log_time), t_read, m.data
+
+    def raw_devices(self) -> list[str]:
+        return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))
+
+    def frames(self, devices: Iterable[str] | None = None) -> Iterator[Frame]:
+        """Frames decoded afresh from the raw channels by the drivers (at each port's recorded baud),
+        merged in time order: the one way a capture is read for processing."""
+        names = list(devices) if devices is not None else self.raw_devices()
+        return heapq.merge(*(self._decode(d) for d in names), key=_frame_time)
+
+    def decoder_stats(self, device: str) -> dict[str, Any]:
+        """Decode ``device``'s raw channel and return its decoder's statistics."""
+        dec, frames = self._decoding(device)
+        for _ in frames:
+            pass
+        return dec.stats.as_dict()
+
+    def _decode(self, device: str) -> Iterator[Frame]:
+        try:
+            _, frames = self._decoding(device)
+        except registry.UnknownDevice:
+            return  # a raw channel of a device this version does not speak: kept, not decoded
+        yield from frames
+
+    def _decoding(self, device: str) -> tuple[Any, Iterator[Frame]]:
+        """``device``'s decoder (at the recorded baud) and, lazily, the frames it gives from the raw
+        channel."""
+        if device == CAN_DEVICE:
+            j1939 = J1939Decoder()
+            return j1939, (f for t, data in self.raw(device)
+                           for f in j1939.feed_message(can_message(t, data)))
+        dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
+
+        def frames() -> Iterator[Frame]:
+            for t, t_read, data in self.reads(device):
+                yield from dec.feed(data, t, t_read)
+            yield from dec.finish()
+
+        return dec, frames()
+
+    def solutions(self, kind: str = "truth") -> np.ndarray:
+        """``/truth/*`` (``kind="truth"``) or ``/nav/*`` (any other) as a ``SOLUTION_DTYPE`` array."""
+        prefix = "/truth" if kind == "truth" else "/nav"
+        fixes, poses = {}, {}
+        for channel, m in self._messages([f"{prefix}/fix", f"{prefix}/pose"]):
+            (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
+        out = np.zeros(len(fixes), SOLUTION_DTYPE)
+        for i, (log_time, data) in enumerate(sorted(fixes.items())):
+            try:
+                fix = LocationFix.FromString(data)
+                roll = pitch = math.nan
+                if log_time in poses:
+                    q = PoseInFrame.FromString(poses[log_time]).pose.orientation
+                    roll, pitch, _ = attitude(q.x, q.y, q.z, q.w)
+            except DecodeError as e:
+                raise CaptureError(f"{self.path}: a message on {prefix}/fix or {prefix}/pose does not "
+                                   f"decode ({e})") from None
+            cov = list(fix.position_covariance)
+            std = [math.sqrt(cov[k]) for k in (0, 4, 8)] if len(cov) == 9 else [math.nan] * 3
+            out[i] = (self.t(log_time), math.radians(fix.latitude), math.radians(fix.longitude),
+                      fix.altitude, (fix.velocity.x, fix.velocity.y, fix.velocity.z), roll, pitch,
+                      fix.heading, std)
+        return out
+
+    def decoded(self, topic: str) -> Iterator[tuple[float, Any]]:
+        """(t, protobuf message or JSON dict) of a decoded channel, for inspection and export."""
+        schema = self.topics().get(topic, ("", 0))[0]
+        for _, m in self._messages([topic]):
+            try:
+                if schema in MESSAGE_CLASSES:
+                    yield self.t(m.log_time), MESSAGE_CLASSES[schema].FromString(m.data)
+                elif schema == "navhil.Frame":
+                    yield self.t(m.log_time), json.loads(m.data)
+                else:
+                    yield self.t(m.log_time), m.data
+            except (DecodeError, ValueError) as e:
+                raise CaptureError(f"{self.path}: a message on {topic} does not decode ({e})") from None
+
+    def close(self) -> None:
+        self._mcap.close()
+
+    def __enter__(self) -> Capture:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def navhil_metadata(raw: Mapping[str, str]) -> dict[str, Any] | None:
+    """The ``navhil`` metadata record's values (JSON text each), or None when the ones reading depends
+    on do not parse (metadata records carry no CRC: a flipped bit shows here)."""
+    meta = {k: _json_or_text(v) for k, v in raw.items()}
+    origin, devices = meta.get("origin_ns", 0), meta.get("devices", {})
+    if not isinstance(origin, int) or isinstance(origin, bool) or not isinstance(devices, dict):
+        return None
+    return meta
+
+
+def _frame_time(f: Frame) -> float:
+    return f.t if f.t is not None else -math.inf
+
+
+def _json_or_text(v: str) -> Any:
+    try:
+        return json.loads(v)
+    except ValueError:
+        return v
+
+
+def describe(d: Mapping[str, Any]) -> str:
+    """One line for a damage entry of ``Capture.damage`` or ``Recovery.lost``."""
+    span = ""
+    if d.get("start") is not None and d.get("end") is not None:
+        span = f", t {d['start']:.3f} to {d['end']:.3f} s"
+    where = f"byte {d['offset']} ({d['bytes']} bytes{span})"
+    if d.get("messages_lost") is None:
+        lost = "the messages it held are not known"
+    else:
+        lost = f"{d['messages_lost']} messages lost"
+        if d.get("topics"):
+            lost += " (" + ", ".join(f"{t} {n}" for t, n in sorted(d["topics"].items())) + ")"
+    return f"{d['reason']} at {where}: skipped, {lost}"
+
+
+def damage_entry(d: Damage, channels: Mapping[int, Any], origin_ns: int) -> dict[str, Any]:
+    """A damage record in the capture's terms: topics for channel ids, times on the capture clock."""
+    topics = None
+    if d.lost is not None:
+        topics = {}
+        for cid, n in d.lost.items():
+            topic = channels[cid].topic if cid in channels else f"channel {cid}"
+            topics[topic] = topics.get(topic, 0) + n
+    return {"offset": d.offset, "bytes": d.length, "reason": d.reason, "messages_lost": d.messages,
+            "topics": topics, "start": None if d.start_ns is None else (d.start_ns - origin_ns) / 1e9,
+            "end": None if d.end_ns is None else (d.end_ns - origin_ns) / 1e9}

@@ -1,0 +1,360 @@
+"""Captures written: MCAP files laid out as docs/capture-format.md says.
+
+Per device one raw channel ``/{device}/raw`` with every byte read (message = the bytes of one read,
+``log_time`` = arrival of its first byte), the decoded channels beside it (``/imu``, ``/gps/fix``,
+``/compass/heading``, ``/{device}/messages``), solutions (``/nav/*``, simulation truth ``/truth/*``),
+``/diagnostics`` and a metadata record ``navhil``.
+
+Times in this API are seconds on the capture's clock, the clock of the frames' ``t``; MCAP log times are
+``origin_ns + round(t * 1e9)`` and ``origin_ns`` is kept in the metadata, so reading (``reader``) gives
+back the same ``t``. A capture is written to a file of its own and renamed to ``path`` only when it is
+complete, so a file under its final name is always whole; the logger's (``recoverable``) keeps
+everything up to its last ``flush`` and ``recover`` completes it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import can
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from google.protobuf.message_factory import GetMessageClass
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel as McapChannel
+from mcap.records import Schema as McapSchema
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame, frame_to_dict
+from tools import __version__
+from tools.capture import CAN_DEVICE, RAW_ENCODING, CaptureError, raw_topic
+from tools.capture.atomic import commit, lock, part_path, temporary
+from tools.capture.codecs import (
+    LOG_LEVELS,
+    can_text,
+    gps_message,
+    heading_message,
+    imu_message,
+    solution_fix,
+    solution_pose,
+    stamp,
+)
+
+CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
+
+
+class ChunkedWriter:
+    """An ``mcap`` writer whose chunks hold about ``CHUNK_SECONDS`` of log time, and whose schema and
+    channel records are also written once outside any chunk: a chunk lost to damage then never hides
+    what the messages of later chunks are."""
+
+    def __init__(self, file: IO[bytes], library: str, chunk_size: int = 1 << 20) -> None:
+        self.file = file
+        self.mcap = Writer(file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.mcap.start(library=library)
+        self._t0 = self._t1 = 0
+        self._empty = True  # no message in the chunk being built
+
+    def _outside(self, record: Any) -> None:
+        builder = RecordBuilder()
+        record.write(builder)
+        self.file.write(builder.end())
+
+    def schema(self, name: str, encoding: str, data: bytes) -> int:
+        self.flush()
+        sid = self.mcap.register_schema(name, encoding, data)
+        self._outside(McapSchema(id=sid, name=name, encoding=encoding, data=data))
+        return sid
+
+    def channel(self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
+        self.flush()
+        cid = self.mcap.register_channel(topic, encoding, schema_id, dict(metadata))
+        self._outside(McapChannel(id=cid, topic=topic, message_encoding=encoding, schema_id=schema_id,
+                                  metadata=dict(metadata)))
+        return cid
+
+    def message(self, channel: int, log_time: int, publish_time: int, data: bytes, sequence: int) -> None:
+        if self._empty:
+            self._t0 = self._t1 = log_time
+            self._empty = False
+        else:
+            lo, hi = min(self._t0, log_time), max(self._t1, log_time)
+            if hi - lo > CHUNK_SECONDS * 1e9:
+                self.flush()
+                lo = hi = log_time
+                self._empty = False
+            self._t0, self._t1 = lo, hi
+        self.mcap.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
+                              sequence=sequence)
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        self.mcap.add_metadata(name, dict(data))
+
+    def flush(self) -> None:
+        """End the chunk being built and hand everything to the file."""
+        self.mcap.flush()
+        self._empty = True
+
+    def finish(self) -> None:
+        self.mcap.finish()
+        self.file.flush()
+
+
+class CaptureWriter:
+    """Write one capture. ``metadata`` values may be any JSON-able value (stored as JSON text);
+    ``origin_ns`` is the POSIX time (ns) of ``t = 0`` on the capture clock.
+
+    A batch writer (the default) writes a temporary file of its own next to ``path`` and renames it at
+    ``close``, after checking that ``path`` is none of ``inputs``; ``discard`` (or an exception inside
+    ``with``) removes it. ``recoverable=True`` is the logger's: it writes ``path.part`` (made new, never
+    an existing file) under an exclusive lock, keeps it when stopped by an error (``abandon``) for
+    ``navhil recover``, and flushes the header and metadata at once, so even a writer killed in its
+    first second leaves a valid capture."""
+
+    def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None, origin_ns: int = 0,
+                 chunk_size: int = 1 << 20, recoverable: bool = False,
+                 inputs: Iterable[str | Path] = ()) -> None:
+        self.path = Path(path)
+        self.recoverable = recoverable
+        self.inputs = list(inputs)
+        self.origin_ns = int(origin_ns)
+        self.closed = False
+        self.part = part_path(self.path) if recoverable else temporary(self.path)
+        try:
+            if recoverable:
+                fd = os.open(self.part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+                try:
+                    lock(fd, self.part)
+                except BaseException:
+                    os.close(fd)
+                    os.unlink(self.part)
+                    raise
+                self._file: IO[bytes] = os.fdopen(fd, "wb")  # closed by close/discard/abandon
+            else:
+                self._file = open(self.part, "wb")
+        except FileExistsError:
+            raise CaptureError(f"{self.part} exists: complete it (navhil recover) or remove it") from None
+        except OSError as e:
+            self.part.unlink(missing_ok=True)
+            raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._origin_llh: tuple[float, float, float] | None = None
+        self._json_schema_id: int | None = None
+        meta = {"software": f"navhil {__version__}", **(metadata or {}), "origin_ns": self.origin_ns}
+        try:
+            self._out = ChunkedWriter(self._file, f"navhil/{__version__}", chunk_size)
+            self._out.metadata("navhil", {k: json.dumps(v) for k, v in meta.items()})
+            self._out.flush()
+            if recoverable:
+                os.fsync(self._file.fileno())
+        except OSError as e:
+            self.discard()
+            raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
+
+    # --- low level -------------------------------------------------------------------------------
+    def _failed(self, e: OSError) -> CaptureError:
+        return CaptureError(f"writing {self.part} failed: {e.strerror}")
+
+    def _schema(self, descriptor: Any) -> int:
+        name = descriptor.full_name
+        if name not in self._schemas:
+            # MCAP's protobuf schema data: the FileDescriptorSet of the message's file and its imports
+            data = build_file_descriptor_set(GetMessageClass(descriptor)).SerializeToString()
+            try:
+                self._schemas[name] = self._out.schema(name, "protobuf", data)
+            except OSError as e:
+                raise self._failed(e) from None
+        return self._schemas[name]
+
+    def _channel(self, topic: str, encoding: str, schema_id: int = 0,
+                 metadata: Mapping[str, str] | None = None) -> int:
+        if topic not in self._channels:
+            try:
+                self._channels[topic] = self._out.channel(topic, encoding, schema_id, metadata or {})
+            except OSError as e:
+                raise self._failed(e) from None
+        return self._channels[topic]
+
+    def _ns(self, t: float | None) -> int:
+        if t is None or not math.isfinite(t):
+            raise CaptureError("a message without a time cannot go into a capture")
+        return max(0, self.origin_ns + round(t * 1e9))
+
+    def _add(self, channel: int, t_ns: int, data: bytes, publish_ns: int | None = None) -> None:
+        seq = self._seq.get(channel, 0)
+        self._seq[channel] = seq + 1
+        try:
+            self._out.message(channel, t_ns, t_ns if publish_ns is None else publish_ns, data, seq)
+        except OSError as e:
+            raise self._failed(e) from None
+
+    def _proto(self, topic: str, msg: Any, t_ns: int, metadata: Mapping[str, str] | None = None) -> None:
+        channel = self._channel(topic, "protobuf", self._schema(msg.DESCRIPTOR), metadata)
+        self._add(channel, t_ns, msg.SerializeToString())
+
+    # --- what producers call -----------------------------------------------------------------
+    def raw(self, device: str, t: float, data: bytes, t_read: float | None = None) -> None:
+        """Bytes of one read from ``device``'s port; ``t`` = arrival of the first byte, ``t_read`` = when
+        the read returned them, kept as the message's publish time (at least 1 ns after its log time,
+        so that a capture without delivery times, publish time = log time, is told apart)."""
+        t_ns = self._ns(t)
+        publish_ns = None if t_read is None else max(self._ns(t_read), t_ns + 1)
+        self._add(self._channel(raw_topic(device), RAW_ENCODING, metadata={"device": device}),
+                  t_ns, bytes(data), publish_ns)
+
+    def can(self, t: float, msg: can.Message) -> None:
+        """One CAN frame, stored as its candump text (``18F02A80#0011...``), replayable and readable."""
+        self._add(self._channel(raw_topic(CAN_DEVICE), RAW_ENCODING, metadata={"device": CAN_DEVICE}),
+                  self._ns(t), can_text(msg))
+
+    def frame(self, frame: Frame) -> None:
+        """A decoded frame onto its channel (DESIGN.md's table)."""
+        t_ns = self._ns(frame.t)
+        if isinstance(frame, ImuFrame):
+            self._proto("/imu", imu_message(frame, t_ns), t_ns)
+        elif isinstance(frame, HeadingFrame):
+            self._proto("/compass/heading", heading_message(frame, t_ns), t_ns)
+        elif (isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None
+              and frame.mode not in NO_FIX):
+            self._proto("/gps/fix", gps_message(frame, t_ns), t_ns)
+        elif isinstance(frame, SolutionFrame):
+            self.solution(frame)
+        else:  # no-fix epochs, replies, status: logged as they came, in JSON
+            channel = self._channel(f"/{frame.device.split(':')[0]}/messages", "json",
+                                    self._json_schema())
+            self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
+
+    def frames(self, frames: Iterable[Frame]) -> None:
+        for f in frames:
+            self.frame(f)
+
+    def raw_through(self, device: str, decoder: Any, reads: Iterable[tuple[float, float | None, bytes]]
+                    ) -> float | None:
+        """The one path from a device's bytes into a capture: each read (first-byte time, delivery time
+        or None, bytes: as ``Capture.reads`` gives them) onto ``device``'s raw channel and through
+        ``decoder``, the frames it completes onto theirs, and at the end those its ``finish`` gives.
+        Returns the time of the last read (None: there was none)."""
+        t = None
+        for t, t_read, data in reads:
+            self.raw(device, t, data, t_read)
+            self.frames(decoder.feed(data, t, t_read))
+        self.frames(decoder.finish())
+        return t
+
+    def solution(self, s: SolutionFrame) -> None:
+        """``/truth/fix`` + ``/truth/pose`` for simulation truth, ``/nav/fix`` + ``/nav/pose`` otherwise.
+        The pose is in a local ENU frame whose origin (the first solution) is in the channel metadata."""
+        prefix = "/truth" if s.device == "truth" else "/nav"
+        t_ns = self._ns(s.t)
+        if self._origin_llh is None:
+            self._origin_llh = (s.lat, s.lon, s.height)
+        self._proto(f"{prefix}/fix", solution_fix(s, t_ns), t_ns, {"method": s.kind})
+        lat0, lon0, h0 = self._origin_llh
+        origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)), "lon0_deg": repr(math.degrees(lon0)),
+                  "h0_m": repr(h0)}
+        self._proto(f"{prefix}/pose", solution_pose(s, t_ns, self._origin_llh), t_ns, origin)
+
+    def transform(self, s: SolutionFrame) -> None:
+        """``/truth/tf`` or ``/nav/tf``: a ``foxglove.FrameTransform`` from ``enu`` (origin: the first
+        solution, as for the poses) to the body frame ``truth`` / ``nav``, for the 3-D panel."""
+        prefix = "truth" if s.device == "truth" else "nav"
+        t_ns = self._ns(s.t)
+        if self._origin_llh is None:
+            self._origin_llh = (s.lat, s.lon, s.height)
+        pose = solution_pose(s, t_ns, self._origin_llh).pose
+        msg = FrameTransform(parent_frame_id="enu", child_frame_id=prefix)
+        stamp(msg, t_ns)
+        msg.translation.CopyFrom(pose.position)
+        msg.rotation.CopyFrom(pose.orientation)
+        self._proto(f"/{prefix}/tf", msg, t_ns, {"method": s.kind})
+
+    def log(self, t: float, level: str, text: str, name: str = "navhil") -> None:
+        """One line of ``/diagnostics`` (``level``: debug, info, warning, error)."""
+        t_ns = self._ns(t)
+        msg = Log(level=LOG_LEVELS[level], message=text, name=name)
+        stamp(msg, t_ns)
+        self._proto("/diagnostics", msg, t_ns)
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        try:
+            self._out.metadata(name, data)
+        except OSError as e:
+            raise self._failed(e) from None
+
+    def flush(self) -> None:
+        """Everything written so far is on disk, readable by ``recover`` after a crash."""
+        try:
+            self._out.flush()
+            os.fsync(self._file.fileno())
+        except OSError as e:
+            raise self._failed(e) from None
+
+    def close(self) -> Path:
+        """Finish the file (summary, indexes) and give it its final name."""
+        if not self.closed:
+            try:
+                self._out.finish()
+                os.fsync(self._file.fileno())
+            except OSError as e:
+                if self.recoverable:
+                    self.abandon()
+                else:
+                    self.discard()
+                raise CaptureError(f"finishing {self.part} failed: {e.strerror}") from None
+            self._file.close()
+            self.closed = True
+            commit(self.part, self.path, self.inputs)
+        return self.path
+
+    def discard(self) -> None:
+        """Drop an unfinished capture (a conversion that failed): nothing is left behind."""
+        self._close_file()
+        self.part.unlink(missing_ok=True)
+
+    def abandon(self) -> None:
+        """Stop writing after an error; a recoverable writer keeps its ``.part`` for ``recover``, a batch
+        writer's temporary file is removed."""
+        if not self.recoverable:
+            self.discard()
+            return
+        if not self._file.closed:
+            try:
+                self._file.flush()
+            except OSError:
+                pass
+        self._close_file()
+
+    def _close_file(self) -> None:
+        if not self._file.closed:
+            try:
+                self._file.close()
+            except OSError:  # the buffer's last write into a full disk: the file is closed all the same
+                pass
+        self.closed = True
+
+    def _json_schema(self) -> int:
+        if self._json_schema_id is None:
+            schema = {"type": "object", "title": "navhil frame", "properties": {"type": {"type": "string"}}}
+            try:
+                self._json_schema_id = self._out.schema("navhil.Frame", "jsonschema",
+                                                        json.dumps(schema).encode())
+            except OSError as e:
+                raise self._failed(e) from None
+        return self._json_schema_id
+
+    def __enter__(self) -> CaptureWriter:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abandon()
