@@ -33,6 +33,7 @@ from drivers import ports, registry
 from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, frame_to_dict
 from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
+from firmware_sim.rig import LiveError, LiveSim
 from hil.vserial import PtyPair, start_paced_writer
 from tools.arguments import SEED, number_arg
 from tools.errors import UserError
@@ -73,7 +74,10 @@ def run(args: argparse.Namespace) -> int:
     _make_out(args.out)
     if args.real:
         return run_real(args.out, args.seconds, 2.0 if args.speed is None else args.speed)
-    return run_rig(args.out, args.seconds, 1.0 if args.speed is None else args.speed, args.seed)
+    try:
+        return run_rig(args.out, args.seconds, 1.0 if args.speed is None else args.speed, args.seed)
+    except LiveError as e:  # the rig cannot run as asked (its lines at --speed)
+        raise UserError(str(e)) from None
 
 
 def _make_out(out: Path) -> None:
@@ -95,7 +99,6 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
     from firmware_sim.streams import drive
     from tools.capture.atomic import part_path
     from tools.hil_test_cmd import Logger
-    from tools.simulate_cmd import LiveSim
 
     output, log_text, config = out / "drive.mcap", out / "log.txt", out / "rig.toml"
     for old in (output, part_path(output)):  # the previous demo's
