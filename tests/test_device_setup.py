@@ -12,7 +12,7 @@ from drivers import superstar2
 from firmware_sim.devices import Imu440, Kvh, SimDevice, Superstar2
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
-from tools.device_setup import (
+from tools.logger.device_setup import (
     PLANS,
     Command,
     _ss2_ack,

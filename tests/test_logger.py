@@ -39,14 +39,14 @@ from firmware_sim.streams import drive
 from fusion import navigator
 from hil.canlink import SlcanHub
 from hil.vserial import PtyPair, open_paths, write_paced
-from tools import log_config
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
 from tools.cli import build_parser
 from tools.cli import main as cli_main
 from tools.errors import UserError
 from tools.log_cmd import session_from
-from tools.recorder import PortSpec, Recorder, make_navigator
+from tools.logger import config as log_config
+from tools.logger.recorder import PortSpec, Recorder, make_navigator
 
 ROOT = Path(__file__).resolve().parent.parent
 NAVHIL = [sys.executable, "-m", "tools.cli"]

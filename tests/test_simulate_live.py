@@ -1,7 +1,7 @@
 """``navhil simulate --live``: the simulated rig on pty ports at stable paths, as the logger meets it: each
-device answers the logger's ping (``tools.device_setup.PLANS``) among its stream, read with the drivers;
-the command ends at SIGINT, SIGHUP or at the drive's end and takes its port links with it, and its
-device processes end with it, even when it is killed."""
+device answers the logger's ping (``tools.logger.device_setup.PLANS``) among its stream, read with the
+drivers; the command ends at SIGINT, SIGHUP or at the drive's end and takes its port links with it, and
+its device processes end with it, even when it is killed."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import pytest
 from drivers import ports, registry
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from tools.cli import main
-from tools.device_setup import PLANS
+from tools.logger.device_setup import PLANS
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = """

@@ -23,7 +23,7 @@ from hil.vserial import PtyPair, start_paced_writer
 from tests import test_logger as logger
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
-from tools.port_readers import SerialReader
+from tools.logger.port_readers import SerialReader
 
 S1 = 31  # bytes of one S1 packet
 

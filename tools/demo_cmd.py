@@ -98,7 +98,7 @@ def run_rig(out: Path, seconds: float, speed: float, seed: int) -> int:
     from firmware_sim.segments import load_scenario
     from firmware_sim.streams import drive
     from tools.capture.atomic import part_path
-    from tools.hil_test_cmd import Logger
+    from tools.logger.process import Logger
 
     output, log_text, config = out / "drive.mcap", out / "log.txt", out / "rig.toml"
     for old in (output, part_path(output)):  # the previous demo's

@@ -30,12 +30,13 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from drivers import registry
-from tools import __version__, log_config
+from tools import __version__
 from tools.arguments import number_arg
 from tools.capture.atomic import check_output, is_locked, part_path
-from tools.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.errors import UserError
-from tools.recorder import PortSpec, Session, make_navigator, record
+from tools.logger import config as log_config
+from tools.logger.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
+from tools.logger.recorder import PortSpec, Session, make_navigator, record
 
 RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -51,7 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
     p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
     p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
-    p.add_argument("--config", type=Path, help="TOML configuration (see tools/log_config.py)")
+    p.add_argument("--config", type=Path, help="TOML configuration (see tools/logger/config.py)")
     p.add_argument("--duration", type=number_arg(),
                    help="stop after this many seconds (default: at SIGINT)")
     p.add_argument("--method", help="live fusion method: none, kf, kf-nhc, ... (navhil evaluate --methods "

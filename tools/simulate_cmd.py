@@ -30,7 +30,7 @@ from tools.arguments import SEED, number_arg
 from tools.capture.atomic import check_output
 from tools.capture.simulated import write_capture
 from tools.errors import UserError
-from tools.log_config import SENSORS
+from tools.logger.config import SENSORS
 
 if TYPE_CHECKING:
     from firmware_sim.streams import Drive

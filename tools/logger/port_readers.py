@@ -31,7 +31,7 @@ import serial
 
 from drivers import ports
 from drivers.ports import LineRateCheck, PortError, TimedReader
-from tools.device_setup import PLANS, SetupResult, configure, set_up
+from tools.logger.device_setup import PLANS, SetupResult, configure, set_up
 
 REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
 CAN_POLL = 0.05  # s: longest wait in recv, so a stop is seen

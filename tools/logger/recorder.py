@@ -6,7 +6,7 @@ decoder) and ``frame`` (a decoded frame: into its channel, into the navigator, s
 and the CAN output). A batch run feeds a capture's raw channels through the same steps and gets the same
 frames, because ``tools.capture.reader.Capture.frames`` decodes with the same decoders at the same baud.
 
-``record`` runs a live session: one reader thread per port (``tools.port_readers``) sets its device up
+``record`` runs a live session: one reader thread per port (``tools.logger.port_readers``) sets its device up
 and queues every read; the capture is opened once every device has been set up (so its metadata holds
 the baud each was found at) and the reads queued meanwhile go in first; then it drains the queue,
 flushes every second, reports a status line, and closes the capture when told to stop.
@@ -33,10 +33,10 @@ from drivers import j1939, ports, registry
 from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError
 from tools.capture.writer import CaptureWriter
-from tools.device_setup import SetupResult
 from tools.errors import UserError
-from tools.port_readers import CanReader, SerialReader
-from tools.status import DeviceState, Status, decoder_errors
+from tools.logger.device_setup import SetupResult
+from tools.logger.port_readers import CanReader, SerialReader
+from tools.logger.status import DeviceState, Status, decoder_errors
 
 FLUSH_EVERY = 1.0  # s: what a crash may lose at most
 STATUS_EVERY = 1.0  # s
