@@ -15,7 +15,7 @@ unit of the same sensor models) and over the seeds, to see how much one drive's 
 ``--real``: also rtklibexplorer's drive 0708 (its real MEMS IMU, synthesised GPS and compass around its
 RTK track; ``firmware_sim.importers.rtklibexplorer``), where the data folder is present.
 
-Prints the table in the paper's layout (``tools.evaluate_cmd.table``), then each method's mean RMS as a
+Prints the table in the paper's layout (``tools.cli.tables.outage_table``), then each method's mean RMS as a
 fraction of the KF's (the paper: EITF-LSSVM-NARX/KF 8.5 m of the KF's 37.0 m on test 1, 0.23), and the
 wall time of each method's run.
 """
@@ -31,7 +31,7 @@ from pathlib import Path
 from firmware_sim.streams import Drive, drive
 from fusion import hybrid, navigator, outages
 from fusion import methods as registry
-from tools.evaluate_cmd import table
+from tools.cli.tables import outage_table as table
 
 # the paper's methods, the issue's eitf-lssvm-narx-kf-nhc, and the constraints without the EITF beside it
 HYBRIDS = [m.name for m in registry.composed() if not m.plain]  # the hybrid builds these

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 
 from tests.test_convert import make_dumps
-from tools.batch_cmd import write_table
 from tools.capture.batch import batch, run_one
 from tools.capture.reader import Capture
 from tools.cli import main
+from tools.cli.commands.batch import write_table
 
 distributed = pytest.importorskip("distributed")
 

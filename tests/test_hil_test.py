@@ -22,10 +22,10 @@ from drivers.frames import ImuFrame
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from hil import timing
-from tools import hil_test_cmd
 from tools.capture.simulated import write_capture
 from tools.capture.writer import CaptureWriter
 from tools.cli import main
+from tools.logger import bench as hil_test_cmd
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = scenario_from_dict({

@@ -43,8 +43,8 @@ from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
 from tools.cli import build_parser
 from tools.cli import main as cli_main
+from tools.cli.commands.log import session_from
 from tools.errors import UserError
-from tools.log_cmd import session_from
 from tools.logger import config as log_config
 from tools.logger.recorder import PortSpec, Recorder, make_navigator
 

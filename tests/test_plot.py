@@ -15,7 +15,7 @@ from tests.test_convert import UTC0, make_dumps
 from tools.capture.convert import convert
 from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.plot_cmd import horizontal_error, load
+from tools.cli.plots import horizontal_error, load
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -34,8 +34,8 @@ from tests.test_logger import (
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
 from tools.cli import build_parser
+from tools.cli.commands.log import session_from
 from tools.errors import UserError
-from tools.log_cmd import session_from
 from tools.logger import config as log_config
 
 SIGNAL_TIMEOUT = 60.0  # s a command may take to wind up after a signal on a loaded machine

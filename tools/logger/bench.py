@@ -23,7 +23,8 @@ from typing import Any
 
 from drivers import registry
 from tools.errors import UserError
-from tools.logger.process import CAN_BITRATE, FLAGS, Logger
+from tools.logger.config import FLAGS
+from tools.logger.process import CAN_BITRATE, Logger
 
 SETTLE = 0.5  # s after the replay's last byte before the logger is stopped: it has read everything
 BAD = ("lost", "duplicated", "altered")

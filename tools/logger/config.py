@@ -46,6 +46,7 @@ from tools.errors import UserError
 
 # [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
 SENSORS = {"imu": ("imu440", 100.0), "gps": ("superstar2", 1.0), "compass": ("kvh", 10.0)}
+FLAGS = {device: flag for flag, (device, _) in SENSORS.items()}  # imu440 -> imu: log --imu, --imu-baud
 NUMBER = (int, float)
 TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
        "declination_deg": NUMBER, "setup": (bool,)}

@@ -19,10 +19,9 @@ from typing import IO
 from hil.vserial import open_paths, parent_death_signal
 from tools.capture.atomic import part_path
 from tools.errors import UserError
-from tools.logger.config import SENSORS
+from tools.logger.config import FLAGS
 
 LOGGER = [sys.executable, "-m", "tools.cli", "log"]
-FLAGS = {device: flag for flag, (device, _) in SENSORS.items()}  # imu440 -> imu (--imu, --imu-baud)
 OPEN_TIMEOUT = 30.0  # s the logger may take to start and open its ports (imports, a busy machine)
 RECORDING_SETTLE = 0.3  # s after the logger's capture appears before it is sent anything
 STOP_TIMEOUT = 30.0  # s the logger may take to finish its capture after SIGINT

@@ -26,11 +26,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from firmware_sim.rig import LiveError, LiveSim, check_live, check_ports_dir
-from tools.arguments import SEED, number_arg
 from tools.capture.atomic import check_output
 from tools.capture.simulated import write_capture
+from tools.cli.arguments import SEED, number_arg
 from tools.errors import UserError
-from tools.logger.config import SENSORS
+from tools.logger.config import FLAGS
 
 if TYPE_CHECKING:
     from firmware_sim.streams import Drive
@@ -99,8 +99,7 @@ def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> in
                   f"({seconds:.0f} s of drive); ports:")
             for name, path in sim.paths.items():
                 print(f"  {name:<11} {path}  ({d.devices[name]['baud']} baud, {sim.tty(name)})")
-            flags = {device: flag for flag, (device, _) in SENSORS.items()}
-            print("log it with: navhil log " + " ".join(f"--{flags[n]} {p}" for n, p in sim.paths.items())
+            print("log it with: navhil log " + " ".join(f"--{FLAGS[n]} {p}" for n, p in sim.paths.items())
                   + " -o drive.mcap", flush=True)
             stop = threading.Event()
             for sig in STOP_SIGNALS:

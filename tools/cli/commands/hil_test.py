@@ -19,10 +19,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from tools.arguments import number_arg
+from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger.bench import NO_FRAMES, compare, failed, problems, replay_into_logger, schedules
-from tools.logger.process import FLAGS
+from tools.logger.config import FLAGS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -13,9 +13,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from tools.arguments import number_arg
 from tools.capture.atomic import check_output
 from tools.capture.batch import CONNECT_TIMEOUT, RUNS, batch, check_scheduler, inputs
+from tools.cli.arguments import number_arg
 from tools.errors import UserError
 
 EXIT_SOME_FAILED = 1
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     check_scheduler(args.scheduler)
     methods, starts = [m for m in args.methods.split(",") if m], None
     if args.work == "evaluate":  # the options every file would fail on, refused before the cluster starts
-        from tools.arguments import parse_methods, parse_starts
+        from tools.cli.arguments import parse_methods, parse_starts
 
         methods = parse_methods(args.methods)
         if args.outage_starts is not None:

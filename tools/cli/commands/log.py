@@ -26,13 +26,11 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
-
 from drivers import registry
 from tools import __version__
-from tools.arguments import number_arg
 from tools.capture.atomic import check_output, is_locked, part_path
+from tools.capture.recover import holds_no_message
+from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger import config as log_config
 from tools.logger.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
@@ -40,7 +38,6 @@ from tools.logger.recorder import PortSpec, Session, make_navigator, record
 
 RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -111,31 +108,12 @@ def _check_output(path: Path) -> None:
         return
     if is_locked(part):
         raise UserError(f"{part} is being written by another logger: give another name")
-    if part.is_file() and not part.is_symlink() and _holds_no_message(part):
+    if part.is_file() and not part.is_symlink() and holds_no_message(part):
         part.unlink()
         print(f"navhil log: removed {part}: left by a logger stopped before it recorded anything",
               file=sys.stderr, flush=True)
         return
     raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
-
-
-def _holds_no_message(path: Path) -> bool:
-    """Whether ``path`` is empty or an MCAP (maybe cut short) in which no message can be read: nothing
-    ``navhil recover`` could save. A file that does not start as an MCAP is not ours to judge."""
-    with open(path, "rb") as f:
-        head = f.read(len(MCAP_MAGIC))
-        if not MCAP_MAGIC.startswith(head):
-            return False
-        if len(head) < len(MCAP_MAGIC):
-            return True  # empty, or cut inside the magic
-        f.seek(0)
-        try:
-            for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
-                if isinstance(rec, Message):
-                    return False
-        except Exception:  # the file is cut short here (the logger was killed): what came before counts
-            pass
-    return True
 
 
 class _Console:

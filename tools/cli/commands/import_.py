@@ -13,8 +13,8 @@ import argparse
 import importlib
 import sys
 
-from tools.arguments import SEED
 from tools.capture.simulated import write_capture
+from tools.cli.arguments import SEED
 from tools.errors import UserError
 
 LOADERS = ("rtklibexplorer", "wid")  # modules of firmware_sim.importers, each with load(path, seed)

@@ -1,13 +1,14 @@
-"""``navhil plot FILE.mcap -o DIR``: PNGs of a capture: the track (GPS fixes, fused solution, truth) in a
-local east/north frame, the horizontal errors against the truth where the capture has one, and the IMU
-channels (specific force and angular rate in the sensor's axes). Needs matplotlib (a dev dependency)."""
+"""PNG figures, drawn by matplotlib (a dev dependency) into files only: ``pyplot`` imports it (one clear
+error without it), ``save_png`` writes a figure whole or not at all, ``check_folder`` refuses a folder for
+them before any work. ``plot`` draws a capture (``navhil plot``): the track (GPS fixes, fused solution,
+truth) in a local east/north frame, the horizontal errors against the truth where the capture has one,
+and the IMU channels (specific force and angular rate in the sensor's axes). The figures of ``navhil
+evaluate --plots`` are in ``evaluate_plots``."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -19,28 +20,8 @@ from tools.capture.atomic import replacing
 from tools.capture.reader import Capture
 from tools.errors import UserError
 
-EXIT_INCOMPLETE = 1  # drawn, but from a capture cut short
 MAX_POINTS = 20000  # per line: a one-hour 100 Hz channel is thinned to this for drawing
 COLORS = {"truth": "k", "fused": "tab:blue", "gps": "tab:orange"}
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plot", help="PNGs of a capture: track, errors against truth, IMU channels")
-    p.add_argument("file", help="the capture (.mcap)")
-    p.add_argument("-o", "--output", required=True, help="directory for the PNGs (made if missing)")
-    p.set_defaults(run=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    pyplot()
-    check_folder(args.output, "-o")
-    written, complete = plot(args.file, args.output)
-    print("wrote " + ", ".join(str(p) for p in written), file=sys.stderr)
-    if not complete:
-        print(f"navhil plot: warning: {args.file} is truncated (no MCAP summary): plotted what it holds "
-              "up to where it ends", file=sys.stderr)
-        return EXIT_INCOMPLETE
-    return 0
 
 
 def pyplot(command: str = "plot") -> Any:

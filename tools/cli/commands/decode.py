@@ -12,7 +12,7 @@ from typing import BinaryIO
 
 from drivers import ports, registry
 from drivers.frames import frame_to_dict
-from tools.arguments import number_arg
+from tools.cli.arguments import number_arg
 from tools.errors import UserError
 
 CHUNK = 1 << 16

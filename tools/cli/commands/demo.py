@@ -35,13 +35,13 @@ from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
 from firmware_sim.rig import LiveError, LiveSim
 from hil.vserial import PtyPair, start_paced_writer
-from tools.arguments import SEED, number_arg
+from tools.cli.arguments import SEED, number_arg
 from tools.errors import UserError
 
 if TYPE_CHECKING:
     from firmware_sim.streams import Drive
 
-DEMO_IMU = Path(__file__).parent / "demo_data" / "rtklibexplorer_imu_60s.csv"
+DEMO_IMU = Path(__file__).parent.parent / "demo_data" / "rtklibexplorer_imu_60s.csv"  # in tools/cli/
 BAUD = 115200
 # rtklibexplorer's IMU axes are x back, y right, z up; the IMU-440's are x forward, y right, z down.
 TO_440 = np.array([-1.0, 1.0, -1.0])

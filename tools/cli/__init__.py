@@ -1,4 +1,5 @@
-"""``navhil``: one command line for the rig. Each subcommand lives in its own module under tools/.
+"""``navhil``: one command line for the rig. Each subcommand lives in its own module under
+tools/cli/commands/.
 
 SIGTERM and SIGHUP (a closed SSH session) mean what Ctrl-C means, for every command: they raise
 KeyboardInterrupt, so a command's clean-up runs (a half-written output is removed, children stopped) and
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import keyword
 import signal
 import sys
 import threading
@@ -24,7 +26,8 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 INTERRUPTS = (signal.SIGTERM, signal.SIGHUP)  # besides SIGINT, whose handler Python sets itself
 
-# Subcommand NAME lives in tools/NAME_cmd.py (dashes as underscores) with add_parser(sub) and its run.
+# Subcommand NAME lives in tools/cli/commands/NAME.py (dashes as underscores, a Python keyword with an
+# underscore after it: import_.py) with add_parser(sub) and its run.
 COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate",
             "simulate", "import", "hil-test")
 
@@ -38,6 +41,12 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def module_name(command: str) -> str:
+    """The module of tools/cli/commands/ that holds ``command``."""
+    name = command.replace("-", "_")
+    return f"{name}_" if keyword.iskeyword(name) else name
+
+
 def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     """The parser. Only the command named in ``argv`` is imported (commands pull in numba, scipy, dask:
     seconds of start-up that a logger or a decode must not pay); without one, all are, for the help."""
@@ -48,7 +57,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         if chosen in COMMANDS and name != chosen:
             sub.add_parser(name)
         else:
-            importlib.import_module(f"tools.{name.replace('-', '_')}_cmd").add_parser(sub)
+            importlib.import_module(f"tools.cli.commands.{module_name(name)}").add_parser(sub)
     return p
 
 
@@ -97,7 +106,3 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_INTERRUPTED
         except BrokenPipeError:
             return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

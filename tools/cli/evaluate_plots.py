@@ -10,8 +10,8 @@ import numpy as np
 
 from fusion import earth
 from fusion.outages import horizontal_error
+from tools.cli.plots import pyplot, save_png
 from tools.errors import UserError
-from tools.plot_cmd import pyplot, save_png
 
 MARGIN = 10.0  # s of track shown before and after each outage
 

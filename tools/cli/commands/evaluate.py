@@ -16,8 +16,9 @@ import sys
 from typing import Any
 
 from fusion import methods
-from tools.arguments import number_arg, parse_methods, parse_starts
 from tools.capture.evaluation import evaluate_capture
+from tools.cli.arguments import number_arg, parse_methods, parse_starts
+from tools.cli.tables import outage_table
 
 EXIT_NO_SOLUTION = 1  # printed, but some method had no solution in some outage
 
@@ -36,27 +37,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
     p.set_defaults(run=run)
-
-
-def table(result: dict[str, Any]) -> str:
-    """The paper's layout: one row per outage, Max and RMS per method, a mean row (m)."""
-    methods = list(result["mean"])
-    half = 8
-    width = max(2 * half, *(len(m) + 2 for m in methods))
-    lead = f"{'':<9}{'':>8} "
-    lines = [f"{'outage':<9}{'start s':>8} " + "".join(f"{m:>{width}}" for m in methods),
-             lead + "".join(f"{'Max':>{width - half}}{'RMS':>{half}}" for _ in methods)]
-
-    def cell(value: float, w: int) -> str:
-        return f"{value:>{w}.2f}" if math.isfinite(value) else f"{'-':>{w}}"
-
-    def cells(values: dict[str, dict[str, float]]) -> str:
-        return "".join(cell(values[m]["max"], width - half) + cell(values[m]["rms"], half) for m in methods)
-
-    for i, row in enumerate(result["outages"], 1):
-        lines.append(f"{'Out. ' + str(i):<9}{row['start']:>8.0f} " + cells(row["methods"]))
-    lines.append(f"{'Mean':<9}{'':>8} " + cells(result["mean"]))
-    return "\n".join(lines)
 
 
 def json_ready(value: Any) -> Any:
@@ -86,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     starts = parse_starts(args.outages)
     plots = None
     if args.plots:  # refused before the work, not after it
-        from tools.plot_cmd import check_folder, pyplot
+        from tools.cli.plots import check_folder, pyplot
 
         pyplot("evaluate --plots")
         plots = check_folder(args.plots, "--plots")
@@ -97,13 +77,13 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(json_ready(shown), indent=2, allow_nan=False))
     else:
         print(f"{args.capture}: horizontal error in {args.outage_length:g} s GPS outages (m)")
-        print(table(shown))
+        print(outage_table(shown))
     sys.stdout.flush()  # the table stays on the terminal whatever happens to the plots
     missing = unscored(result)
     for line in missing:
         print(f"navhil evaluate: warning: {line}", file=sys.stderr)
     if plots is not None:
-        from tools.evaluate_plots import write_plots
+        from tools.cli.evaluate_plots import write_plots
 
         for path in write_plots(result, plots):
             print(f"wrote {path}", file=sys.stderr)
