@@ -13,7 +13,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	# compile the fusion's numba kernels into their cache once, here, not in the logger's first minute
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from tools.logger.recorder import make_navigator; make_navigator('kf')"
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from fusion.navigator import warm; warm('kf')"
 	touch $(STAMP)
 
 # Each target's `## text` is its line in `make help`, which reads this file and needs nothing installed.

@@ -324,7 +324,8 @@ class Hybrid:
         self.fits = 0
         self.picks = 0  # retrains that chose a model over predicting nothing
         self._candidates = config.candidates or CANDIDATES[config.regressor]
-        # the learner's numba kernels load (or compile, once per machine) now, not at the first window end
+        # the learner's numba kernels load (or compile, once per machine) now, not at the first window end:
+        # fusion.navigator.warm, the logger's warm-up at rest, reaches no fit
         warm = np.linspace(0.0, 1.0, 8 * config.layout.width).reshape(8, -1)
         if self._candidates:
             regressor(config.regressor, **self._candidates[0]).fit(warm, warm[:, :3]).predict(warm[0])

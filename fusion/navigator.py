@@ -46,7 +46,7 @@ from drivers.frames import (
 )
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
-from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm, nav_state
+from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
 
 Array = NDArray[np.float64]
@@ -166,26 +166,6 @@ class MethodParts:
     corrector: Corrector | None = None
 
 
-_WARM: set[type] = set()
-
-
-def warm_up(filter_class: type[Kf]) -> None:
-    """Compile (or load from numba's cache) every kernel the flow calls with this filter, once per
-    process: the first-call compile is paid at start-up, never inside the live loop (DESIGN.md)."""
-    if filter_class in _WARM:
-        return
-    ins = Strapdown(nav_state(0.5, 2.0, 10.0, (1.0, 2.0, 0.0), 0.0, 0.0, 0.3), (0.0, 0.0, -9.8, 0, 0, 0))
-    samples = np.zeros((5, 7))
-    samples[:, 0], samples[:, 3] = 0.01, -9.8
-    f = filter_class(np.eye(15) * 1e-6)
-    f.propagate(ins, samples)
-    f.update_gps(ins.nav, ins.nav[0:6].copy(), np.ones(6))
-    f.update_heading(ins.nav, 0.3)
-    ins.correct(f.x)
-    attitude(ins.nav)
-    _WARM.add(filter_class)
-
-
 class Navigator:
     """The fusion flow for one method (a ``fusion.methods`` name; ValueError for an unknown one)."""
 
@@ -195,7 +175,6 @@ class Navigator:
         self.method = method
         self.config = config
         self.parts = build(method, config)
-        warm_up(self.parts.filter)
         self._mount = np.array(config.mount, dtype=np.float64)
         self._aligner = Aligner(config.align, self._mount, config.declination)
         self._aid: deque[_Aiding] = deque()  # in time order
@@ -393,6 +372,38 @@ def run(method: str, frames: Iterable[Frame], config: NavConfig = NavConfig()) -
         out["roll"], out["pitch"], out["heading"] = a[:, 7], a[:, 8], a[:, 9]
         out["pos_std_enu"] = a[:, 10:13]
     return out
+
+
+def rest_frames(rate: float = 100.0, seconds: float = 3.0) -> Iterator[Frame]:
+    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once, the
+    IMU at ``rate`` Hz. The samples carry a little white noise, as any sensor's do (a de-noiser has no
+    Hurst exponent for a constant signal)."""
+    g = 9.80665
+    rng = np.random.default_rng(0)
+    n_imu = int(seconds * rate)
+    noise = rng.normal(0.0, 1.0, (n_imu, 6)) * [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3]
+    heading_every, fix_every = max(1, round(rate / 10.0)), max(1, round(rate))
+    for k, n in enumerate(noise.tolist()):
+        t = k / rate
+        yield ImuFrame("imu440", "S1", t, (n[0], n[1], n[2] - g), (n[3], n[4], n[5]))
+        if k % heading_every == 0:
+            yield HeadingFrame("kvh", "HDM", t, 0.5)
+        if k % fix_every == 0:
+            yield GpsFrame("superstar2", "ss2-20", t, lat=0.55, lon=2.07, height=15.0,
+                           vel_enu=(0.0, 0.0, 0.0), hfom=3.0, vfom=5.0, sats=8, mode="3d")
+
+
+def warm(method: str = "kf", config: NavConfig = NavConfig()) -> None:
+    """Load every numba kernel ``method`` runs, compiling it into numba's cache the first time on a
+    machine: a ``Navigator`` of ``method`` over ``rest_frames`` at the configured IMU rate, so that no
+    compile or cache load lands in a live loop. The one warm-up: the logger runs it before it opens a
+    port, the install step to fill the cache. The learners' fits do not come in three seconds at rest;
+    ``fusion.hybrid.Hybrid`` loads their kernels when it is made. Raises what the method raises on such
+    a run (ValueError for an unknown method)."""
+    navigator = Navigator(method, config)
+    for f in rest_frames(config.imu_rate):
+        navigator.step(f)
+    navigator.finish()
 
 
 def frames_from_arrays(imu: np.ndarray, gps: np.ndarray | None = None, heading: np.ndarray | None = None,

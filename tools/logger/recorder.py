@@ -21,16 +21,15 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 from drivers import j1939, ports, registry
-from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
@@ -50,8 +49,9 @@ FUSE_DELAY = 0.1
 
 def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
                    declination_deg: float = 0.0, imu_rate_hz: float | None = None) -> Any | None:
-    """``Navigator(method, NavConfig(mount, declination))``, its kernels loaded and run once so that no
-    compile or cache load lands in the live loop; None for ``method == "none"``.
+    """``Navigator(method, NavConfig(mount, declination))``, its kernels loaded first (a run at rest,
+    ``fusion.navigator.warm``) so that no compile or cache load lands in the live loop; None for
+    ``method == "none"``.
     ``mount``: C_s^b, sensor -> body (rows); None keeps the navigator's IMU-440 default.
     ``imu_rate_hz``: the rate the IMU was configured to (None: the navigator's 100 Hz)."""
     if method == "none":
@@ -67,33 +67,11 @@ def make_navigator(method: str, mount: Sequence[Sequence[float]] | None = None,
     config = nav.NavConfig(**kwargs)
     if imu_rate_hz is not None and imu_rate_hz != config.imu_rate:
         config = config.at_rate(imu_rate_hz)
-    warm = nav.Navigator(method, config)
     try:
-        for f in _warm_up_frames(config.imu_rate):
-            warm.step(f)
-        warm.finish()
+        nav.warm(method, config)
     except Exception as e:  # the method cannot run on a unit at rest: say so before any port is opened
         raise UserError(f"method {method} failed on its start-up run: {type(e).__name__}: {e}") from None
     return nav.Navigator(method, config)
-
-
-def _warm_up_frames(rate: float = 100.0, seconds: float = 3.0) -> Iterator[Frame]:
-    """A unit at rest, level, with a fix and a heading: enough to align and run every stage once, the
-    IMU at ``rate`` Hz. The samples carry a little white noise, as any sensor's do (a de-noiser has no
-    Hurst exponent for a constant signal)."""
-    g = 9.80665
-    rng = np.random.default_rng(0)
-    n_imu = int(seconds * rate)
-    noise = rng.normal(0.0, 1.0, (n_imu, 6)) * [0.01, 0.01, 0.01, 1e-3, 1e-3, 1e-3]
-    heading_every, fix_every = max(1, round(rate / 10.0)), max(1, round(rate))
-    for k, n in enumerate(noise.tolist()):
-        t = k / rate
-        yield ImuFrame("imu440", "S1", t, (n[0], n[1], n[2] - g), (n[3], n[4], n[5]))
-        if k % heading_every == 0:
-            yield HeadingFrame("kvh", "HDM", t, 0.5)
-        if k % fix_every == 0:
-            yield GpsFrame("superstar2", "ss2-20", t, lat=0.55, lon=2.07, height=15.0,
-                           vel_enu=(0.0, 0.0, 0.0), hfom=3.0, vfom=5.0, sats=8, mode="3d")
 
 
 def _solutions(out: SolutionFrame | Iterable[SolutionFrame] | None) -> list[SolutionFrame]:
