@@ -1,0 +1,90 @@
+"""``navhil evaluate CAPTURE``: every method through the same GPS outages of a capture, measured against
+its ``/truth/*``: per outage the maximum and RMS horizontal error, and their means (the layout of the
+paper's tables 1-3), as a table or ``--json``; ``--plots DIR`` draws each outage and the error in time.
+
+Outage starts given with ``--outages`` must fit: from the navigator's alignment (before it no method has
+a solution) to the end of the capture and its truth, one after the other. Anything else is refused
+before the methods run; the message names the span and the latest start that fits. A cell without a
+solution in its outage (an IMU gap, say) is ``-`` in the table and ``null`` in the JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from fusion import methods
+from tools.capture.evaluation import evaluate_capture
+from tools.cli.arguments import number_arg, parse_methods, parse_starts
+from tools.cli.tables import outage_table
+
+EXIT_NO_SOLUTION = 1  # printed, but some method had no solution in some outage
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="methods through GPS outages against the capture's truth")
+    p.add_argument("capture", help="an MCAP capture with /truth/* (navhil simulate, navhil import)")
+    p.add_argument("--methods", default="kf,ukf",
+                   help="comma-separated, of: " + ", ".join(methods.names()))
+    p.add_argument("--outage-length", type=number_arg(), default=45.0, help="seconds (default 45)")
+    p.add_argument("--outages", default="auto",
+                   help="auto (spread over the drive), real (the capture's own GPS outages, each stretched "
+                        "to --outage-length), or comma-separated starts in s from the capture's start")
+    p.add_argument("--count", type=number_arg(int), default=8,
+                   help="with --outages auto: how many (default 8)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
+    p.set_defaults(run=run)
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with every NaN or infinite float as None: ``--json`` prints JSON, which has no NaN."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def unscored(result: dict[str, Any]) -> list[str]:
+    """One line per outage in which some method has no solution (its cells are NaN)."""
+    out = []
+    for i, row in enumerate(result["outages"], 1):
+        empty = [m for m, v in row["methods"].items() if not math.isfinite(v["max"])]
+        if empty:
+            out.append(f"outage {i} at {row['start']:g} s: no {', '.join(empty)} solution inside it (no IMU "
+                       "data?): no error for it, and no mean")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    methods = parse_methods(args.methods)
+    starts = parse_starts(args.outages)
+    plots = None
+    if args.plots:  # refused before the work, not after it
+        from tools.cli.plots import check_folder, pyplot
+
+        pyplot("evaluate --plots")
+        plots = check_folder(args.plots, "--plots")
+    result = evaluate_capture(args.capture, methods, args.outage_length, starts, args.count,
+                              keep_solutions=plots is not None)
+    shown = {k: v for k, v in result.items() if k not in ("solutions", "truth")}
+    if args.json:
+        print(json.dumps(json_ready(shown), indent=2, allow_nan=False))
+    else:
+        print(f"{args.capture}: horizontal error in {args.outage_length:g} s GPS outages (m)")
+        print(outage_table(shown))
+    sys.stdout.flush()  # the table stays on the terminal whatever happens to the plots
+    missing = unscored(result)
+    for line in missing:
+        print(f"navhil evaluate: warning: {line}", file=sys.stderr)
+    if plots is not None:
+        from tools.cli.evaluate_plots import write_plots
+
+        for path in write_plots(result, plots):
+            print(f"wrote {path}", file=sys.stderr)
+    return EXIT_NO_SOLUTION if missing else 0

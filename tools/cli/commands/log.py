@@ -1,0 +1,176 @@
+"""``navhil log``: the onboard logger. Sets up the rig's devices, records every byte each port delivers and
+the decoded frames into one capture (MCAP), fuses them live, and sends the solution on CAN.
+
+    navhil log --imu PORT --gps PORT --compass PORT [--can BUS] [--can-out BUS] -o drive.mcap
+               [--config FILE.toml] [--duration S] [--method kf|none] [--no-setup]
+
+Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
+at 10 Hz), its baud searched when the configured one gets no answer. A status line goes to stderr once
+a second. SIGINT, SIGTERM or SIGHUP (the SSH session it ran in was lost) finishes the file
+(``drive.mcap.part`` renamed to ``drive.mcap``); a port that goes away is reopened when it returns; a
+full disk stops the logger with one line, the ``.part`` file complete up to the last flush (``navhil
+recover``).
+
+The options and the output are checked before any port is opened. A ``drive.mcap.part`` left by a
+logger stopped before it recorded anything (empty, or an MCAP without a message: nothing ``navhil
+recover`` could save) is removed with one line; one that holds messages is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import faulthandler
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from drivers import registry
+from tools import __version__
+from tools.capture.atomic import check_output, is_locked, part_path
+from tools.capture.recover import holds_no_message
+from tools.cli.arguments import number_arg
+from tools.errors import UserError
+from tools.logger import config as log_config
+from tools.logger.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
+from tools.logger.recorder import PortSpec, Session, make_navigator, record
+
+RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
+    for name, (device, _) in log_config.SENSORS.items():
+        p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
+        p.add_argument(f"--{name}-baud", metavar="BAUD", type=number_arg(int),
+                       help=f"its line rate (default {registry.get(device).baud})")
+    p.add_argument("--can", metavar="BUS", help="CAN bus to record, e.g. slcan:/dev/ttyACM0@500000")
+    p.add_argument("--can-out", metavar="BUS", help="CAN bus for the J1939 output (IMU samples, solution)")
+    p.add_argument("-o", "--output", type=Path, help="the capture to write (.mcap)")
+    p.add_argument("--config", type=Path, help="TOML configuration (see tools/logger/config.py)")
+    p.add_argument("--duration", type=number_arg(),
+                   help="stop after this many seconds (default: at SIGINT)")
+    p.add_argument("--method", help="live fusion method: none, kf, kf-nhc, ... (navhil evaluate --methods "
+                                    "list; default kf)")
+    p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    p.set_defaults(run=run)
+
+
+def _pick(arg: Any, cfg: dict[str, Any], key: str, default: Any = None) -> Any:
+    return arg if arg is not None else cfg.get(key, default)
+
+
+def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session, str]:
+    """The session the options and the configuration file describe (options win), and its method."""
+    devices = {}
+    for name, (device, rate) in log_config.SENSORS.items():
+        table = cfg.get(name, {})
+        url = _pick(getattr(args, name), table, "port")
+        if url is None:
+            continue
+        # the command line's numbers are checked by argparse, the file's by log_config.load
+        baud = _pick(getattr(args, f"{name}_baud"), table, "baud", registry.get(device).baud)
+        spec = PortSpec(url, baud, float(table.get("rate_hz", rate)))
+        try:
+            RATE_CHECKS[device](spec.rate_hz)
+        except ValueError as e:
+            raise UserError(f"[{name}] rate_hz: {e}") from None
+        devices[device] = spec
+    can = cfg.get("can", {})
+    bus, bus_out = _pick(args.can, can, "bus"), _pick(args.can_out, can, "out")
+    if not devices and bus is None:
+        raise UserError("nothing to log: give --imu, --gps, --compass or --can (or their tables in --config)")
+    output = _pick(args.output, cfg, "output")
+    if output is None:
+        raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
+    method = _pick(args.method, cfg, "method", "kf")
+    duration = _pick(args.duration, cfg, "duration")
+    _check_output(Path(output))
+    fusion = {"method": method, "mounting": cfg.get("mounting"),
+              "declination_deg": cfg.get("declination_deg", 0.0)}
+    meta = {"fusion": fusion, "software": f"navhil {__version__}",
+            "config": str(args.config) if args.config else None}
+    setup = not args.no_setup and cfg.get("setup", True)
+    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
+
+
+def _check_output(path: Path) -> None:
+    """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made;
+    remove a ``.part`` that an earlier logger left with nothing in it."""
+    check_output(path, what="capture")
+    part = part_path(path)
+    if path.exists():
+        raise UserError(f"{path} exists: give another name or remove it")
+    if not (part.exists() or part.is_symlink()):
+        return
+    if is_locked(part):
+        raise UserError(f"{part} is being written by another logger: give another name")
+    if part.is_file() and not part.is_symlink() and holds_no_message(part):
+        part.unlink()
+        print(f"navhil log: removed {part}: left by a logger stopped before it recorded anything",
+              file=sys.stderr, flush=True)
+        return
+    raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
+
+
+class _Console:
+    """Status lines rewrite one line on a terminal; elsewhere each is a line of its own."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.tty = sys.stderr.isatty()
+        self.quiet = quiet
+        self._open = False
+        self._lost = False  # stderr failed
+
+    def report(self, text: str) -> None:
+        self.end()
+        self._print(f"navhil log: {text}")
+
+    def status(self, text: str) -> None:
+        if self.quiet:
+            return
+        if self.tty:
+            self._print(f"\r\x1b[K{text}", end="")
+            self._open = True
+        else:
+            self._print(text)
+
+    def end(self) -> None:
+        if self._open:
+            self._print("")
+            self._open = False
+
+    def _print(self, text: str, end: str = "\n") -> None:
+        """A line on stderr. Once stderr fails (the terminal went with a lost SSH session: EIO) the
+        logger goes on silent: its console must never cost the recording."""
+        if self._lost:
+            return
+        try:
+            print(text, end=end, file=sys.stderr, flush=True)
+        except OSError:
+            self._lost = True
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = log_config.load(args.config) if args.config else {}
+    session, method = session_from(args, cfg)
+    fusion = session.metadata["fusion"]
+    imu = session.devices.get("imu440")
+    session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"],
+                                       imu.rate_hz if imu is not None else None)
+    stop = threading.Event()
+    for sig in STOP_SIGNALS:
+        if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
+            continue  # started under nohup: the user wants it to outlive the terminal
+        signal.signal(sig, lambda *_: stop.set())
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # SIGUSR1: every thread's stack to stderr
+    console = _Console(args.quiet)
+    try:
+        path = record(session, stop, console.report, console.status)
+    finally:
+        console.end()
+    console.report(f"wrote {path}")
+    return 0

@@ -1,0 +1,119 @@
+"""The logger's configuration file (TOML): ports, bauds, rates, fusion method, mounting and declination.
+
+```toml
+output = "drive.mcap"
+duration = 3600.0            # s; none: until SIGINT / SIGTERM
+method = "kf"                # or "none"
+mounting = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]   # C_s^b, sensor -> body (rows), applied in fusion
+declination_deg = -3.5       # magnetic declination at the site, east positive
+
+[imu]                        # MEMSIC IMU-440
+port = "/dev/ttyUSB0"
+baud = 115200
+rate_hz = 100.0
+[gps]                        # NovAtel Superstar II
+port = "/dev/ttyUSB1"
+baud = 19200
+rate_hz = 1.0
+[compass]                    # KVH C100
+port = "/dev/ttyUSB2"
+baud = 4800
+rate_hz = 10.0
+[can]
+bus = "slcan:/dev/ttyACM0@500000"   # recorded to /can/raw
+out = "slcan:/dev/ttyACM1@500000"   # the gateway's J1939 output
+```
+
+Every key is optional; command-line options override the file. A file that does not parse (or is not
+UTF-8), an unknown key, a value of the wrong type or out of range (a baud, rate or duration that is not
+a finite number above 0) is one line of ``ConfigError``.
+
+``number_arg`` is the same range check for numbers on the command line (an argparse ``type``), shared by
+the commands whose options are seconds, counts or factors.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tools.errors import UserError
+
+# [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
+SENSORS = {"imu": ("imu440", 100.0), "gps": ("superstar2", 1.0), "compass": ("kvh", 10.0)}
+FLAGS = {device: flag for flag, (device, _) in SENSORS.items()}  # imu440 -> imu: log --imu, --imu-baud
+NUMBER = (int, float)
+TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
+       "declination_deg": NUMBER, "setup": (bool,)}
+SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
+CAN_KEYS = {"bus": (str,), "out": (str,)}
+POSITIVE = {"duration", "baud", "rate_hz"}  # keys whose value must be a finite number above 0
+FINITE = {"declination_deg"}
+
+
+class ConfigError(UserError):
+    """A configuration file that cannot be used as written."""
+
+
+def _type_name(types: tuple[type, ...]) -> str:
+    return {str: "a string", int: "an integer", bool: "true or false", list: "a list"}.get(
+        types[0], "a number") if types != NUMBER else "a number"
+
+
+def _check(table: Mapping[str, Any], keys: Mapping[str, tuple[type, ...]], where: str) -> dict[str, Any]:
+    out = {}
+    for k, v in table.items():
+        if k not in keys:
+            raise ConfigError(f"{where}unknown key {k!r} (known: {', '.join(keys)})")
+        types = keys[k]
+        if (isinstance(v, bool) and bool not in types) or not isinstance(v, types):
+            raise ConfigError(f"{where}{k} must be {_type_name(types)}, not {v!r}")
+        if (k in POSITIVE or k in FINITE) and not (math.isfinite(v) and (k not in POSITIVE or v > 0)):
+            raise ConfigError(f"{where}{k} must be a finite number{' above 0' if k in POSITIVE else ''}, "
+                              f"not {v!r}")
+        out[k] = v
+    return out
+
+
+def load(path: str | Path) -> dict[str, Any]:
+    """The file's settings, checked: top-level keys, and per table (``imu``, ``gps``, ``compass``,
+    ``can``) a dict of its keys."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode()
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start}), so not a TOML file") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    where = f"{path}: "
+    tables = {k: raw.pop(k) for k in (*SENSORS, "can") if k in raw}
+    cfg = _check(raw, TOP, where)
+    for name, table in tables.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}[{name}] must be a table")
+        cfg[name] = _check(table, CAN_KEYS if name == "can" else SENSOR_KEYS, f"{where}[{name}] ")
+    if "mounting" in cfg:
+        cfg["mounting"] = _rotation(cfg["mounting"], where)
+    return cfg
+
+
+def _rotation(rows: list, where: str) -> list[list[float]]:
+    """A 3x3 rotation matrix (orthonormal, determinant +1), rows as lists."""
+    bad = ConfigError(f"{where}mounting must be a 3x3 rotation matrix (rows), sensor -> body")
+    if len(rows) != 3 or not all(isinstance(r, list) and len(r) == 3 for r in rows):
+        raise bad
+    if not all(isinstance(x, NUMBER) and not isinstance(x, bool) for r in rows for x in r):
+        raise bad
+    m = np.array(rows, dtype=float)
+    if not np.allclose(m @ m.T, np.eye(3), atol=1e-6) or np.linalg.det(m) < 0:
+        raise bad
+    return m.tolist()
