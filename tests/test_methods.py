@@ -57,3 +57,13 @@ def test_a_hybrid_name_works_without_importing_the_registry_first() -> None:
             "n = Navigator('eitf-lssvm-narx-kf-nhc', NavConfig()); print(type(n.parts.corrector).__name__)")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip() == "Hybrid", r.stderr
+
+
+def test_navhil_evaluate_methods_list_prints_every_name() -> None:
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate", "--methods", "list"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == methods.names() and set(README_NAMES) <= set(r.stdout.split())
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.startswith("navhil evaluate: give the capture"), r.stderr

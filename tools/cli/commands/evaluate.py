@@ -19,15 +19,18 @@ from fusion import methods
 from tools.capture.evaluation import evaluate_capture
 from tools.cli.arguments import number_arg, parse_methods, parse_starts
 from tools.cli.tables import outage_table
+from tools.errors import UserError
 
 EXIT_NO_SOLUTION = 1  # printed, but some method had no solution in some outage
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="methods through GPS outages against the capture's truth")
-    p.add_argument("capture", help="an MCAP capture with /truth/* (navhil simulate, navhil import)")
+    p.add_argument("capture", nargs="?",
+                   help="an MCAP capture with /truth/* (navhil simulate, navhil import)")
     p.add_argument("--methods", default="kf,ukf",
-                   help="comma-separated, of: " + ", ".join(methods.names()))
+                   help="comma-separated, [DENOISE-]CORE[-AID...]; 'list' prints every name (of: "
+                        + ", ".join(methods.names()) + ")")
     p.add_argument("--outage-length", type=number_arg(), default=45.0, help="seconds (default 45)")
     p.add_argument("--outages", default="auto",
                    help="auto (spread over the drive), real (the capture's own GPS outages, each stretched "
@@ -62,7 +65,12 @@ def unscored(result: dict[str, Any]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    methods = parse_methods(args.methods)
+    if args.methods == "list":
+        print("\n".join(methods.names()))
+        return 0
+    if args.capture is None:
+        raise UserError("give the capture to evaluate (or --methods list for the method names)")
+    chosen = parse_methods(args.methods)
     starts = parse_starts(args.outages)
     plots = None
     if args.plots:  # refused before the work, not after it
@@ -70,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
         pyplot("evaluate --plots")
         plots = check_folder(args.plots, "--plots")
-    result = evaluate_capture(args.capture, methods, args.outage_length, starts, args.count,
+    result = evaluate_capture(args.capture, chosen, args.outage_length, starts, args.count,
                               keep_solutions=plots is not None)
     shown = {k: v for k, v in result.items() if k not in ("solutions", "truth")}
     if args.json:
