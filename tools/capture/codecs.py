@@ -19,6 +19,7 @@ from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
+from drivers import attitude
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools.capture.schemas import Heading, Imu
 
@@ -96,25 +97,6 @@ def solution_fix(s: SolutionFrame, t_ns: int) -> LocationFix:
     return msg
 
 
-def quaternion(roll: float, pitch: float, heading: float) -> tuple[float, float, float, float]:
-    """C_b^n of the body (x fwd, y left, z up) in ENU as (x, y, z, w): Rz(yaw) Ry(-pitch) Rx(roll)
-    with yaw = pi/2 - heading (firmware_sim.trajectory's convention)."""
-    yaw = 0.5 * math.pi - heading
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(-pitch / 2), math.sin(-pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
-
-
-def attitude(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
-    """(roll, pitch, heading) back from ``quaternion``'s output."""
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = -math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, (0.5 * math.pi - yaw) % (2 * math.pi)
-
-
 def solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, float]) -> PoseInFrame:
     from fusion.earth import llh_to_enu  # the one LLH -> ENU in the project
 
@@ -122,7 +104,7 @@ def solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, float
     stamp(msg, t_ns)
     _vec(msg.pose.position, np.asarray(llh_to_enu(s.lat, s.lon, s.height, *origin)).reshape(3))
     q = msg.pose.orientation
-    q.x, q.y, q.z, q.w = quaternion(s.roll, s.pitch, s.heading)
+    q.x, q.y, q.z, q.w = attitude.quaternion(s.roll, s.pitch, s.heading)
     return msg
 
 

@@ -20,10 +20,11 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import DecodeError
 
 from drivers import registry
+from drivers.attitude import from_quaternion
 from drivers.frames import SOLUTION_DTYPE, Frame
 from drivers.j1939 import Decoder as J1939Decoder
 from tools.capture import CAN_DEVICE, CaptureError, raw_topic
-from tools.capture.codecs import MESSAGE_CLASSES, attitude, can_message
+from tools.capture.codecs import MESSAGE_CLASSES, can_message
 from tools.capture.mcap_scan import MAGIC, Damage, McapFile, Message
 
 
@@ -179,7 +180,7 @@ class Capture:
                 roll = pitch = math.nan
                 if log_time in poses:
                     q = PoseInFrame.FromString(poses[log_time]).pose.orientation
-                    roll, pitch, _ = attitude(q.x, q.y, q.z, q.w)
+                    roll, pitch, _ = from_quaternion(q.x, q.y, q.z, q.w)
             except DecodeError as e:
                 raise CaptureError(f"{self.path}: a message on {prefix}/fix or {prefix}/pose does not "
                                    f"decode ({e})") from None

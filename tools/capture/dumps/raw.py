@@ -16,14 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from drivers import registry
+from drivers.clock import counter_step
 from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame, with_time
+from drivers.imu440 import COUNTER_MODULUS
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
 IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (divider 1)
 KVH_RATE = 10.0  # Hz: the rig's compass output (=r): by the baud alone its 40 %-busy line runs 2.5x fast
-COUNTER_MODULUS = 1 << 16
 
 
 def first_utc(path: Path, device: str, baud: int) -> float | None:
@@ -161,13 +162,14 @@ class Retimer:
     def _tag(self, o: int, f: Frame) -> float | None:
         """The frame's time from its own time tag (s, capture clock), or None."""
         if self.device == "imu440" and isinstance(f, ImuFrame | ImuDeltaFrame) and f.seq is not None:
-            if self._seq is None or ((f.seq - self._seq) % COUNTER_MODULUS) >= COUNTER_MODULUS // 2:
+            step = None if self._seq is None else counter_step(self._seq, f.seq, COUNTER_MODULUS)
+            if step is None:
                 if self._seq is not None:  # went backwards: the unit restarted; a new counter segment
                     self.placement.counter_resets += 1
                 t0 = self.t_start + o * self.byte_time if self._last is None else self._baud_from_last(o)
                 self._seg, self._count = (t0, 0), 0
             else:
-                self._count += (f.seq - self._seq) % COUNTER_MODULUS
+                self._count += step
             self._seq = f.seq
             t_seg, _ = self._seg  # type: ignore[misc]
             return t_seg + self._count / self.rate
