@@ -122,9 +122,7 @@ def test_a_logger_killed_before_it_recorded_does_not_block_the_next_run(tmp_path
         proc.kill()
         proc.wait(SIGNAL_TIMEOUT)
         assert part.exists() and not out.exists()
-        r = subprocess.run([*NAVHIL, "log", "--imu", silent.path, "--no-setup", "--method", "none",
-                            "--duration", "1", "-o", str(out)], cwd=ROOT, capture_output=True, text=True,
-                           timeout=120)
+        r = _log_for_a_second(silent.path, out)
     finally:
         silent.close()
     assert r.returncode == 0, r.stderr
@@ -135,15 +133,19 @@ def test_a_logger_killed_before_it_recorded_does_not_block_the_next_run(tmp_path
     assert not part.exists()
 
 
+def _log_for_a_second(port: str, out: Path) -> subprocess.CompletedProcess:
+    """``navhil log`` of one port as it is (no set-up, no fusion) for a second."""
+    return subprocess.run([*NAVHIL, "log", "--imu", port, "--no-setup", "--method", "none", "--duration", "1",
+                           "-o", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
 def test_an_empty_part_is_removed_and_the_run_goes_on(tmp_path):
     silent = PtyPair()
     out = tmp_path / "drive.mcap"
     part = out.with_name(out.name + ".part")
     part.touch()
     try:
-        r = subprocess.run([*NAVHIL, "log", "--imu", silent.path, "--no-setup", "--method", "none",
-                            "--duration", "1", "-o", str(out)], cwd=ROOT, capture_output=True, text=True,
-                           timeout=120)
+        r = _log_for_a_second(silent.path, out)
     finally:
         silent.close()
     assert r.returncode == 0, r.stderr
