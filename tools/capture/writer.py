@@ -216,7 +216,7 @@ class CaptureWriter:
                   self._ns(t), can_text(msg))
 
     def frame(self, frame: Frame) -> None:
-        """A decoded frame onto its channel (DESIGN.md's table)."""
+        """A decoded frame onto its channel (docs/capture-format.md#channels)."""
         t_ns = self._ns(frame.t)
         if isinstance(frame, ImuFrame):
             self._proto("/imu", imu_message(frame, t_ns), t_ns)
