@@ -1,4 +1,5 @@
-"""Ports -> frames -> capture: the logger's flow (docs/architecture.md#data-flow), with live fusion and CAN output.
+"""Ports -> frames -> capture: the logger's flow (docs/architecture.md#data-flow), with live fusion and CAN
+output.
 
 ``Recorder`` holds the step functions: ``raw`` (one read of a device: into the raw channel, through the
 registry decoder at the recorded baud, the frames on), ``can`` (one CAN frame, through the J1939
