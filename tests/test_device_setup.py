@@ -8,21 +8,17 @@ import random
 
 import pytest
 
-from drivers import superstar2
+from drivers import registry, superstar2
+from drivers.imu440.setup import rate_divider as imu_divider
+from drivers.kvh.setup import messages_per_minute as kvh_messages_per_minute
+from drivers.superstar2.setup import ack as _ss2_ack
+from drivers.superstar2.setup import interval as ss2_interval
 from firmware_sim.devices import Imu440, Kvh, SimDevice, Superstar2
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
-from tools.logger.device_setup import (
-    PLANS,
-    Command,
-    _ss2_ack,
-    bauds_to_try,
-    imu_divider,
-    kvh_messages_per_minute,
-    probe,
-    set_up,
-    ss2_interval,
-)
+from tools.logger.device_setup import Command, bauds_to_try, probe, set_up
+
+PLANS = {name: registry.get(name).plan for name in ("imu440", "superstar2", "kvh")}
 
 DRIVE = drive(scenario_from_dict({"start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
                                   "segments": [{"kind": "standstill", "duration": 20}]}), seed=2)

@@ -1,5 +1,5 @@
 """``navhil simulate --live``: the simulated rig on pty ports at stable paths, as the logger meets it: each
-device answers the logger's ping (``tools.logger.device_setup.PLANS``) among its stream, read with the
+device answers the logger's ping (the registry's set-up plan) among its stream, read with the
 drivers; the command ends at SIGINT, SIGHUP or at the drive's end and takes its port links with it, and
 its device processes end with it, even when it is killed."""
 
@@ -20,7 +20,6 @@ import pytest
 from drivers import ports, registry
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame
 from tools.cli import main
-from tools.logger.device_setup import PLANS
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = """
@@ -70,7 +69,7 @@ class Sim:
 
 def ping(path: Path, device: str, baud: int, seconds: float = 3.0) -> tuple[bool, int]:
     """The logger's ping on ``path``: whether the answer came, and how many streamed frames arrived."""
-    plan = PLANS[device]
+    plan = registry.get(device).plan
     port = ports.open_serial(str(path), baud)
     reader, dec = ports.TimedReader(port, baud), plan.decoder(baud)
     try:

@@ -163,4 +163,7 @@ FIELD_PACKET_TYPE = 0x0003
 FIELD_ACCEL_LPF = 0x0005
 FIELD_RATE_LPF = 0x0006
 FIELD_ORIENTATION = 0x0007
+# Field 1 divides the base rate: packets every divider-th 100 Hz tick, 0 = polled.
+BASE_RATE = 100.0  # Hz
+RATE_DIVIDERS = (0, 1, 2, 4, 5, 10, 20, 25, 50)
 BAUD_CODES = {0: 9600, 1: 19200, 2: 38400, 3: 57600, 4: 4800, 5: 115200, 6: 230400}

@@ -30,6 +30,7 @@ from drivers.frames import Frame, ImuDeltaFrame, MessageFrame
 from drivers.imu440 import Decoder, encode, packet
 from drivers.imu440.codec import CODEC
 from drivers.imu440.messages import (
+    BASE_RATE,
     BAUD_CODES,
     FIELD_ACCEL_LPF,
     FIELD_BAUD,
@@ -37,12 +38,11 @@ from drivers.imu440.messages import (
     FIELD_PACKET_TYPE,
     FIELD_RATE_DIVIDER,
     FIELD_RATE_LPF,
+    RATE_DIVIDERS,
 )
 from firmware_sim.devices.base import Schedule, SimDevice
 from firmware_sim.errors import ImuSamples
 
-BASE_RATE = 100.0  # Hz: the rate divider divides this
-DIVIDERS = (0, 1, 2, 4, 5, 10, 20, 25, 50)
 CONTINUOUS = ("S1", "S2")
 POLLED = ("S1", "S2", "ID", "VR", "T0")
 CODE_OF_BAUD = {b: c for c, b in BAUD_CODES.items()}
@@ -77,7 +77,7 @@ def _s1_rows(s: ImuSamples) -> tuple[list[list[int]], int]:
 
 def _valid(field: int, value: int) -> bool:
     if field == FIELD_RATE_DIVIDER:
-        return value in DIVIDERS
+        return value in RATE_DIVIDERS
     if field == FIELD_BAUD:
         return value in BAUD_CODES
     if field == FIELD_PACKET_TYPE:

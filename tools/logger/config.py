@@ -36,17 +36,50 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from drivers import registry
 from tools.errors import UserError
 
-# [table] of the file -> drivers.registry name, and the rate the rig runs it at (Hz)
-SENSORS = {"imu": ("imu440", 100.0), "gps": ("superstar2", 1.0), "compass": ("kvh", 10.0)}
-FLAGS = {device: flag for flag, (device, _) in SENSORS.items()}  # imu440 -> imu: log --imu, --imu-baud
+
+class _Tables(Mapping[str, str]):
+    """[table] of the file -> drivers.registry name, read from the registry each time (a device
+    registered later has its table too)."""
+
+    def _now(self) -> dict[str, str]:
+        return {d.table: d.name for d in registry.serial_devices().values() if d.table is not None}
+
+    def __getitem__(self, key: str) -> str:
+        return self._now()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._now())
+
+    def __len__(self) -> int:
+        return len(self._now())
+
+
+class _Flags(Mapping[str, str]):
+    """drivers.registry name -> its flag (imu440 -> imu: log --imu, --imu-baud)."""
+
+    def __getitem__(self, key: str) -> str:
+        table = registry.serial_devices()[key].table
+        assert table is not None
+        return table
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(registry.serial_devices())
+
+    def __len__(self) -> int:
+        return len(registry.serial_devices())
+
+
+SENSORS: Mapping[str, str] = _Tables()
+FLAGS: Mapping[str, str] = _Flags()
 NUMBER = (int, float)
 TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
        "declination_deg": NUMBER, "setup": (bool,)}

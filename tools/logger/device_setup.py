@@ -1,5 +1,5 @@
-"""Ping, configure and find the baud of each device, as tables: per device the commands (made with the
-drivers' encoders) and the reply each one expects.
+"""Run a device's set-up plan (``drivers.setup.Plan``, one per device in ``drivers/<device>/setup.py``):
+ping, configure and find the baud.
 
 A device is tried at the configured baud first, then at its usual rates in order. At each rate the host
 sends the ping and listens: a reply means the device is there and takes commands; valid packets without
@@ -14,168 +14,18 @@ and each frame is shown to the command's ``reply`` test: True is the answer hope
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Protocol
 
-from drivers import imu440, kvh, superstar2
-from drivers.frames import Frame, MessageFrame
-from drivers.imu440.messages import FIELD_PACKET_TYPE, FIELD_RATE_DIVIDER
-from drivers.kvh.sentences import ACK as KVH_ACK
+from drivers.frames import Frame
+from drivers.setup import Command, Link, Plan, Reply
 from drivers.stream import StreamDecoder
-from drivers.superstar2.messages import ACK as SS2_ACK
-from drivers.superstar2.messages import KIND as SS2_KIND
-from drivers.superstar2.messages import NAV_LLA, VERSION
 
-Reply = Callable[[Frame], bool | None]
+__all__ = ["REPLY_TIMEOUT", "TRIES", "Command", "Link", "Plan", "Reply", "SetupResult", "bauds_to_try",
+           "configure", "exchange", "probe", "set_up"]
+
 REPLY_TIMEOUT = 0.5  # s a command's answer may take (a unit answers within a few packet periods)
 TRIES = 2  # a configuration command lost in line noise is sent once more
-
-
-class Link(Protocol):
-    """The port as setup sees it: every read also goes into the capture (the recorder's reader)."""
-
-    def send(self, data: bytes) -> None: ...
-
-    def read(self) -> tuple[bytes, float]: ...
-
-    def set_baud(self, baud: int) -> None: ...
-
-    def clock(self) -> float: ...
-
-
-@dataclass(frozen=True)
-class Command:
-    """One host command: what it is for, its bytes, and the test of a reply frame."""
-
-    what: str
-    data: bytes
-    reply: Reply
-
-
-@dataclass(frozen=True)
-class Plan:
-    """How to find and configure one kind of device. ``bauds``: its usual rates, in the order to try;
-    ``listen``: how long (s) to listen at one rate for the stream when the ping gets no answer (the
-    longest output period of the device, and some); ``configure(rate_hz)``: the commands that set it up."""
-
-    device: str
-    bauds: tuple[int, ...]
-    listen: float
-    ping: Command
-    configure: Callable[[float], list[Command]]
-    decoder: Callable[[int], StreamDecoder]
-
-
-# -- IMU-440 -------------------------------------------------------------------------------------------
-IMU_BASE_RATE = 100.0  # Hz: field 1 divides it (protocols.md 1.7)
-IMU_DIVIDERS = (1, 2, 4, 5, 10, 20, 25, 50)
-S1 = int.from_bytes(b"S1", "big")
-
-
-def _imu_ping(f: Frame) -> bool | None:
-    return True if f.kind == "PK" else None
-
-
-def imu_divider(rate_hz: float) -> int:
-    """The IMU-440's rate divider for ``rate_hz`` (100 Hz / divider); ValueError for another rate."""
-    for d in IMU_DIVIDERS:
-        if abs(IMU_BASE_RATE / d - rate_hz) < 1e-6:
-            return d
-    rates = ", ".join(f"{IMU_BASE_RATE / d:g}" for d in IMU_DIVIDERS)
-    raise ValueError(f"the IMU-440 runs at {rates} Hz, not {rate_hz:g}")
-
-
-def _imu_configure(rate_hz: float) -> list[Command]:
-    wanted = ((FIELD_RATE_DIVIDER, imu_divider(rate_hz)), (FIELD_PACKET_TYPE, S1))  # protocols.md 1.7's order
-    ids = tuple(fid for fid, _ in wanted)
-
-    def set_ok(f: Frame) -> bool | None:
-        if f.kind == "SF":
-            return tuple(f.fields.get("ids", ())) == ids
-        return False if f.kind == "NAK" and f.fields.get("type") == "SF" else None
-
-    def read_back(f: Frame) -> bool | None:
-        if f.kind == "GF":
-            return tuple(f.fields.get("settings", ())) == wanted
-        return False if f.kind == "NAK" and f.fields.get("type") == "GF" else None
-
-    sf = MessageFrame("imu440", "SF", None, {"settings": wanted})
-    gf = MessageFrame("imu440", "GF", None, {"ids": ids})
-    return [Command(f"set S1 at {rate_hz:g} Hz (SF)", imu440.encode(sf), set_ok),
-            Command("read back (GF)", imu440.encode(gf), read_back)]
-
-
-# -- Superstar II ---------------------------------------------------------------------------------------
-def _ss2_ack(msg_id: int, also: str | None = None) -> Reply:
-    """#126 naming ``msg_id``: its second data byte 0 is accepted, anything else refused (the
-    simulator's reading of the undocumented ACK, protocols.md 2.4); or the message ``also`` itself."""
-    def test(f: Frame) -> bool | None:
-        if f.kind == SS2_KIND[SS2_ACK]:
-            data = bytes(f.fields.get("data", b""))
-            if data[:1] == bytes([msg_id]):
-                return len(data) < 2 or data[1] == 0
-        if also is not None and f.kind == also:
-            return True
-        return None
-    return test
-
-
-def ss2_interval(rate_hz: float) -> bytes:
-    """The request's data: none for the receiver's default 1 Hz (gpsd's form), else the output interval
-    in whole seconds (protocols.md 2.4, assumed)."""
-    if abs(rate_hz - 1.0) < 1e-9:
-        return b""
-    interval = 1.0 / rate_hz
-    if rate_hz > 1.0 or abs(interval - round(interval)) > 1e-6 or not 1 <= round(interval) <= 60:
-        raise ValueError(f"the Superstar II sends #20 at 1 Hz or every 2-60 s, not {rate_hz:g} Hz")
-    return bytes([round(interval)])
-
-
-def _ss2_configure(rate_hz: float) -> list[Command]:
-    req = superstar2.request(NAV_LLA, ss2_interval(rate_hz))
-    return [Command(f"request #20 at {rate_hz:g} Hz", superstar2.encode(req), _ss2_ack(NAV_LLA))]
-
-
-# -- KVH C100 ---------------------------------------------------------------------------------------------
-KVH_RATES = {0.1: 6, 1.0: 60, 10.0: 600}  # Hz -> messages per minute (=r)
-
-
-def _kvh_command(kind: str, value: object) -> bytes:
-    cmd = {"=t": "output", "=r": "messages_per_minute", "=b": "baud"}[kind]
-    return kvh.encode(MessageFrame("kvh", kind, None, {cmd: value}))
-
-
-def _kvh_ack(f: Frame) -> bool | None:
-    return True if f.kind == KVH_ACK and isinstance(f, MessageFrame) else None
-
-
-def kvh_messages_per_minute(rate_hz: float) -> int:
-    """``=r``'s value for ``rate_hz`` (the C100 measures 10 times a second)."""
-    n = round(rate_hz * 60)
-    if not 0 < rate_hz <= 10.0 or abs(n - rate_hz * 60) > 1e-6:
-        raise ValueError(f"the KVH compass sends 0.1-10 Hz in whole messages per minute, not {rate_hz:g}")
-    return n
-
-
-def _kvh_configure(rate_hz: float) -> list[Command]:
-    n = kvh_messages_per_minute(rate_hz)
-    return [Command("NMEA output, $HCHDM (=t,0)", _kvh_command("=t", "nmea"), _kvh_ack),
-            Command(f"{rate_hz:g} Hz (=r,{n})", _kvh_command("=r", n), _kvh_ack)]
-
-
-PLANS = {p.device: p for p in (
-    Plan("imu440", (38400, 115200, 57600, 19200, 9600), 0.5,
-         Command("ping (PK)", imu440.packet("PK"), _imu_ping), _imu_configure,
-         lambda baud: imu440.Decoder(baud)),
-    Plan("superstar2", (19200, 9600, 4800, 38400, 57600, 115200), 1.3,
-         Command("ping (request #45, version)", superstar2.encode(superstar2.request(VERSION)),
-                 _ss2_ack(VERSION, SS2_KIND[VERSION])), _ss2_configure,
-         lambda baud: superstar2.Decoder(baud)),
-    Plan("kvh", (4800, 9600), 0.5,
-         Command("ping (=t,0)", _kvh_command("=t", "nmea"), _kvh_ack), _kvh_configure,
-         lambda baud: kvh.Decoder(baud, replies=True)),
-)}
 
 
 # -- running a plan -------------------------------------------------------------------------------------

@@ -29,9 +29,9 @@ from typing import TypeVar
 import can
 import serial
 
-from drivers import ports
+from drivers import ports, registry
 from drivers.ports import LineRateCheck, PortError, TimedReader
-from tools.logger.device_setup import PLANS, SetupResult, configure, set_up
+from tools.logger.device_setup import SetupResult, configure, set_up
 
 REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
 CAN_POLL = 0.05  # s: longest wait in recv, so a stop is seen
@@ -66,7 +66,7 @@ class SerialReader(threading.Thread):
         self.device, self.url, self.baud, self.rate_hz = device, url, baud, rate_hz
         self.configured_baud = baud  # where a search starts, also after a loss in the middle of one
         self.out, self.stop, self.setup = out, stop, setup
-        self.plan = PLANS[device]
+        self.plan = registry.get(device).plan if setup else None  # NotSupported: before the port opens
         self._port = ports.open_serial(url, baud)
         self._overrun_told: set[int] = set()  # the bauds an overrun was reported at
         self._judging = False  # arrivals are judged against the baud once setup is over, not in a search
@@ -139,15 +139,16 @@ class SerialReader(threading.Thread):
             self._rate = LineRateCheck(self._reader)  # a window of the baud the port stays at
 
     def _set_up_device(self, search: bool) -> SetupResult | None:
-        if not self.setup:
+        plan = self.plan
+        if plan is None:
             self.out.put(("setup", self.device, self.clock(), None))
             return None
         try:
             if search:
-                result = set_up(self, self.plan, self.configured_baud, self.rate_hz)
+                result = set_up(self, plan, self.configured_baud, self.rate_hz)
             else:
                 result = SetupResult(self.device, self.baud, "answered")
-                configure(self, self.plan, self.rate_hz, result)
+                configure(self, plan, self.rate_hz, result)
         except PortError as e:  # lost while being set up: the loop reopens it and sets it up again
             result = SetupResult(self.device, self.baud, "interrupted", steps=[("port", str(e))])
         self.out.put(("setup", self.device, self.clock(), result))

@@ -33,16 +33,14 @@ from tools.capture.recover import holds_no_message
 from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger import config as log_config
-from tools.logger.device_setup import imu_divider, kvh_messages_per_minute, ss2_interval
 from tools.logger.recorder import PortSpec, Session, make_navigator, record
 
-RATE_CHECKS = {"imu440": imu_divider, "superstar2": ss2_interval, "kvh": kvh_messages_per_minute}
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record the rig live into a capture (setup, raw + decoded, fusion)")
-    for name, (device, _) in log_config.SENSORS.items():
+    for name, device in log_config.SENSORS.items():
         p.add_argument(f"--{name}", metavar="PORT", help=f"{registry.get(device).description}: serial port")
         p.add_argument(f"--{name}-baud", metavar="BAUD", type=number_arg(int),
                        help=f"its line rate (default {registry.get(device).baud})")
@@ -66,23 +64,28 @@ def _pick(arg: Any, cfg: dict[str, Any], key: str, default: Any = None) -> Any:
 def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session, str]:
     """The session the options and the configuration file describe (options win), and its method."""
     devices = {}
-    for name, (device, rate) in log_config.SENSORS.items():
+    setup = not args.no_setup and cfg.get("setup", True)
+    for name, device in log_config.SENSORS.items():
         table = cfg.get(name, {})
-        url = _pick(getattr(args, name), table, "port")
+        url = _pick(getattr(args, name.replace("-", "_")), table, "port")
         if url is None:
             continue
+        dev = registry.get(device)
+        if setup:
+            _ = dev.plan  # a device without a set-up plan: one line, before any port is opened
         # the command line's numbers are checked by argparse, the file's by log_config.load
-        baud = _pick(getattr(args, f"{name}_baud"), table, "baud", registry.get(device).baud)
-        spec = PortSpec(url, baud, float(table.get("rate_hz", rate)))
+        baud = _pick(getattr(args, f"{name.replace('-', '_')}_baud"), table, "baud", dev.baud)
+        spec = PortSpec(url, baud, float(table.get("rate_hz", dev.rate_hz or 1.0)))
         try:
-            RATE_CHECKS[device](spec.rate_hz)
+            dev.check_rate(spec.rate_hz)
         except ValueError as e:
             raise UserError(f"[{name}] rate_hz: {e}") from None
         devices[device] = spec
     can = cfg.get("can", {})
     bus, bus_out = _pick(args.can, can, "bus"), _pick(args.can_out, can, "out")
     if not devices and bus is None:
-        raise UserError("nothing to log: give --imu, --gps, --compass or --can (or their tables in --config)")
+        flags = ", ".join(f"--{n}" for n in log_config.SENSORS)
+        raise UserError(f"nothing to log: give {flags} or --can (or their tables in --config)")
     output = _pick(args.output, cfg, "output")
     if output is None:
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
@@ -93,7 +96,6 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
             "config": str(args.config) if args.config else None}
-    setup = not args.no_setup and cfg.get("setup", True)
     return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
 
 
