@@ -31,6 +31,7 @@ class ByCounter:
 
     rate_hz: float
     modulus: int
+    what: str = "packet counter"
 
 
 @dataclass(frozen=True)
@@ -40,9 +41,12 @@ class ByUtc:
 
 @dataclass(frozen=True)
 class ByRate:
-    """The device's frames (of its ``frame`` type) one every 1 / ``rate_hz`` s: it sends no time tag."""
+    """The device's frames (of its ``frame`` type) one every 1 / ``rate_hz`` s: it sends no time tag.
+    ``what``: one such frame, in words; ``why``: what the placement costs, for the capture's metadata."""
 
     rate_hz: float
+    what: str = "frame"
+    why: str = "the device has no counter, so a lost one shifts the ones after it"
 
 
 DumpTiming = ByCounter | ByUtc | ByRate
@@ -114,11 +118,12 @@ IMU_COUNTER_MODULUS = 1 << 16  # the S1/S2 packet counter is 16 bits
 
 DEVICES = {d.name: d for d in (
     Device("imu440", "drivers.imu440", 115200, "MEMSIC IMU-440 (0x5555 packets)", 100.0, "imu", ImuFrame,
-           "drivers.imu440.setup", ByCounter(100.0, IMU_COUNTER_MODULUS)),
+           "drivers.imu440.setup", ByCounter(100.0, IMU_COUNTER_MODULUS, "S1/S2 packet counter")),
     Device("superstar2", "drivers.superstar2", 19200, "NovAtel Superstar II (binary and NMEA)", 1.0, "gps",
            GpsFrame, "drivers.superstar2.setup", ByUtc()),
     Device("kvh", "drivers.kvh", 4800, "KVH C100 compass (NMEA heading sentences)", 10.0, "compass",
-           HeadingFrame, "drivers.kvh.setup", ByRate(10.0)),
+           HeadingFrame, "drivers.kvh.setup",
+           ByRate(10.0, "heading", "the C100 has no counter, so a lost sentence shifts the ones after it")),
 )}
 
 

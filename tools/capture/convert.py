@@ -36,8 +36,13 @@ from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
 
 LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()} | {Log.FATAL: "error", Log.UNKNOWN: "info"}
-RATED = ("imu440", "kvh")  # the devices whose dump times a rate gives (--rate)
 POSIX_SINCE = 1e9  # s: timestamps at least this large are POSIX times (after 2001), smaller ones relative
+
+
+def rated_devices() -> dict[str, registry.ByCounter | registry.ByRate]:
+    """The devices whose dump times a rate gives (``--rate``), by the registry, with that timing."""
+    return {n: t for n, d in registry.DEVICES.items()
+            if isinstance(t := d.dump_timing, registry.ByCounter | registry.ByRate)}
 
 
 def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tuple[str, str | Path]] = (),
@@ -49,8 +54,9 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     (and leaves nothing behind) when an input cannot be converted."""
     bauds = dict(bauds or {})
     rates = dict(rates or {})
-    if other := sorted(set(rates) - set(RATED)):
-        raise InputError(f"--rate places the dumps of {' and '.join(RATED)} only, not {', '.join(other)}")
+    rated = rated_devices()
+    if other := sorted(set(rates) - set(rated)):
+        raise InputError(f"--rate places the dumps of {' and '.join(rated)} only, not {', '.join(other)}")
     output = Path(output)
     files = [(Path(p), None) for p in inputs] + [(Path(p), d) for d, p in named]
     if not files:
@@ -149,7 +155,7 @@ def _origin(sources: list[Source], bauds: dict[str, int]) -> tuple[int, float | 
             break
     gps_utc = None
     for s in sources:
-        if s.kind == "raw" and s.device == "superstar2":
+        if s.kind == "raw" and isinstance(registry.get(s.device).dump_timing, registry.ByUtc):
             gps_utc = first_utc(s.path, s.device, bauds.get(s.device, registry.get(s.device).baud))
     if origin_ns is None and gps_utc is not None:
         origin_ns = round(gps_utc * 1e9)

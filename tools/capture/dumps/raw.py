@@ -1,8 +1,9 @@
 """Raw byte dumps of one device (no times): split into messages, one a frame, and timed.
 
-Times of a raw dump (``Retimer``), from the device's own time tags and its baud (8N1, 10 bits a byte):
-IMU-440 by its S1/S2 packet counter at the streaming rate (100 Hz at the rig's settings), Superstar II by
-the UTC of its fixes, KVH (no time tags) by the byte offset at the baud. Frames without a tag sit after
+Times of a raw dump (``Retimer``), from the device's own time tags and its baud (8N1, 10 bits a byte), as
+the registry's ``dump_timing`` says: by a packet counter at a rate (the IMU-440's S1/S2 counter, 100 Hz
+at the rig's settings), by the UTC of its fixes (the Superstar II), by a rate (the KVH's headings, 10 Hz),
+or, with none, by the byte offset at the baud. Frames without a tag sit after
 the previous one by their byte distance at the baud. A message cannot start before the one before it
 has gone down the line, so a time earlier than that is raised to it (counted as ``clamped``).
 """
@@ -16,14 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from drivers import registry
-from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame, with_time
+from drivers.frames import Frame, GpsFrame, with_time
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
-IMU_RATE = 100.0  # Hz: the IMU-440's S1 counter rate at the rig's settings (divider 1)
-KVH_RATE = 10.0  # Hz: the rig's compass output (=r): by the baud alone its 40 %-busy line runs 2.5x fast
-COUNTER_MODULUS = 1 << 16
 
 
 def first_utc(path: Path, device: str, baud: int) -> float | None:
@@ -60,8 +58,9 @@ class Retimer:
     frame claims stay with the frame before them) and give each a time on the capture clock (s).
 
     ``t_start``: the time of the dump's first byte where no absolute time tag places it;
-    ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``rate`` (Hz): the
-    IMU-440's packet counter rate (default ``IMU_RATE``), or the KVH's sentence rate (default ``KVH_RATE``).
+    ``utc_origin``: POSIX time (s) of t = 0 on the capture clock, for UTC tags; ``rate`` (Hz): the packet
+    counter's rate or the frames' rate, for a device timed by either (default the registry's: the rig's
+    settings; a KVH by the baud alone would run 2.5x fast, its line being 40 % busy).
     """
 
     def __init__(self, device: str, baud: int, t_start: float = 0.0, utc_origin: float | None = None,
@@ -70,24 +69,29 @@ class Retimer:
         self.byte_time = 10.0 / baud
         self.t_start = t_start
         self.utc_origin = utc_origin
-        self.rate = rate if rate is not None else {"imu440": IMU_RATE, "kvh": KVH_RATE}.get(device)
-        self._decoder = registry.get(device).decoder(OFFSET_BAUD)
-        if device == "imu440":
-            method = (f"S1/S2 packet counter at {self.rate:g} Hz, unwrapped at 65536; the dump's first byte "
-                      "at t = 0; untagged frames by byte offset at the baud")
-        elif device == "superstar2" and utc_origin is not None:
+        dev = registry.get(device)
+        timing = dev.dump_timing
+        if isinstance(timing, registry.ByUtc) and utc_origin is None:
+            timing = None  # nothing to place UTC against
+        self.timing = timing
+        self.rate = rate if rate is not None else getattr(timing, "rate_hz", None)
+        self._frame = dev.frame
+        self._decoder = dev.decoder(OFFSET_BAUD)
+        if isinstance(timing, registry.ByCounter):
+            method = (f"{timing.what} at {self.rate:g} Hz, unwrapped at {timing.modulus}; the dump's first "
+                      "byte at t = 0; untagged frames by byte offset at the baud")
+        elif isinstance(timing, registry.ByUtc):
             method = ("receiver UTC of each fix (the epoch: its bytes leave the receiver a little later); "
                       "untagged messages by byte offset at the baud")
-        elif device == "kvh" and self.rate:
-            method = (f"one heading every {1 / self.rate:g} s (the configured output rate: the C100 has no "
-                      "counter, so a lost sentence shifts the ones after it); the dump's first byte at "
-                      "t = 0; other lines by byte offset at the baud")
+        elif isinstance(timing, registry.ByRate):
+            method = (f"one {timing.what} every {1 / self.rate:g} s (the configured output rate: "
+                      f"{timing.why}); the dump's first byte at t = 0; other lines by byte offset at the "
+                      "baud")
         else:
             method = (f"byte offset * 10 / {baud} baud from the dump's first byte (the device sends no time "
                       "tags; a line that was idle between messages makes these times too early)")
         self.placement = Placement(method)
-        self._by_baud_only = not (device == "imu440" or (device == "superstar2" and utc_origin is not None)
-                                  or (device == "kvh" and self.rate))
+        self._by_baud_only = timing is None
         self._headings = 0  # KVH by rate: sentences so far, the first one's time
         self._first_heading = 0.0
         self._buf = bytearray()
@@ -160,18 +164,21 @@ class Retimer:
 
     def _tag(self, o: int, f: Frame) -> float | None:
         """The frame's time from its own time tag (s, capture clock), or None."""
-        if self.device == "imu440" and isinstance(f, ImuFrame | ImuDeltaFrame) and f.seq is not None:
-            if self._seq is None or ((f.seq - self._seq) % COUNTER_MODULUS) >= COUNTER_MODULUS // 2:
+        timing = self.timing
+        seq = getattr(f, "seq", None)
+        if isinstance(timing, registry.ByCounter) and isinstance(seq, int):
+            modulus = timing.modulus
+            if self._seq is None or ((seq - self._seq) % modulus) >= modulus // 2:
                 if self._seq is not None:  # went backwards: the unit restarted; a new counter segment
                     self.placement.counter_resets += 1
                 t0 = self.t_start + o * self.byte_time if self._last is None else self._baud_from_last(o)
                 self._seg, self._count = (t0, 0), 0
             else:
-                self._count += (f.seq - self._seq) % COUNTER_MODULUS
-            self._seq = f.seq
+                self._count += (seq - self._seq) % modulus
+            self._seq = seq
             t_seg, _ = self._seg  # type: ignore[misc]
-            return t_seg + self._count / self.rate
-        if self.device == "superstar2" and self.utc_origin is not None and isinstance(f, GpsFrame):
+            return t_seg + self._count / self.rate  # type: ignore[operator]
+        if isinstance(timing, registry.ByUtc) and self.utc_origin is not None and isinstance(f, GpsFrame):
             utc = f.utc
             if utc is None and f.tod is not None and self._last_utc is not None:
                 # time of day only (GGA): on the day of the last dated fix, nearest to it
@@ -181,7 +188,8 @@ class Retimer:
             if utc is not None:
                 self._last_utc = utc
                 return utc - self.utc_origin
-        if self.device == "kvh" and self.rate and isinstance(f, HeadingFrame):
+        if (isinstance(timing, registry.ByRate) and self.rate and self._frame is not None
+                and isinstance(f, self._frame)):
             if not self._headings:
                 self._first_heading = self.t_start + o * self.byte_time
             self._headings += 1

@@ -12,9 +12,8 @@ from collections.abc import Iterable
 from typing import Any
 
 from drivers import registry
-from tools.capture.convert import convert
+from tools.capture.convert import convert, rated_devices
 from tools.capture.dumps import InputError
-from tools.capture.dumps.raw import IMU_RATE
 
 EXIT_INCOMPLETE = 1  # written, but from an input that was cut short
 
@@ -27,11 +26,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"FILE is a dump of NAME ({', '.join(registry.DEVICES)}); may repeat")
     p.add_argument("--baud", action="append", default=[], metavar="NAME=BAUD",
                    help="line rate of NAME's dump (default: the rig's)")
-    p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
-                   help=f"imu440: its packet counter's rate (default {IMU_RATE:g}, S1 at the rig's divider "
-                        "1); kvh: its heading sentences' rate (default 10, the rig's =r)")
+    p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ", help=_rate_help())
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
+
+
+def _rate_help() -> str:
+    """--rate's help: per device the registry times by a rate, what the rate counts and its default."""
+    parts = []
+    for name, t in rated_devices().items():
+        whose = f"{t.what}'s" if isinstance(t, registry.ByCounter) else f"{t.what}s'"
+        parts.append(f"{name}: its {whose} rate (default {t.rate_hz:g}, the rig's)")
+    return "; ".join(parts)
 
 
 def run(args: argparse.Namespace) -> int:
