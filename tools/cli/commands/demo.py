@@ -30,10 +30,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers import ports, registry
-from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, frame_to_dict
+from drivers.frames import NO_FIX, GpsFrame, ImuFrame, frame_to_dict
 from drivers.imu440 import Decoder, encode
 from drivers.imu440.messages import G
-from firmware_sim.rig import LiveError, LiveSim
+from firmware_sim.rig import RIG, LiveError, LiveSim
 from hil.vserial import PtyPair, start_paced_writer
 from tools.cli.arguments import SEED, number_arg
 from tools.errors import UserError
@@ -47,7 +47,8 @@ BAUD = 115200
 TO_440 = np.array([-1.0, 1.0, -1.0])
 SCENARIO = "suburban"
 START = 60.0  # s into the drive: cruising at 50 km/h, the receiver's first fix came at 45 s
-RATES = {"imu440": (ImuFrame, 100.0), "superstar2": (GpsFrame, 1.0), "kvh": (HeadingFrame, 10.0)}
+# per device of the simulated rig: the frame type it streams and the rig's rate (Hz), from the registry
+RATES = {n: (registry.get(n).frame, registry.get(n).rate_hz) for n in RIG}
 RATE_SHARE = 0.8  # of the nominal frame count a device must deliver over the run (set-up takes some)
 MAX_HORIZONTAL = 15.0  # m: the live solution's worst horizontal error allowed (GPS 3 m 1-sigma)
 # s navhil log may take to open its ports: its first run on a clone compiles the fusion kernels (numba,
