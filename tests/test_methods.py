@@ -63,7 +63,9 @@ def test_navhil_evaluate_methods_list_prints_every_name() -> None:
     r = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate", "--methods", "list"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == methods.names() and set(README_NAMES) <= set(r.stdout.split())
+    # a fresh process: the compositions, none of the variants other tests register in this one
+    assert r.stdout.split() == sorted(m.name for m in methods.composed())
+    assert set(README_NAMES) <= set(r.stdout.split())
     r = subprocess.run([sys.executable, "-m", "tools.cli", "evaluate"], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("navhil evaluate: give the capture"), r.stderr
