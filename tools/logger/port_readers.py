@@ -1,21 +1,20 @@
 """One reader thread per port: read, stamp (``drivers.ports.TimedReader``: read time minus line time),
 hand every read to the recorder through a queue; set the device up first; reopen a port that went away.
 
-Items on the queue are tuples ``(kind, device, t, payload)`` with ``t`` on the monotonic clock (s):
+Items on the queue are ``Item(kind, device, t, payload)`` with ``t`` on the monotonic clock (s):
 
-- ``("raw", device, t, (bytes, t_read))``: one read, ``t`` = arrival of its first byte, ``t_read`` = when
+- ``Kind.RAW``, payload ``(bytes, t_read)``: one read, ``t`` = arrival of its first byte, ``t_read`` = when
   the read returned them (no stamp is later);
-- ``("overrun", device, t, drivers.ports.LineOverrun)``: bytes came faster than the port's baud carries
+- ``Kind.OVERRUN``, payload ``drivers.ports.LineOverrun``: bytes came faster than the port's baud carries
   them (a pty, an adapter, the wrong baud): once per port and baud;
-- ``("can", "can", t, can.Message)``: one CAN frame, ``t`` = when ``recv`` returned it;
-- ``("setup", device, t, SetupResult)``: what ``device_setup`` found (again after each return);
-- ``("lost", device, t, reason)`` and ``("back", device, t, url)``: the port went away / came back.
+- ``Kind.CAN`` (device ``can``), payload ``can.Message``: one CAN frame, ``t`` = when ``recv`` returned it;
+- ``Kind.SETUP``, payload ``SetupResult`` or None: what ``device_setup`` found (again after each return);
+- ``Kind.LOST`` (payload the reason) and ``Kind.BACK`` (payload the url): the port went away / came back;
+- ``Kind.STOPPED``: the reader has ended.
 
 Threads are enough for stamping: the stamp is taken when the read returns, and a reader waiting in
-``select`` needs the GIL only for that. ``benchmarks/logger_cpu.py`` measured it: beside a bare reader
-process (reads only) on the same schedule at the same time, the logger's IMU stamp error was no worse
-(p99 5.7 ms against 7.5 ms without fusion, 5.3 against 5.6 ms with it, on this shared 2-core machine at
-load 6), so the readers stay threads.
+``select`` needs the GIL only for that (``benchmarks/logger_cpu.py`` measures the logger's stamp error
+beside a bare reader process on the same schedule).
 """
 
 from __future__ import annotations
@@ -24,7 +23,8 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import TypeVar
+from enum import StrEnum
+from typing import Any, NamedTuple, TypeVar
 
 import can
 import serial
@@ -32,6 +32,26 @@ import serial
 from drivers import ports, registry
 from drivers.ports import LineRateCheck, PortError, TimedReader
 from tools.logger.device_setup import SetupResult, configure, set_up
+
+
+class Kind(StrEnum):
+    RAW = "raw"
+    OVERRUN = "overrun"
+    CAN = "can"
+    SETUP = "setup"
+    LOST = "lost"
+    BACK = "back"
+    STOPPED = "stopped"
+
+
+class Item(NamedTuple):
+    """One thing a reader tells the recorder."""
+
+    kind: Kind
+    device: str
+    t: float
+    payload: Any
+
 
 REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
 CAN_POLL = 0.05  # s: longest wait in recv, so a stop is seen
@@ -92,11 +112,11 @@ class SerialReader(threading.Thread):
             raise Stopped
         data, t, t_read = self._reader.receive()  # stamps in order, as a raw channel is read back
         if data:
-            self.out.put(("raw", self.device, t, (data, t_read)))
+            self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
             overrun = self._rate.check(t_read) if self._judging else None
             if overrun is not None and overrun.baud not in self._overrun_told:
                 self._overrun_told.add(overrun.baud)
-                self.out.put(("overrun", self.device, t_read, overrun))
+                self.out.put(Item(Kind.OVERRUN, self.device, t_read, overrun))
         return data, t
 
     def set_baud(self, baud: int) -> None:
@@ -116,9 +136,9 @@ class SerialReader(threading.Thread):
                     while True:
                         self.read()
                 except PortError as e:
-                    self.out.put(("lost", self.device, self.clock(), str(e)))
+                    self.out.put(Item(Kind.LOST, self.device, self.clock(), str(e)))
                     self._reopen()
-                    self.out.put(("back", self.device, self.clock(), self.url))
+                    self.out.put(Item(Kind.BACK, self.device, self.clock(), self.url))
                     if result is not None and result.state in ("answered", "interrupted"):
                         # the unit may have restarted; one that was not found yet is searched for again
                         result = self._set_up(search=result.state == "interrupted")
@@ -128,7 +148,7 @@ class SerialReader(threading.Thread):
             self.close()
             # wakes the recorder's blocking get: on CPython 3.11 a SimpleQueue.get(timeout) that a
             # signal interrupted was seen never to return (a logger hung after SIGINT, in 1 run of 5)
-            self.out.put(("stopped", self.device, self.clock(), None))
+            self.out.put(Item(Kind.STOPPED, self.device, self.clock(), None))
 
     def _set_up(self, search: bool) -> SetupResult | None:
         self._judging = False
@@ -141,7 +161,7 @@ class SerialReader(threading.Thread):
     def _set_up_device(self, search: bool) -> SetupResult | None:
         plan = self.plan
         if plan is None:
-            self.out.put(("setup", self.device, self.clock(), None))
+            self.out.put(Item(Kind.SETUP, self.device, self.clock(), None))
             return None
         try:
             if search:
@@ -151,7 +171,7 @@ class SerialReader(threading.Thread):
                 configure(self, plan, self.rate_hz, result)
         except PortError as e:  # lost while being set up: the loop reopens it and sets it up again
             result = SetupResult(self.device, self.baud, "interrupted", steps=[("port", str(e))])
-        self.out.put(("setup", self.device, self.clock(), result))
+        self.out.put(Item(Kind.SETUP, self.device, self.clock(), result))
         return result
 
     def _reopen(self) -> None:
@@ -177,22 +197,22 @@ class CanReader(threading.Thread):
 
     def run(self) -> None:
         try:
-            self.out.put(("setup", "can", time.monotonic(), None))
+            self.out.put(Item(Kind.SETUP, "can", time.monotonic(), None))
             while not self.stop.is_set():
                 try:
                     msg = self.bus.recv(CAN_POLL) if self.bus is not None else None
                 except (can.CanError, serial.SerialException, OSError, ValueError) as e:
-                    self.out.put(("lost", "can", time.monotonic(), str(e).splitlines()[0]))
+                    self.out.put(Item(Kind.LOST, "can", time.monotonic(), str(e).splitlines()[0]))
                     self._reopen()
-                    self.out.put(("back", "can", time.monotonic(), self.spec))
+                    self.out.put(Item(Kind.BACK, "can", time.monotonic(), self.spec))
                     continue
                 if msg is not None:
-                    self.out.put(("can", "can", time.monotonic(), msg))
+                    self.out.put(Item(Kind.CAN, "can", time.monotonic(), msg))
         except Stopped:
             pass
         finally:
             self.close()
-            self.out.put(("stopped", "can", time.monotonic(), None))  # as SerialReader.run says
+            self.out.put(Item(Kind.STOPPED, "can", time.monotonic(), None))  # as SerialReader.run says
 
     def _reopen(self) -> None:
         self.close()

@@ -35,7 +35,7 @@ from tools.capture import CAN_DEVICE, CaptureError
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
 from tools.logger.device_setup import SetupResult
-from tools.logger.port_readers import CanReader, SerialReader
+from tools.logger.port_readers import CanReader, Item, Kind, SerialReader
 from tools.logger.status import DeviceState, Status, decoder_errors
 
 FLUSH_EVERY = 1.0  # s: what a crash may lose at most
@@ -283,30 +283,30 @@ class _Live:
             devices[CAN_DEVICE] = {"bus": self.session.can}
         return {"source": "log", "devices": devices, **self.session.metadata}
 
-    def handle(self, item: tuple[str, str, float, Any]) -> None:
+    def handle(self, item: Item) -> None:
         kind, device, t, payload = item
-        if kind == "raw":
+        if kind is Kind.RAW:
             data, t_read = payload
             self.recorder.raw(device, t, data, t_read)
-        elif kind == "can":
+        elif kind is Kind.CAN:
             self.recorder.can(t, payload)
-        elif kind == "setup":
+        elif kind is Kind.SETUP:
             if payload is not None:
                 self.results[device] = payload  # the latest (after a return) goes into the closing record
                 ok = payload.state == "answered" and payload.configured
                 self.writer.log(t, "info" if ok else "warning",
                                 payload.summary(self.session.devices[device].baud), device)
-        elif kind == "overrun":
+        elif kind is Kind.OVERRUN:
             text = payload.text(device)
             self.writer.log(t, "warning", text, device)
             self.report(text)
-        elif kind == "lost":
+        elif kind is Kind.LOST:
             self.gaps.append(_Gap(device, t, payload))
             self.states[device] = "lost"
             text = f"{device}: port lost ({payload}); reopening it when it returns"
             self.writer.log(t, "warning", text, device)
             self.report(text)
-        elif kind == "back":
+        elif kind is Kind.BACK:
             gap = next((g for g in reversed(self.gaps) if g.device == device and g.t_back is None), None)
             seconds = 0.0
             if gap is not None:
@@ -385,7 +385,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
     q: queue.SimpleQueue = queue.SimpleQueue()
     st = Status(time.monotonic())  # the reads of the setup phase count in the first rates
     readers = _start_readers(session, q, stop)
-    early: list[tuple[str, str, float, Any]] = []
+    early: list[Item] = []
     results: dict[str, SetupResult | None] = {}
     waiting = set(session.devices) | ({CAN_DEVICE} if session.can else set())
     while waiting and not stop.is_set():  # reads queued during setup go in once the capture is open
@@ -394,11 +394,11 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         except queue.Empty:
             continue
         early.append(item)
-        if item[0] == "setup":
-            waiting.discard(item[1])
-            if item[3] is not None:
-                results[item[1]] = item[3]
-                report(item[3].summary(session.devices[item[1]].baud))
+        if item.kind is Kind.SETUP:
+            waiting.discard(item.device)
+            if item.payload is not None:
+                results[item.device] = item.payload
+                report(item.payload.summary(session.devices[item.device].baud))
     for d in session.devices:
         results.setdefault(d, None)
     try:
