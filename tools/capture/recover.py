@@ -12,9 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
-
 from tools import __version__
 from tools.capture import CaptureError
 from tools.capture.atomic import check_output, replacing
@@ -105,20 +102,29 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
     return Recovery(kept, lost, orphaned, w.tail, w.ended)
 
 
+class _Found(Exception):
+    """A message verified: the walk can stop."""
+
+
 def holds_no_message(path: Path) -> bool:
-    """Whether ``path`` is empty or an MCAP (maybe cut short) in which no message can be read: nothing
-    ``navhil recover`` could save. A file that does not start as an MCAP is not ours to judge."""
-    with open(path, "rb") as f:
-        head = f.read(len(MAGIC))
+    """Whether ``path`` is empty or an MCAP (maybe cut short) in which no message verifies and nothing is
+    damaged: nothing ``navhil recover`` could save. A file that does not start as an MCAP is not ours to
+    judge. The same walk as ``recover``'s, stopped at the first message."""
+    def stop_at_a_message(records: list[Any]) -> None:
+        if any(type(r) is Message for r in records):
+            raise _Found
+
+    mf = McapFile(path)
+    try:
+        head = bytes(mf.buf[:len(MAGIC)])
         if not MAGIC.startswith(head):
             return False
         if len(head) < len(MAGIC):
             return True  # empty, or cut inside the magic
-        f.seek(0)
         try:
-            for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
-                if isinstance(rec, McapMessage):
-                    return False
-        except Exception:  # the file is cut short here (the logger was killed): what came before counts
-            pass
-    return True
+            w = walk(mf.buf, stop_at_a_message)
+        except _Found:
+            return False
+        return not w.damage
+    finally:
+        mf.close()
