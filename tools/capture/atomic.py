@@ -40,18 +40,27 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
     parent = path.parent
     if not parent.is_dir():
         raise UserError(f"cannot write {path}: {parent} is not a directory")
-    try:
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".probe")
-    except OSError as e:
-        raise UserError(f"cannot write {path}: {e.strerror}") from None
-    os.close(fd)
-    os.unlink(probe)
+    refused = cannot_make_files(parent)
+    if refused is not None:
+        raise UserError(f"cannot write {path}: {refused}")
     for p in inputs:
         if same_file(path, p):
             raise UserError(f"{path} is also an input: write the {what} to another file")
     if is_locked(path):
         raise UserError(f"{path} is being written by another process: give another name")
     return path
+
+
+def cannot_make_files(folder: Path) -> str | None:
+    """Why no file can be made in ``folder`` (the system's reason), or None: probed by making one and
+    removing it, since root passes every permission check and /proc refuses files."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".navhil.", suffix=".probe")
+    except OSError as e:
+        return e.strerror or type(e).__name__
+    os.close(fd)
+    os.unlink(probe)
+    return None
 
 
 def same_file(a: str | Path, b: str | Path) -> bool:

@@ -8,15 +8,13 @@ evaluate --plots`` are in ``evaluate_plots``."""
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drivers.frames import ImuFrame
-from tools.capture.atomic import replacing
+from tools.capture.atomic import cannot_make_files, replacing
 from tools.capture.reader import Capture
 from tools.errors import UserError
 
@@ -40,8 +38,7 @@ def pyplot(command: str = "plot") -> Any:
 def check_folder(path: str | Path, option: str) -> Path:
     """Refuse, before any work, a folder for plots that cannot be written: a file, or a folder (when it
     does not exist yet: the nearest one above it, where it would be made) in which no file can be made
-    (probed by making one, as ``tools.capture.atomic.check_output`` does: /proc refuses, root passes every
-    permission check)."""
+    (``tools.capture.atomic.cannot_make_files``)."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UserError(f"{option} {path} is a file: give a folder for the plots")
@@ -50,12 +47,9 @@ def check_folder(path: str | Path, option: str) -> Path:
         if base.exists() or base == base.parent:
             raise UserError(f"cannot make {path}: {base} is not a folder")
         base = base.parent
-    try:
-        fd, probe = tempfile.mkstemp(dir=base, prefix=".navhil-plots.", suffix=".probe")
-    except OSError as e:
-        raise UserError(f"cannot write plots to {path}: {e.strerror}") from None
-    os.close(fd)
-    os.unlink(probe)
+    refused = cannot_make_files(base)
+    if refused is not None:
+        raise UserError(f"cannot write plots to {path}: {refused}")
     return path
 
 
