@@ -39,9 +39,8 @@ def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict[str, float]]:
 def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
     """The report ``navhil info`` prints, as a dict (times in s on the capture clock)."""
     with Capture(path) as c:
-        damage = c.verify()  # every chunk opened once: all of the damage is listed, not what a read met
         topics = c.topics()
-        times = c.times(topics)
+        times = c.times(topics)  # every topic: every chunk is opened, so all of the damage is found here
         channels = []
         for topic, (schema, _) in sorted(topics.items()):
             t = times[topic]
@@ -57,6 +56,7 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
         starts = [ch["start"] for ch in channels if ch["start"] is not None]
         ends = [ch["end"] for ch in channels if ch["end"] is not None]
         decoders = {d: c.decoder_stats(d) for d in c.raw_devices()}
+        damage = c.damage()
         t0 = min(starts) if starts else 0.0
         t1 = max(ends) if ends else 0.0
         return {
