@@ -90,7 +90,7 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                 if "navhil" not in names or meta is None:  # damaged or lost: the times stay POSIX
                     meta = {"source": f"recover {src.name}: the navhil metadata was lost", "origin_ns": 0}
                     out.metadata("navhil", {k: json.dumps(v) for k, v in meta.items()})
-                origin_ns = meta["origin_ns"]
+                origin_ns = meta.get("origin_ns", 0)  # a record without the key: t = 0 at POSIX 0
                 lost = [damage_entry(d, w.channels, origin_ns) for d in w.damage]
                 out.metadata("navhil.recover", {"source": json.dumps(src.name), "lost": json.dumps(lost),
                                                 "orphaned": json.dumps(orphaned), "tail": json.dumps(w.tail)})
