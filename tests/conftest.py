@@ -6,6 +6,13 @@ import os
 import subprocess
 
 import pytest
+from hypothesis import settings
+
+# In CI (CI=true) every property test draws the same examples on every run, so a landing never depends
+# on the draw; on a developer's machine they keep exploring new ones, which is where they find bugs.
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI") == "true":
+    settings.load_profile("ci")
 
 
 @pytest.fixture
