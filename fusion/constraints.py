@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from fusion import _kf_kernels
 from fusion.ins import dcm
 from fusion.kf import ImuNoise, Kf
 
@@ -99,6 +100,9 @@ class Constraints:
         self._last = -math.inf
         self.accepted = {"nhc": 0, "zupt": 0}
         self.rejected = {"nhc": 0, "zupt": 0}
+        # The update kernel is loaded now, as the navigator is made, not at the first update inside a
+        # live loop: at rest the first ZUPT waits for the stop detector's window and the NHC for a mount.
+        _kf_kernels.update(np.zeros(N), np.eye(N), np.zeros(2), np.zeros((2, N)), np.eye(2), 1.0, 2)
 
     def apply(self, kf: Kf, nav: Array, t: float, still: bool, body_to_vehicle: Array | None = None,
               nhc: bool = True) -> None:

@@ -6,11 +6,11 @@ first byte, s, any clock) or ``(t, can.Message)`` for a CAN bus. Every item is d
 never accumulates. Serial bytes are paced at each port's line rate (``hil.vserial.line_slices``): ptys
 deliver at once whatever baud is set, a UART does not.
 
-Replay runs in a process of its own (forked): one interpreter holding the replayer and a reader showed 10 ms
-stalls (docs/architecture.md#threads-and-processes). By default one process holds every port of a run: a
-process per port (``per_port=True``) measured no better on this 2-core machine and spins a core per port
-(``benchmarks/replay_timing.py``). On a machine busy with other work what keeps p99 under 0.5 ms is real-time
-priority (``realtime=``) for the replayer and, one step above it, the reader.
+Replay runs in a process of its own (forked): an interpreter holding the replayer and a reader shares one
+GIL between them (docs/architecture.md#threads-and-processes). By default one process holds every port of a
+run; a process per port (``per_port=True``) spins a core per port, and ``benchmarks/replay_timing.py``
+compares the two. On a machine busy with other work, real-time priority (``realtime=``) for the replayer
+and, one step above it, the reader is what keeps the lateness down (the same benchmark, with and without).
 
 ``Workers`` (forked processes that open their ports, say so, work and answer over a pipe) also runs the
 receiver of ``hil.timing``. A worker ends when the process that started it dies, even by SIGKILL, and at
@@ -45,8 +45,9 @@ from hil.vserial import SPIN, bind_to_parent, line_slices, parent_death_signal
 BusSpec = str | Mapping[str, Any]  # a drivers.ports.open_can spec, or keyword arguments of can.Bus
 STOP_POLL = 0.05  # s: longest sleep between looks at the stop flag
 OPEN_TIMEOUT = 10.0  # s: opening ports and buses in the replay process
-# At SCHED_FIFO a sleep wakes about 30 us late (p99 50 us, measured here against 0.9 ms without), and a
-# spinning real-time process keeps a reader of the same priority off its core: spin only the last 0.1 ms.
+# At SCHED_FIFO a sleep wakes far closer to its time than without (docs/architecture.md#real-time-budget),
+# and a spinning real-time process keeps a reader of the same priority off its core: spin only the last
+# 0.1 ms.
 RT_SPIN = 0.0001
 
 

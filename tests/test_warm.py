@@ -53,9 +53,8 @@ def run_after_warm(method: str) -> dict:
 @pytest.mark.parametrize("method", [
     "kf",
     "eitf-lssvm-narx-kf",  # the paper's: the EITF de-noiser, and the learner's kernels at its first fit
-    # the non-holonomic constraint's first update, once the vehicle moves, calls a kernel that three
-    # seconds at rest never reach: it loads in the loop
-    pytest.param("kf-nhc", marks=pytest.mark.xfail(strict=True, reason="NHC update not reached at rest")),
+    # the constraints' update kernel, which three seconds at rest never reach: loaded as they are made
+    "kf-nhc",
 ])
 def test_a_drive_after_warm_loads_no_kernel(method: str) -> None:
     got = run_after_warm(method)

@@ -56,8 +56,8 @@ class Logger:
 
     def wait_recording(self, timeout: float = OPEN_TIMEOUT) -> None:
         """Until the logger has its ports open and its capture (``.part``) too: set-up is over, and with
-        it the start-up work that holds its interpreter (the first ~0.2 s after opening the ports, where
-        reads were measured up to 0.13 s late)."""
+        it the start-up work that holds its interpreter just after it opened the ports, when its first
+        reads come late (docs/architecture.md#real-time-budget)."""
         self.wait_open(timeout)
         self._wait(self.part.exists, timeout, "open its capture")
         time.sleep(RECORDING_SETTLE)

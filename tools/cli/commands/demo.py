@@ -52,7 +52,7 @@ RATES = {n: (registry.get(n).frame, registry.get(n).rate_hz) for n in RIG}
 RATE_SHARE = 0.8  # of the nominal frame count a device must deliver over the run (set-up takes some)
 MAX_HORIZONTAL = 15.0  # m: the live solution's worst horizontal error allowed (GPS 3 m 1-sigma)
 # s navhil log may take to open its ports: its first run on a clone compiles the fusion kernels (numba,
-# cached after): 80 s measured on this 2-core machine under load, against 3-10 s once cached
+# cached after, docs/architecture.md#real-time-budget), which takes minutes on a small loaded machine
 LOGGER_START = 300.0
 END_SETTLE = 0.5  # s after the devices' last byte before the logger is stopped
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
