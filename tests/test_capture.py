@@ -47,12 +47,12 @@ def _same_reads(got: list[tuple[float, bytes]], want: list[tuple[float, bytes]])
     np.testing.assert_allclose([t for t, _ in got], [t for t, _ in want], rtol=0, atol=1e-9)
 
 
-def _write(path: Path, seconds: int = 3, close: bool = True, recoverable: bool = False
+def _write(path: Path, seconds: int = 3, close: bool = True, recoverable: bool = False, tap: object = None
            ) -> tuple[CaptureWriter, dict]:
     sent: dict[str, list[tuple[float, bytes]]] = {"imu440": [], "superstar2": [], "kvh": []}
     w = CaptureWriter(path, {"devices": {"imu440": {"baud": 115200}, "superstar2": {"baud": 19200},
                                          "kvh": {"baud": 4800}}, "source": "test"}, origin_ns=ORIGIN,
-                      recoverable=recoverable)
+                      recoverable=recoverable, tap=tap)  # type: ignore[arg-type]
     for k in range(seconds * 100):
         t = k / 100
         packet = _imu(k)
@@ -94,6 +94,39 @@ def test_raw_channels_come_back_byte_exact_and_re_decode(tmp_path: Path) -> None
         assert sum(isinstance(f, HeadingFrame) for f in frames) == 30
         stats = c.decoder_stats("imu440")
         assert stats["frames"] == 300 and stats["checksum_errors"] == 0
+
+
+class RecordingTap:
+    """A tap that keeps what it is shown."""
+
+    def __init__(self) -> None:
+        self.channels: dict[int, tuple[str, str, tuple[str, str, bytes] | None]] = {}
+        self.messages: list[tuple[str, int, bytes]] = []
+
+    def channel(self, channel_id, topic, message_encoding, schema, metadata) -> None:
+        assert channel_id not in self.channels  # each channel announced once, before its messages
+        self.channels[channel_id] = (topic, message_encoding, schema)
+
+    def message(self, channel_id, log_time_ns, data) -> None:
+        self.messages.append((self.channels[channel_id][0], log_time_ns, data))
+
+
+def test_a_tap_sees_every_message_the_file_holds_with_its_schema(tmp_path: Path) -> None:
+    path = tmp_path / "c.mcap"
+    tap = RecordingTap()
+    _write(path, tap=tap)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        in_file = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages(log_time_order=False)]
+        schemas = {ch.topic: (ch.message_encoding, sc) for sc, ch, _ in reader.iter_messages()}
+    assert sorted(tap.messages) == sorted(in_file) and len(in_file) > 300
+    for topic, encoding, schema in tap.channels.values():
+        file_encoding, file_schema = schemas[topic]
+        assert encoding == file_encoding
+        if file_schema is None:
+            assert schema is None, topic
+        else:
+            assert schema == (file_schema.name, file_schema.encoding, file_schema.data), topic
 
 
 def test_truth_round_trips_through_locationfix_and_pose(tmp_path: Path) -> None:

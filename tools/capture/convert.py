@@ -183,12 +183,10 @@ def _raw(job: _Job, s: Source) -> dict[str, Any]:
     t_end = 0.0
     for chunk in chunks(s.path, job.bar):
         for t, data, frames in retimer.feed(chunk):
-            w.raw(device, t, data)
-            w.frames(frames)
+            w.decoded(device, t, data, frames)
             t_end = t
     for t, data, frames in retimer.finish():
-        w.raw(device, t, data)
-        w.frames(frames)
+        w.decoded(device, t, data, frames)
         t_end = t
     stats = retimer.stats
     if not stats["frames"]:
@@ -225,11 +223,9 @@ def _can(job: _Job, s: Source) -> dict[str, Any]:
     t = 0.0
     for msg in read_can(s.path):
         t = job.t(msg.timestamp)
-        msg.timestamp = t
-        w.can(t, msg)
-        w.frames(dec.feed_message(msg))
+        w.can_read(dec, t, msg)
         n += 1
-    w.frames(dec.finish())
+    w.finish_decoder(dec)
     job.bar.update(s.size)
     if not n:
         raise InputError(f"{s.path}: no CAN messages in it")
@@ -250,10 +246,9 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
         for device in c.raw_devices():
             if device == CAN_DEVICE:
                 dec: Any = J1939Decoder()
-                for t, data in c.raw(device):
-                    w.raw(device, t + shift, data)
-                    w.frames(dec.feed_message(can_message(t + shift, data)))
-                w.frames(dec.finish())
+                for t, data in c.raw(device):  # the recorded text kept byte for byte
+                    w.decoded(device, t + shift, data, dec.feed_message(can_message(t + shift, data)))
+                w.finish_decoder(dec)
             else:
                 # the delivery times go along, as they bound the decoder's spread
                 reads = ((t + shift, None if t_read is None else t_read + shift, data)

@@ -19,7 +19,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import can
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -47,6 +47,17 @@ from tools.capture.codecs import (
 )
 
 CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
+
+
+class Tap(Protocol):
+    """What sees every channel and message a ``CaptureWriter`` writes, as it writes them (a live view).
+    ``schema`` is (name, encoding, data), or None for a channel without one (the raw channels). A tap
+    must not block: the writer's caller is the logger's loop."""
+
+    def channel(self, channel_id: int, topic: str, message_encoding: str,
+                schema: tuple[str, str, bytes] | None, metadata: Mapping[str, str]) -> None: ...
+
+    def message(self, channel_id: int, log_time_ns: int, data: bytes) -> None: ...
 
 
 class ChunkedWriter:
@@ -119,8 +130,9 @@ class CaptureWriter:
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None, origin_ns: int = 0,
                  chunk_size: int = 1 << 20, recoverable: bool = False,
-                 inputs: Iterable[str | Path] = ()) -> None:
+                 inputs: Iterable[str | Path] = (), tap: Tap | None = None) -> None:
         self.path = Path(path)
+        self.tap = tap
         self.recoverable = recoverable
         self.inputs = list(inputs)
         self.origin_ns = int(origin_ns)
@@ -144,6 +156,7 @@ class CaptureWriter:
             self.part.unlink(missing_ok=True)
             raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
         self._schemas: dict[str, int] = {}
+        self._schema_records: dict[int, tuple[str, str, bytes]] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self._origin_llh: tuple[float, float, float] | None = None
@@ -168,11 +181,16 @@ class CaptureWriter:
         if name not in self._schemas:
             # MCAP's protobuf schema data: the FileDescriptorSet of the message's file and its imports
             data = build_file_descriptor_set(GetMessageClass(descriptor)).SerializeToString()
-            try:
-                self._schemas[name] = self._out.schema(name, "protobuf", data)
-            except OSError as e:
-                raise self._failed(e) from None
+            self._schemas[name] = self._new_schema(name, "protobuf", data)
         return self._schemas[name]
+
+    def _new_schema(self, name: str, encoding: str, data: bytes) -> int:
+        try:
+            sid = self._out.schema(name, encoding, data)
+        except OSError as e:
+            raise self._failed(e) from None
+        self._schema_records[sid] = (name, encoding, data)
+        return sid
 
     def _channel(self, topic: str, encoding: str, schema_id: int = 0,
                  metadata: Mapping[str, str] | None = None) -> int:
@@ -181,6 +199,9 @@ class CaptureWriter:
                 self._channels[topic] = self._out.channel(topic, encoding, schema_id, metadata or {})
             except OSError as e:
                 raise self._failed(e) from None
+            if self.tap is not None:
+                self.tap.channel(self._channels[topic], topic, encoding, self._schema_records.get(schema_id),
+                                 metadata or {})
         return self._channels[topic]
 
     def _ns(self, t: float | None) -> int:
@@ -195,6 +216,8 @@ class CaptureWriter:
             self._out.message(channel, t_ns, t_ns if publish_ns is None else publish_ns, data, seq)
         except OSError as e:
             raise self._failed(e) from None
+        if self.tap is not None:
+            self.tap.message(channel, t_ns, data)
 
     def _proto(self, topic: str, msg: Any, t_ns: int, metadata: Mapping[str, str] | None = None) -> None:
         channel = self._channel(topic, "protobuf", self._schema(msg.DESCRIPTOR), metadata)
@@ -236,17 +259,47 @@ class CaptureWriter:
         for f in frames:
             self.frame(f)
 
+    # --- the one path from a port's bytes into a capture: the live logger calls these per read, the
+    # batch jobs (simulate, convert, import) through raw_through -------------------------------------
+    def read(self, device: str, decoder: Any, t: float, data: bytes, t_read: float | None = None
+             ) -> list[Frame]:
+        """One read of ``device``'s port (first byte at ``t``, returned at ``t_read`` or None) onto its
+        raw channel and through ``decoder``; the frames it completes go onto theirs and are returned."""
+        return self.decoded(device, t, data, decoder.feed(data, t, t_read), t_read)
+
+    def decoded(self, device: str, t: float, data: bytes, frames: Iterable[Frame],
+                t_read: float | None = None) -> list[Frame]:
+        """One read whose frames its source decoded already (a dump's retimer dates and decodes at
+        once): the bytes onto the raw channel, then the frames; returns them."""
+        self.raw(device, t, data, t_read)
+        out = list(frames)
+        self.frames(out)
+        return out
+
+    def can_read(self, decoder: Any, t: float, msg: can.Message) -> list[Frame]:
+        """One CAN frame received at ``t`` onto ``/can/raw`` and through the J1939 ``decoder``
+        (``feed_message``); returns the frames it completes."""
+        msg.timestamp = t
+        self.can(t, msg)
+        out = list(decoder.feed_message(msg))
+        self.frames(out)
+        return out
+
+    def finish_decoder(self, decoder: Any) -> list[Frame]:
+        """The frames a decoder still held at the end of its input, written; returns them."""
+        out = list(decoder.finish())
+        self.frames(out)
+        return out
+
     def raw_through(self, device: str, decoder: Any, reads: Iterable[tuple[float, float | None, bytes]]
                     ) -> float | None:
-        """The one path from a device's bytes into a capture: each read (first-byte time, delivery time
-        or None, bytes: as ``Capture.reads`` gives them) onto ``device``'s raw channel and through
-        ``decoder``, the frames it completes onto theirs, and at the end those its ``finish`` gives.
-        Returns the time of the last read (None: there was none)."""
+        """A whole input through ``read``: each read (first-byte time, delivery time or None, bytes: as
+        ``Capture.reads`` gives them), then ``finish_decoder``. Returns the time of the last read (None:
+        there was none)."""
         t = None
         for t, t_read, data in reads:
-            self.raw(device, t, data, t_read)
-            self.frames(decoder.feed(data, t, t_read))
-        self.frames(decoder.finish())
+            self.read(device, decoder, t, data, t_read)
+        self.finish_decoder(decoder)
         return t
 
     def solution(self, s: SolutionFrame) -> None:
@@ -343,11 +396,7 @@ class CaptureWriter:
     def _json_schema(self) -> int:
         if self._json_schema_id is None:
             schema = {"type": "object", "title": "navhil frame", "properties": {"type": {"type": "string"}}}
-            try:
-                self._json_schema_id = self._out.schema("navhil.Frame", "jsonschema",
-                                                        json.dumps(schema).encode())
-            except OSError as e:
-                raise self._failed(e) from None
+            self._json_schema_id = self._new_schema("navhil.Frame", "jsonschema", json.dumps(schema).encode())
         return self._json_schema_id
 
     def __enter__(self) -> CaptureWriter:

@@ -8,12 +8,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-from tools.errors import UserError
-
-
-def in_range(value: float, above: float | None = 0.0) -> bool:
-    """Whether ``value`` is finite and (unless ``above`` is None) greater than ``above``."""
-    return math.isfinite(value) and (above is None or value > above)
+from tools.errors import UserError, in_range
 
 
 def number_arg(kind: type[int] | type[float] = float, above: float = 0.0) -> Callable[[str], float]:

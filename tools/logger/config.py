@@ -34,7 +34,6 @@ the commands whose options are seconds, counts or factors.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -43,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from drivers import registry
-from tools.errors import UserError
+from tools.errors import UserError, in_range
 
 
 class _Tables(Mapping[str, str]):
@@ -106,7 +105,7 @@ def _check(table: Mapping[str, Any], keys: Mapping[str, tuple[type, ...]], where
         types = keys[k]
         if (isinstance(v, bool) and bool not in types) or not isinstance(v, types):
             raise ConfigError(f"{where}{k} must be {_type_name(types)}, not {v!r}")
-        if (k in POSITIVE or k in FINITE) and not (math.isfinite(v) and (k not in POSITIVE or v > 0)):
+        if (k in POSITIVE or k in FINITE) and not in_range(v, 0.0 if k in POSITIVE else None):
             raise ConfigError(f"{where}{k} must be a finite number{' above 0' if k in POSITIVE else ''}, "
                               f"not {v!r}")
         out[k] = v

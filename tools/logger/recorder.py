@@ -136,20 +136,17 @@ class Recorder:
     def raw(self, device: str, t: float, data: bytes, t_read: float | None = None) -> None:
         """One read of ``device``'s port, first byte at ``t`` (s), returned by the read at ``t_read``
         (s; None when unknown): the capture keeps both, and the decoder spreads the bytes no later."""
-        self.writer.raw(device, t, data, t_read)
-        for f in self.decoders[device].feed(data, t, t_read):
-            self.frame(f, device)
+        for f in self.writer.read(device, self.decoders[device], t, data, t_read):
+            self._route(f, device)
 
     def can(self, t: float, msg: can.Message) -> None:
         """One CAN frame received at ``t`` (s)."""
-        msg.timestamp = t
-        self.writer.can(t, msg)
-        for f in self.j1939.feed_message(msg):
-            self.frame(f, CAN_DEVICE)
+        for f in self.writer.can_read(self.j1939, t, msg):
+            self._route(f, CAN_DEVICE)
 
-    def frame(self, f: Frame, source: str) -> None:
-        """A decoded frame from port ``source``: logged, fused, the solutions logged and sent."""
-        self.writer.frame(f)
+    def _route(self, f: Frame, source: str) -> None:
+        """A decoded frame from port ``source``, already in the capture: counted, sent on, queued for
+        fusion."""
         self.frames[source] = self.frames.get(source, 0) + 1
         from_can = source == CAN_DEVICE
         if isinstance(f, GpsFrame) and not from_can:
@@ -186,10 +183,10 @@ class Recorder:
     def finish(self) -> None:
         """End of the session: frames still held by a decoder go in."""
         for device, dec in self.decoders.items():
-            for f in dec.finish():
-                self.frame(f, device)
-        for f in self.j1939.finish():
-            self.frame(f, CAN_DEVICE)
+            for f in self.writer.finish_decoder(dec):
+                self._route(f, device)
+        for f in self.writer.finish_decoder(self.j1939):
+            self._route(f, CAN_DEVICE)
         self.fuse(math.inf)
         if self.navigator is not None:
             for s in _solutions(self.navigator.finish()):
