@@ -135,15 +135,19 @@ def frame_bits(line: bytes) -> int:
     return (67 if extended else 47) + 4 * n_hex
 
 
-def _serve_bound(arm: Any, fds: list[int], stop_fd: int) -> None:
+MODES = {"closed": 0, "open": 1, "listen": 2}
+
+
+def _serve_bound(arm: Any, fds: list[int], stop_fd: int, modes: Any = None) -> None:
     """``_serve`` in the hub's forked process, which ends with its parent and at its own SIGTERM."""
     bind_to_parent(arm)
-    _serve(fds, stop_fd)
+    _serve(fds, stop_fd, modes)
 
 
-def _serve(fds: list[int], stop_fd: int) -> None:
+def _serve(fds: list[int], stop_fd: int, modes: Any = None) -> None:
     """The hub's loop: read each host's lines, answer them, and put frames on the bus one after the
-    other at the sender's bit rate: each reaches the other open channels when its last bit would."""
+    other at the sender's bit rate: each reaches the other open channels when its last bit would.
+    ``modes`` (shared, one a channel): each channel's state as ``MODES`` numbers it, kept up to date."""
     chans = [_Channel(fd) for fd in fds]
     by_fd = {c.fd: c for c in chans}
     on_bus: list[tuple[float, int, bytes, int]] = []  # (delivery time, order, frame, sender), a heap
@@ -167,6 +171,8 @@ def _serve(fds: list[int], stop_fd: int) -> None:
                 line = bytes(ch.buf[:end])
                 del ch.buf[:end + 1]
                 answer, frame = reply(ch, line)
+                if modes is not None:
+                    modes[chans.index(ch)] = MODES[ch.mode]
                 _write(fd, answer)
                 if frame is not None:
                     bus_free = max(bus_free, time.monotonic()) + frame_bits(frame) / ch.bitrate
@@ -204,10 +210,17 @@ class SlcanHub:
         self.paths = [p.path for p in self.ptys]
         self._stop_r, self._stop_w = os.pipe()
         ctx = mp.get_context("fork")
+        self._modes = ctx.Array("b", n, lock=False)
         self._proc = ctx.Process(target=_serve_bound, args=(parent_death_signal(),
-                                                            [p.master for p in self.ptys], self._stop_r),
+                                                            [p.master for p in self.ptys], self._stop_r,
+                                                            self._modes),
                                  daemon=True, name="navhil-slcan-hub")
         self._proc.start()
+
+    def is_open(self, i: int) -> bool:
+        """Whether host ``i`` has opened its channel (``O`` or ``L``): a unit that opened the pty may still
+        be setting its adapter up (python-can waits two seconds after opening the port by default)."""
+        return self._modes[i] != MODES["closed"]
 
     def bus_kwargs(self, i: int, bitrate: int | None = 500000) -> dict[str, Any]:
         """Keyword arguments of ``can.Bus`` for end ``i`` (no two-second wait after open: no USB device

@@ -29,7 +29,7 @@ INTERRUPTS = (signal.SIGTERM, signal.SIGHUP)  # besides SIGINT, whose handler Py
 # Subcommand NAME lives in tools/cli/commands/NAME.py (dashes as underscores, a Python keyword with an
 # underscore after it: import_.py) with add_parser(sub) and its run.
 COMMANDS = ("decode", "demo", "log", "recover", "convert", "info", "export", "plot", "batch", "evaluate",
-            "simulate", "import", "hil-test")
+            "simulate", "import", "hil-test", "replay")
 
 
 class OneLineParser(argparse.ArgumentParser):

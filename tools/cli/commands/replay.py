@@ -1,0 +1,123 @@
+"""``navhil replay CAPTURE [--ports-dir DIR | --imu PORT --gps PORT --compass PORT] [--can BUS]
+[--out-can BUS] [--plan PLAN.toml] [--speed X] [--from S] [--to S] [--loop N] [--open-timeout S] [--json]
+[--junit FILE] [--png FILE] [-o RESULT.mcap]``: the HIL bench (``tools.bench``, docs/bench.md).
+
+The capture's raw channels play onto a unit's ports with their timing and the plan's faults, the
+devices answering the unit's commands; the unit's CAN output is recorded beside the stimulus as sent
+and checked. With ``--ports-dir`` the port names are printed on stderr and the replay starts once the
+unit holds every one; the status line goes to stderr every second. Exit 0 when every check passed, 1
+when one failed or the run could not finish (a port nobody opened within ``--open-timeout``, the unit
+died, Ctrl-C: the report and ``RESULT.mcap`` are written all the same), 2 for a user error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+from tools.capture.atomic import check_output
+from tools.cli.arguments import number_arg
+from tools.errors import UserError
+
+DEFAULT_OPEN_TIMEOUT = 30.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="the HIL bench: a capture onto a unit's ports, with faults; "
+                                      "its outputs checked")
+    p.add_argument("capture", nargs="?", type=Path, help="the capture (.mcap); or the plan's capture")
+    p.add_argument("--ports-dir", type=Path,
+                   help="make a pty per device at DIR/imu440 ..., DIR/can, DIR/out-can")
+    p.add_argument("--imu", help="the IMU-440's serial port (path or pyserial URL)")
+    p.add_argument("--gps", help="the Superstar II's serial port")
+    p.add_argument("--compass", help="the KVH C100's serial port")
+    p.add_argument("--can", help="the bus the capture's CAN frames go onto (python-can spec)")
+    p.add_argument("--out-can", help="the bus the unit writes (python-can spec), recorded and checked")
+    p.add_argument("--plan", type=Path, help="a test plan (TOML): faults, unit, checks")
+    p.add_argument("--speed", type=number_arg(), help="replay speed factor (default 1)")
+    p.add_argument("--from", dest="start", type=number_arg(above=-1e-12),
+                   help="begin S s into the capture")
+    p.add_argument("--to", dest="stop", type=number_arg(), help="end S s into the capture")
+    p.add_argument("--loop", type=number_arg(int), help="play the window N times")
+    p.add_argument("--open-timeout", type=number_arg(),
+                   help=f"s the unit may take to open every port (default {DEFAULT_OPEN_TIMEOUT:g})")
+    p.add_argument("--json", action="store_true", help="print the report as JSON, not a table")
+    p.add_argument("--junit", type=Path, help="write the checks as JUnit XML")
+    p.add_argument("--png", type=Path, help="write the latency plot (default: beside -o, .png)")
+    p.add_argument("-o", "--output", type=Path, help="RESULT.mcap: stimulus as sent, outputs, faults")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tools.bench import checks, report
+    from tools.bench import plan as plans
+    from tools.bench import run as bench
+
+    plan = plans.load(args.plan) if args.plan is not None else plans.Plan()
+    capture = args.capture or plan.capture
+    if capture is None:
+        raise UserError("no capture: give CAPTURE or capture in the plan")
+    if not Path(capture).is_file():
+        raise UserError(f"cannot read {capture}: no such file")
+    ports_dir = args.ports_dir or plan.ports_dir
+    targets = {d: v for d, v in (("imu440", args.imu), ("superstar2", args.gps), ("kvh", args.compass)) if v}
+    if ports_dir is not None and (targets or args.can or args.out_can):
+        raise UserError("give --ports-dir or the ports (--imu, --gps, --compass, --can, --out-can), not both")
+    if ports_dir is None and not targets and plan.unit is None:
+        raise UserError("no ports: give --ports-dir DIR or --imu / --gps / --compass")
+    if ports_dir is None and plan.unit is not None:
+        ports_dir = None  # the unit's command names its ports itself
+    outputs = [p for p in (args.output, args.junit, args.png) if p is not None]
+    for p in outputs:
+        check_output(p, [capture])
+    if len({str(Path(p).resolve()) for p in outputs}) != len(outputs):
+        raise UserError("-o, --junit and --png must be different files")
+    png_path = args.png or (args.output.with_suffix(".png") if args.output is not None else None)
+    start = args.start if args.start is not None else plan.start
+    stop = args.stop if args.stop is not None else plan.stop
+    if start is not None and stop is not None and not stop > start:
+        raise UserError("--to must be after --from")
+    options = bench.Options(
+        capture=Path(capture), ports_dir=ports_dir, targets=targets, can_bus=args.can, out_can=args.out_can,
+        speed=args.speed or plan.speed or 1.0, start=start, stop=stop, loop=args.loop or plan.loop or 1,
+        open_timeout=args.open_timeout or plan.open_timeout or DEFAULT_OPEN_TIMEOUT, plan=plan,
+        status=sys.stderr)
+    prepared = bench.prepare(options)
+    for d, s in prepared.schedules.items():
+        if d == "can" or len(s) < 2:
+            continue
+        seconds = (s[-1][0] - s[0][0]) / options.speed
+        load = 10 * sum(len(b) for _, b in s) / prepared.bauds[d] / seconds if seconds > 0 else 0.0
+        if load > 1:
+            raise UserError(f"at --speed {options.speed:g} {d} needs {load:.0%} of its {prepared.bauds[d]} "
+                            "baud line")
+
+    def announce(ports: dict[str, str]) -> None:
+        for name, where in ports.items():
+            print(f"replay: {name} {where}", file=sys.stderr, flush=True)
+
+    with tempfile.TemporaryDirectory(prefix="navhil-replay-") as tmp:
+        outcome = bench.run(options, prepared, Path(tmp), announce)
+    results = checks.evaluate(outcome, plan.checks)
+    rep = report.build(outcome, results)
+    if args.output is not None:
+        bench.write_result(outcome, args.output, rep)
+    if args.junit is not None:
+        report.junit(rep, args.junit)
+    if png_path is not None and report.png(rep, results, png_path) is not None:
+        rep["png"] = str(png_path)
+    if args.json:
+        print(json.dumps(rep, default=_plain))
+    else:
+        print(report.table(rep))
+    return 0 if rep["passed"] else 1
+
+
+def _plain(v: object) -> object:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return str(v)
