@@ -32,7 +32,7 @@ import can
 import numpy as np
 
 from drivers import ports
-from hil.replay import BusSpec, Workers, open_bus, work_in_child
+from hil.replay import BusSpec, Workers, _natural_end, open_bus, work_in_child
 from hil.vserial import SLICE, SPIN
 
 STOP_POLL = 0.05  # s: longest wait between looks at the stop flag
@@ -102,7 +102,8 @@ class Stimulus:
         self.ports = list(port_list)
         busy = [p for p in self.ports if p.schedule]
         self.origin = min((p.schedule[0][0] for p in busy), default=0.0)
-        last = max((p.schedule[-1][0] for p in busy), default=self.origin)
+        # a loop starts one median interval after the previous one's last item, as a capture would go on
+        last = max((_natural_end(p) for p in busy), default=self.origin)
         self.span = (last - self.origin) if span is None else span
         self.speed, self.loops = speed, loops
         ctx = mp.get_context("fork")
@@ -116,7 +117,8 @@ class Stimulus:
         """Monotonic s when the last item is due (None before ``go``)."""
         if self.t0 is None:
             return None
-        return self.t0 + (self.span * self.loops) / self.speed
+        last = max((p.schedule[-1][0] for p in self.ports if p.schedule), default=self.origin)
+        return self.t0 + (last - self.origin + self.span * (self.loops - 1)) / self.speed
 
     def go(self, t0: float) -> None:
         self.t0 = t0

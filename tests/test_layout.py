@@ -1,8 +1,9 @@
 """The one-way doors between the parts (docs/architecture.md, "Who may import whom"), read from the source
 with ``ast``: every import of every .py file, at any depth (inside functions, ``try``, ``if
 TYPE_CHECKING``), relative ones resolved, and ``importlib.import_module`` / ``__import__`` of a literal
-name. Inside ``tools/``: cli -> logger, capture; logger -> capture; capture -> nothing above it; no
-command module imports another. Below ``tools/``: nothing imports ``tools``."""
+name. Inside ``tools/``: cli -> bench, logger, capture; bench -> logger, capture; logger -> capture;
+capture -> nothing above it; no command module imports another. Below ``tools/``: nothing imports
+``tools``."""
 
 from __future__ import annotations
 
@@ -70,11 +71,13 @@ def rule(module: str) -> tuple[str, ...]:
     if module.split(".")[0] in BELOW_TOOLS:
         return ("tools",)
     if within(module, "tools.capture"):
-        return ("tools.logger", "tools.cli")
+        return ("tools.logger", "tools.cli", "tools.bench")
     if within(module, "tools.logger"):
+        return ("tools.cli", "tools.bench")
+    if within(module, "tools.bench"):  # the HIL bench: uses the logger and the capture layer
         return ("tools.cli",)
     if module in ("tools", "tools.errors"):  # shared by the rooms, above none of them
-        return ("tools.capture", "tools.logger", "tools.cli")
+        return ("tools.capture", "tools.logger", "tools.cli", "tools.bench")
     return ()
 
 

@@ -259,20 +259,21 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
                 hubs.append(SlcanHub(2))
             out_hub = SlcanHub(2)
             hubs.append(out_hub)
-            try:
-                for d, p in ptys.items():
-                    links.append(_link(o.ports_dir / d, p.path))
-                    watch[d] = p.path
-                if CAN in prepared.schedules:
-                    links.append(_link(o.ports_dir / CAN, hubs[0].paths[0]))
-                    watch[CAN] = hubs[0].paths[0]
-                    channel_open[CAN] = lambda: hubs[0].is_open(0)
-                links.append(_link(o.ports_dir / "out-can", out_hub.paths[0]))
-                if reads_out:
-                    watch["out-can"] = out_hub.paths[0]
-                    channel_open["out-can"] = lambda: out_hub.is_open(0)
-            except LiveError as e:
-                raise UserError(str(e)) from None
+            for d, p in ptys.items():
+                watch[d] = p.path
+            if CAN in prepared.schedules:
+                watch[CAN] = hubs[0].paths[0]
+                channel_open[CAN] = lambda: hubs[0].is_open(0)
+            if reads_out:
+                watch["out-can"] = out_hub.paths[0]
+                channel_open["out-can"] = lambda: out_hub.is_open(0)
+            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_hub.paths[0]}
+            if CAN in prepared.schedules:
+                slaves[CAN] = hubs[0].paths[0]
+            for name in slaves:
+                where = o.ports_dir / name
+                if where.exists() and not where.is_symlink():
+                    raise UserError(f"{where} exists and is not a symlink: give another --ports-dir")
             for d in ptys:
                 ports[d] = str(o.ports_dir / d)
             if CAN in prepared.schedules:
@@ -313,6 +314,12 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         if out_bus is not None:
             readers["out-can"] = _Reader(out_bus)
             readers["out-can"].start()
+        if o.ports_dir is not None:  # the names appear only once the bench is ready to see them opened
+            try:
+                for name, slave in slaves.items():
+                    links.append(_link(o.ports_dir / name, slave))
+            except LiveError as e:
+                raise UserError(str(e)) from None
         announce(ports)
         if plan.unit is not None:
             unit_proc = _start_unit(plan, ports, o.ports_dir, workdir)

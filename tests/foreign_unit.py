@@ -1,0 +1,90 @@
+"""A small logging unit that is not navhil: written only against the bench's public contract, with none
+of navhil's code. It opens ``DIR/imu440`` (115200 8N1), ``DIR/superstar2`` and ``DIR/kvh`` (read and
+dropped: the bench starts once a unit holds every port) and ``DIR/out-can`` (an slcan adapter, through
+python-can), finds the IMU-440's S1 packets itself (``55 55 'S1' len payload CRC-16/AUG-CCITT``) and for
+each good one sends a J1939 ARI (PGN 0xF02A) from source address 0x99 carrying the packet's first eight
+payload bytes. SIGINT or SIGTERM ends it with exit 0, and so do its ports going away (the bench ended);
+``--die-after S`` makes it exit 3 after S seconds (a unit that dies mid-run).
+
+    python tests/foreign_unit.py DIR [--die-after S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import binascii
+import os
+import signal
+import sys
+import time
+
+import can
+import serial
+
+ARI_ID = (6 << 26) | (0xF02A << 8) | 0x99  # priority 6, PGN 0xF02A (ARI), source 0x99
+HEADER = b"\x55\x55S1"
+
+
+def packets(buf: bytearray) -> list[bytes]:
+    """The S1 payloads whole in ``buf`` (consumed); bytes before a header or a bad packet are dropped."""
+    out = []
+    while True:
+        i = buf.find(HEADER)
+        if i < 0:
+            del buf[:max(0, len(buf) - 3)]
+            return out
+        if len(buf) < i + 5:
+            del buf[:i]
+            return out
+        n = buf[i + 4]
+        end = i + 5 + n + 2
+        if len(buf) < end:
+            del buf[:i]
+            return out
+        body = bytes(buf[i + 2:i + 5 + n])
+        crc = int.from_bytes(buf[i + 5 + n:end], "big")
+        if binascii.crc_hqx(body, 0x1D0F) == crc:
+            out.append(body[3:])
+            del buf[:end]
+        else:
+            del buf[:i + 1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("ports")
+    ap.add_argument("--die-after", type=float)
+    args = ap.parse_args()
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
+    port = serial.Serial(os.path.join(args.ports, "imu440"), 115200, timeout=0.05)
+    others = [serial.Serial(os.path.join(args.ports, name), baud, timeout=0)
+              for name, baud in (("superstar2", 19200), ("kvh", 4800))]
+    bus = can.Bus(interface="slcan", channel=os.path.join(args.ports, "out-can"), bitrate=500000,
+                  sleep_after_open=0)
+    start = time.monotonic()
+    buf = bytearray()
+    try:
+        while not stop:
+            if args.die_after is not None and time.monotonic() - start > args.die_after:
+                os._exit(3)
+            buf += port.read(port.in_waiting or 1)
+            for other in others:
+                other.read(other.in_waiting)
+            for payload in packets(buf):
+                bus.send(can.Message(arbitration_id=ARI_ID, is_extended_id=True, data=payload[:8]))
+    except (serial.SerialException, can.CanError, OSError):
+        pass  # the bench has closed its ends: the run is over
+    finally:
+        for p in (port, *others):
+            p.close()
+        try:
+            bus.shutdown()
+        except (can.CanError, serial.SerialException, OSError):
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

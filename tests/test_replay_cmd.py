@@ -1,0 +1,257 @@
+"""``navhil replay``, the HIL bench, as users run it: a real subprocess making ptys at DIR/*, a unit as
+another real process opening them, real signals. The unit is a small logger written only against the
+bench's contract (tests/foreign_unit.py) or navhil's own ``navhil log --can-out`` (the shipped plan).
+What the bench sent is checked from RESULT.mcap. Timing is asserted only with wide margins (the machine
+is shared): these tests catch a lost frame, a wrong match or a fault not applied, not a slow machine."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from drivers import superstar2
+from drivers.frames import NO_FIX, GpsFrame
+from drivers.superstar2.messages import OP_MODE_NAVIGATION
+from firmware_sim.segments import scenario_from_dict
+from firmware_sim.streams import drive
+from tools.capture.reader import Capture
+from tools.capture.simulated import write_capture
+
+ROOT = Path(__file__).resolve().parent.parent
+FOREIGN = ROOT / "tests" / "foreign_unit.py"
+SCENARIO = scenario_from_dict({
+    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
+    "segments": [{"kind": "standstill", "duration": 2}, {"kind": "accelerate", "speed": 8.0},
+                 {"kind": "cruise", "duration": 10}]})
+SECONDS = 5.0
+WIDE_MS = 250.0  # p99 latency a unit on this shared machine stays under; catches a wrong match, not load
+ARI_CHECK = f"""
+[[checks]]
+name = "ari"
+message = "ARI"
+after = "imu440"
+lost_max = 0
+latency_p99_ms = {WIDE_MS}
+"""
+
+
+def with_fix(data: bytes) -> bytes:
+    """A #20 epoch as the receiver sends it with a 3-D fix (the simulated one has none before its time to
+    first fix, 45 s in): so that a GPS outage has fixes to take away."""
+    frames = superstar2.Decoder().feed(data, 0.0)
+    return b"".join(superstar2.encode(dataclasses.replace(
+        f, mode="3d", sats=8, hfom=3.0, vfom=5.0, hdop=1.2, vdop=1.8, vel_enu=(0.0, 0.0, 0.0), speed=0.0,
+        extra={k: v for k, v in f.extra.items() if k != "nav_mode"} | {"op_mode": OP_MODE_NAVIGATION}))
+        if isinstance(f, GpsFrame) else superstar2.encode(f) for f in frames)
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory) -> Path:
+    d = drive(SCENARIO, seed=3, duration=SECONDS)
+    d.streams["superstar2"] = [(t, with_fix(b)) for t, b in d.streams["superstar2"]]
+    return write_capture(d, tmp_path_factory.mktemp("bench") / "c.mcap")
+
+
+def replay(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", *args], cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def wait_links(ports: Path, proc: subprocess.Popen, names=("imu440", "superstar2", "kvh", "out-can")) -> None:
+    deadline = time.monotonic() + 60
+    while not all((ports / n).is_symlink() for n in names):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the bench never made its ports"
+        time.sleep(0.05)
+
+
+def foreign(ports: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(FOREIGN), str(ports), *extra], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def run_with_foreign(capture: Path, tmp_path: Path, plan: str, *extra: str, unit_args: tuple[str, ...] = ()
+                     ) -> tuple[int, dict, str, subprocess.Popen]:
+    plan_path = tmp_path / "plan.toml"
+    plan_path.write_text(plan)
+    ports = tmp_path / "ports"
+    proc = replay([str(capture), "--ports-dir", str(ports), "--plan", str(plan_path), "--json",
+                   "-o", str(tmp_path / "result.mcap"), "--junit", str(tmp_path / "junit.xml"), *extra])
+    wait_links(ports, proc)
+    unit = foreign(ports, *unit_args)
+    try:
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if unit.poll() is None:
+            unit.send_signal(signal.SIGINT)
+        unit.wait(10)
+    return proc.returncode, json.loads(out), err, unit
+
+
+def s1_packets(capture: Path, start: float = 0.0, end: float = 1e9) -> int:
+    with Capture(capture) as c:
+        raw = list(c.raw("imu440"))
+    first = raw[0][0]
+    return sum(1 for t, _ in raw if start <= t - first < end)
+
+
+def test_a_foreign_unit_answering_every_imu_sample_passes(capture: Path, tmp_path: Path) -> None:
+    rc, rep, err, _ = run_with_foreign(capture, tmp_path, ARI_CHECK)
+    assert rc == 0, (rep, err)
+    (ari,) = rep["checks"]
+    n = s1_packets(capture)
+    assert n == 501
+    assert ari["stimuli"] == ari["matched"] == n and ari["lost"] == 0, ari
+    assert 0 < ari["latency_ms"]["p50"] <= ari["latency_ms"]["p99"] < WIDE_MS
+    assert rep["sent"]["imu440"]["sent"] == n and rep["passed"]
+    for name in ("imu440", "superstar2", "kvh", "out-can"):
+        assert f"replay: {name} {tmp_path / 'ports' / name}" in err  # the names are printed
+    assert not any((tmp_path / "ports" / n).exists() for n in ("imu440", "out-can"))  # links removed
+    with Capture(tmp_path / "result.mcap") as c:
+        topics = c.topics()
+        assert topics["/out-can/messages"][1] >= n  # every ARI the unit wrote is in the record
+        assert topics["/imu440/raw"][1] == n  # the stimulus as sent
+    suite = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite")
+    assert suite is not None and suite.get("tests") == "2" and suite.get("failures") == "0"
+
+
+def test_faults_shape_what_is_sent_and_checks_judge_the_unit_around_them(capture: Path,
+                                                                          tmp_path: Path) -> None:
+    """The IMU line silent 1-2 s and the GPS in a tunnel 1-4 s: what went out (RESULT.mcap) has no IMU
+    bytes in the first span and GPS epochs without a fix in the second; the unit keeps up outside the
+    silence, comes back within half a second, and a check expecting 100 Hz during the silence fails."""
+    plan = ARI_CHECK + """
+[[faults]]
+kind = "silence"
+device = "imu440"
+start = 1.0
+duration = 1.0
+
+[[faults]]
+kind = "gps-outage"
+start = 1.0
+duration = 3.0
+
+[[checks]]
+name = "back-after-silence"
+message = "ARI"
+fault = "silence"
+recover_s = 0.5
+
+[[checks]]
+name = "rate-through-silence"
+message = "ARI"
+window = "faults"
+fault = "silence"
+rate_hz = 100
+"""
+    rc, rep, err, _ = run_with_foreign(capture, tmp_path, plan)
+    assert rc == 1, (rep, err)
+    checks = {c["name"]: c for c in rep["checks"]}
+    assert checks["ari"]["passed"] and checks["ari"]["stimuli"] == s1_packets(capture) - 100
+    assert checks["back-after-silence"]["passed"] and checks["back-after-silence"]["recovered"]
+    bad = checks["rate-through-silence"]
+    assert not bad["passed"] and bad["count"] == 0 and "rate 0.00 Hz" in bad["failures"][0]
+    suite = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite")
+    assert suite is not None and suite.get("failures") == "1"
+    spans = {f["kind"]: (f["run_start"], f["run_end"]) for f in rep["faults"]}
+    with Capture(tmp_path / "result.mcap") as c:
+        faults = list(c.decoded("/faults/messages"))
+        assert sorted(f["kind"] for _, f in faults) == ["gps-outage", "silence"]
+        start = min(f["fields"]["run_start"] - t for t, f in faults)  # the run's start on the file's clock
+        imu = [t + start for t, _ in c.raw("imu440")]
+        a, b = spans["silence"]
+        assert not [t for t in imu if a + 0.01 < t < b - 0.01]
+        assert [t for t in imu if t < a] and [t for t in imu if t > b]
+        gps = [f for f in c.frames(["superstar2"]) if isinstance(f, GpsFrame)]
+        a, b = spans["gps-outage"]
+        inside = [f for f in gps if a <= f.t + start < b]
+        assert len(inside) == 3 and all(f.mode in NO_FIX for f in inside)  # epochs kept, no fix
+        assert any(f.mode not in NO_FIX for f in gps if f.t + start > b)
+
+
+def test_a_port_nobody_opens_fails_the_run_naming_it(capture: Path, tmp_path: Path) -> None:
+    start = time.monotonic()
+    proc = replay([str(capture), "--ports-dir", str(tmp_path / "ports"), "--open-timeout", "1"])
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out + err
+    assert f"nobody opened {tmp_path / 'ports' / 'imu440'}" in out
+    assert time.monotonic() - start < 40
+
+
+def test_a_unit_that_dies_mid_run_ends_it_and_the_record_is_kept(capture: Path, tmp_path: Path) -> None:
+    rc, rep, _, unit = run_with_foreign(capture, tmp_path, ARI_CHECK, unit_args=("--die-after", "1.5"))
+    assert unit.returncode == 3
+    assert rc == 1 and not rep["passed"] and not rep["finished"], rep
+    assert any("ended" in p and "imu440" in p for p in rep["problems"]), rep["problems"]
+    assert rep["sent"]["imu440"]["sent"] < s1_packets(capture) - 100  # it stopped soon after
+    with Capture(tmp_path / "result.mcap") as c:
+        assert c.topics()["/out-can/messages"][1] > 50  # what the unit said before it died
+
+
+def test_sigint_ends_the_run_and_still_writes_the_report(capture: Path, tmp_path: Path) -> None:
+    ports = tmp_path / "ports"
+    status = tmp_path / "status.txt"
+    with open(status, "w") as err_file:
+        proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", str(capture), "--ports-dir",
+                                 str(ports), "-o", str(tmp_path / "r.mcap"), "--json"], cwd=ROOT, text=True,
+                                stdout=subprocess.PIPE, stderr=err_file)
+    wait_links(ports, proc)
+    unit = foreign(ports)
+    try:
+        deadline = time.monotonic() + 60
+        while "replay: 1 s" not in status.read_text():  # the replay is under way: status lines come
+            assert time.monotonic() < deadline and proc.poll() is None, status.read_text()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        unit.send_signal(signal.SIGINT)
+        unit.wait(10)
+    assert proc.returncode == 1, out + status.read_text()
+    rep = json.loads(out)
+    assert rep["interrupted"] and "interrupted" in rep["problems"]
+    with Capture(tmp_path / "r.mcap") as c:
+        assert c.complete and c.topics()["/imu440/raw"][1] > 0
+
+
+def test_the_gateway_plan_certifies_navhil_logs_j1939_output_under_serial_faults(capture: Path,
+                                                                                  tmp_path: Path) -> None:
+    """The shipped plan: the bench starts ``navhil log --can-out`` on its ports; the logger sets its
+    devices up (they answer), then every IMU sample comes back as ARI and ACCS; with the GPS in a tunnel
+    and the compass line corrupted, the IMU's frames still all come back."""
+    shipped = (ROOT / "docs" / "plans" / "gateway-j1939.toml").read_text()
+    plan = tmp_path / "gateway.toml"
+    plan.write_text(shipped + """
+[[faults]]
+kind = "gps-outage"
+start = 1.0
+duration = 2.0
+
+[[faults]]
+kind = "corrupt"
+device = "kvh"
+start = 0.5
+duration = 3.0
+rate = 0.01
+seed = 7
+""")
+    proc = replay([str(capture), "--ports-dir", str(tmp_path / "ports"), "--plan", str(plan), "--json",
+                   "-o", str(tmp_path / "r.mcap")])
+    out, err = proc.communicate(timeout=300)
+    rep = json.loads(out)
+    assert proc.returncode == 0, (rep, err)
+    n = s1_packets(capture)
+    for c in rep["checks"]:
+        assert c["passed"] and c["matched"] == c["stimuli"] == n, c
+    for device in ("imu440", "superstar2", "kvh"):
+        assert rep["sent"][device]["commands"] > 0 and rep["sent"][device]["replies"] > 0, device
+    assert (tmp_path / "r.png").stat().st_size > 0
