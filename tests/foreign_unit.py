@@ -1,9 +1,11 @@
 """A small logging unit that is not navhil: written only against the bench's public contract, with none
-of navhil's code. It opens ``DIR/imu440`` (115200 8N1), ``DIR/superstar2`` and ``DIR/kvh`` (read and
+of navhil's code. It opens ``DIR/imu440`` (115200 8N1), ``DIR/superstar2`` (19200), ``DIR/kvh`` (read and
 dropped: the bench starts once a unit holds every port) and ``DIR/out-can`` (an slcan adapter, through
-python-can), finds the IMU-440's S1 packets itself (``55 55 'S1' len payload CRC-16/AUG-CCITT``) and for
+python-can). It finds the IMU-440's S1 packets itself (``55 55 'S1' len payload CRC-16/AUG-CCITT``) and for
 each good one sends a J1939 ARI (PGN 0xF02A) from source address 0x99 carrying the packet's first eight
-payload bytes. SIGINT or SIGTERM ends it with exit 0, and so do its ports going away (the bench ended);
+payload bytes; and the Superstar II's message #20 (``01 14 EB len data sum16``): for each epoch with a
+fix (operating mode 3) a VP1 (PGN 0xFEF3) with its latitude and longitude (1e-7 deg, offset -210).
+SIGINT or SIGTERM ends it with exit 0, and so do its ports going away (the bench ended);
 ``--die-after S`` makes it exit 3 after S seconds (a unit that dies mid-run).
 
     python tests/foreign_unit.py DIR [--die-after S]
@@ -13,8 +15,10 @@ from __future__ import annotations
 
 import argparse
 import binascii
+import math
 import os
 import signal
+import struct
 import sys
 import time
 
@@ -22,7 +26,36 @@ import can
 import serial
 
 ARI_ID = (6 << 26) | (0xF02A << 8) | 0x99  # priority 6, PGN 0xF02A (ARI), source 0x99
+VP1_ID = (6 << 26) | (0xFEF3 << 8) | 0x99
 HEADER = b"\x55\x55S1"
+NAV = b"\x01\x14\xeb"  # SOH, message 20, its complement
+
+
+def fixes(buf: bytearray) -> list[tuple[float, float]]:
+    """(lat, lon) degrees of the #20 epochs with a fix whole in ``buf`` (consumed)."""
+    out = []
+    while True:
+        i = buf.find(NAV)
+        if i < 0 or len(buf) < i + 4 or len(buf) < i + 4 + buf[i + 3] + 2:
+            if i < 0:
+                del buf[:max(0, len(buf) - 2)]
+            else:
+                del buf[:i]
+            return out
+        n = buf[i + 3]
+        end = i + 4 + n + 2
+        if sum(buf[i:i + 4 + n]) & 0xFFFF != int.from_bytes(buf[i + 4 + n:end], "little") or n < 69:
+            del buf[:i + 1]
+            continue
+        data = bytes(buf[i + 4:i + 4 + n])
+        del buf[:end]
+        lat, lon = struct.unpack_from("<dd", data, 14)
+        if data[68] & 0x0F == 3:
+            out.append((math.degrees(lat), math.degrees(lon)))
+
+
+def vp1(lat: float, lon: float) -> bytes:
+    return struct.pack("<II", round((lat + 210) / 1e-7), round((lon + 210) / 1e-7))
 
 
 def packets(buf: bytearray) -> list[bytes]:
@@ -65,13 +98,16 @@ def main() -> int:
                   sleep_after_open=0)
     start = time.monotonic()
     buf = bytearray()
+    gps = bytearray()
     try:
         while not stop:
             if args.die_after is not None and time.monotonic() - start > args.die_after:
                 os._exit(3)
             buf += port.read(port.in_waiting or 1)
-            for other in others:
-                other.read(other.in_waiting)
+            gps += others[0].read(others[0].in_waiting)
+            others[1].read(others[1].in_waiting)
+            for lat, lon in fixes(gps):
+                bus.send(can.Message(arbitration_id=VP1_ID, is_extended_id=True, data=vp1(lat, lon)))
             for payload in packets(buf):
                 bus.send(can.Message(arbitration_id=ARI_ID, is_extended_id=True, data=payload[:8]))
     except (serial.SerialException, can.CanError, OSError):

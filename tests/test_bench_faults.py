@@ -42,7 +42,8 @@ def test_corrupt_flips_bits_at_the_rate_reproducibly(streams: dict) -> None:
     out = faults.corrupt(s, 1.0, 3.0, 0.01, random.Random(5))
     assert out == faults.corrupt(s, 1.0, 3.0, 0.01, random.Random(5))
     assert outside_same(s, out, 1.0, 3.0)
-    flips = sum(bin(x ^ y).count("1") for (_, p), (_, q) in zip(s, out, strict=True) for x, y in zip(p, q))
+    flips = sum(bin(x ^ y).count("1") for (_, p), (_, q) in zip(s, out, strict=True)
+                for x, y in zip(p, q, strict=True))
     n = sum(len(p) for t, p in s if 1.0 <= t < 3.0)
     assert 0.5 * 0.01 * n < flips < 1.5 * 0.01 * n  # one bit a hit byte
     assert len(decode("imu440", out, 115200)) < len(decode("imu440", s, 115200))  # the CRC catches them

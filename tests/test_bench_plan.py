@@ -58,7 +58,8 @@ def test_a_bad_plan_is_one_line_and_exit_2(case: str, capture: Path, tmp_path: P
     plan.write_text(text)
     r = navhil(str(capture), "--ports-dir", str(tmp_path / "ports"), "--plan", str(plan))
     assert r.returncode == 2, r.stdout + r.stderr
-    assert r.stderr.count("\n") == 1 and r.stderr.startswith("navhil replay: ") and expected in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("navhil replay: "), r.stderr
+    assert expected in r.stderr, r.stderr
     assert not (tmp_path / "ports").exists() or not any((tmp_path / "ports").iterdir())
 
 

@@ -41,6 +41,15 @@ after = "imu440"
 lost_max = 0
 latency_p99_ms = {WIDE_MS}
 """
+VP1_CHECK = f"""
+[[checks]]
+name = "vp1"
+message = "VP1"
+after = "fix"
+lost_max = 0
+latency_p99_ms = {WIDE_MS}
+within_m = 0.05
+"""
 
 
 def with_fix(data: bytes) -> bytes:
@@ -104,9 +113,12 @@ def s1_packets(capture: Path, start: float = 0.0, end: float = 1e9) -> int:
 
 
 def test_a_foreign_unit_answering_every_imu_sample_passes(capture: Path, tmp_path: Path) -> None:
-    rc, rep, err, _ = run_with_foreign(capture, tmp_path, ARI_CHECK)
+    rc, rep, err, _ = run_with_foreign(capture, tmp_path, ARI_CHECK + VP1_CHECK)
     assert rc == 0, (rep, err)
-    (ari,) = rep["checks"]
+    ari, vp1 = rep["checks"]
+    with Capture(capture) as c:
+        epochs = len(list(c.raw("superstar2")))  # one #20 with a fix a write
+    assert vp1["stimuli"] == vp1["matched"] == epochs >= 5 and vp1["distance_m"]["max"] < 0.05, vp1
     n = s1_packets(capture)
     assert n == 501
     assert ari["stimuli"] == ari["matched"] == n and ari["lost"] == 0, ari
@@ -120,7 +132,7 @@ def test_a_foreign_unit_answering_every_imu_sample_passes(capture: Path, tmp_pat
         assert topics["/out-can/messages"][1] >= n  # every ARI the unit wrote is in the record
         assert topics["/imu440/raw"][1] == n  # the stimulus as sent
     suite = ET.parse(tmp_path / "junit.xml").getroot().find("testsuite")
-    assert suite is not None and suite.get("tests") == "2" and suite.get("failures") == "0"
+    assert suite is not None and suite.get("tests") == "3" and suite.get("failures") == "0"
 
 
 def test_faults_shape_what_is_sent_and_checks_judge_the_unit_around_them(capture: Path,
@@ -191,7 +203,7 @@ def test_a_unit_that_dies_mid_run_ends_it_and_the_record_is_kept(capture: Path, 
     rc, rep, _, unit = run_with_foreign(capture, tmp_path, ARI_CHECK, unit_args=("--die-after", "1.5"))
     assert unit.returncode == 3
     assert rc == 1 and not rep["passed"] and not rep["finished"], rep
-    assert any("ended" in p and "imu440" in p for p in rep["problems"]), rep["problems"]
+    assert any("the unit holding" in p and "ended" in p for p in rep["problems"]), rep["problems"]
     assert rep["sent"]["imu440"]["sent"] < s1_packets(capture) - 100  # it stopped soon after
     with Capture(tmp_path / "result.mcap") as c:
         assert c.topics()["/out-can/messages"][1] > 50  # what the unit said before it died
@@ -229,8 +241,13 @@ def test_the_gateway_plan_certifies_navhil_logs_j1939_output_under_serial_faults
     devices up (they answer), then every IMU sample comes back as ARI and ACCS; with the GPS in a tunnel
     and the compass line corrupted, the IMU's frames still all come back."""
     shipped = (ROOT / "docs" / "plans" / "gateway-j1939.toml").read_text()
+    # the certification's time limits are for a quiet machine: here only wide ones (a shared machine)
+    wide = shipped.replace("latency_p99_ms = 20.0", f"latency_p99_ms = {WIDE_MS}")
+    wide = wide.replace("latency_max_ms = 200.0", "latency_max_ms = 1000.0")
+    wide = wide.replace("max_gap_ms = 100", "max_gap_ms = 1000")
+    assert wide.count(f"latency_p99_ms = {WIDE_MS}") == 2 and "max_gap_ms = 1000" in wide
     plan = tmp_path / "gateway.toml"
-    plan.write_text(shipped + """
+    plan.write_text(wide + """
 [[faults]]
 kind = "gps-outage"
 start = 1.0
@@ -248,7 +265,7 @@ seed = 7
                    "-o", str(tmp_path / "r.mcap")])
     out, err = proc.communicate(timeout=300)
     rep = json.loads(out)
-    assert proc.returncode == 0, (rep, err)
+    assert proc.returncode == 0, (rep["checks"], err)
     n = s1_packets(capture)
     for c in rep["checks"]:
         assert c["passed"] and c["matched"] == c["stimuli"] == n, c

@@ -132,10 +132,10 @@ def _pct(v: np.ndarray, q: float) -> float | None:
 
 
 def run_span(outcome: Outcome) -> tuple[float, float]:
-    """Monotonic s from the run's start to the last item sent."""
+    """Monotonic s from the run's start to just after the last item sent (its own stamp included)."""
     t0 = outcome.t0 or 0.0
     last = max((float(p.actual[-1]) for p in outcome.played.values() if len(p.actual)), default=t0)
-    return t0, last
+    return t0, last + 1e-6
 
 
 def evaluate(outcome: Outcome, checks: Sequence[Check]) -> list[Result]:
