@@ -90,8 +90,8 @@ class Played:
 class Stimulus:
     """The ports of a run in their own forked process (start it from the main thread before other
     threads). ``go(t0)`` starts the schedules at monotonic ``t0``; ``stop()`` ends early; ``result()``
-    waits for what was played. ``progress`` is shared: per port the items sent so far and the latest
-    lateness (s), for a status line."""
+    waits for what was played. ``progress`` is shared: per port the items sent so far and the worst
+    lateness (s) since a reader last set it to 0 (``worst_lateness``), for a status line."""
 
     def __init__(self, port_list: Sequence[Port], speed: float = 1.0, loops: int = 1,
                  span: float | None = None) -> None:
@@ -119,6 +119,12 @@ class Stimulus:
             return None
         last = max((p.schedule[-1][0] for p in self.ports if p.schedule), default=self.origin)
         return self.t0 + (last - self.origin + self.span * (self.loops - 1)) / self.speed
+
+    def worst_lateness(self, k: int) -> float:
+        """Port ``k``'s worst lateness (s) since the last call."""
+        late = self.progress[2 * k + 1]
+        self.progress[2 * k + 1] = 0.0
+        return late
 
     def go(self, t0: float) -> None:
         self.t0 = t0
@@ -302,7 +308,7 @@ def _run(port_list: list[Port], ends: list[Any], origin: float, speed: float, lo
             rec[2].append(wire_start)
             rec[3].append(wire_start + late)
             progress[2 * k] += 1
-            progress[2 * k + 1] = late
+            progress[2 * k + 1] = max(progress[2 * k + 1], late)  # the status line takes and resets it
         if isinstance(end, _Line):
             end.mid_write = not last
             end.write(payload)

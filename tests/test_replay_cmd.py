@@ -24,6 +24,7 @@ from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from tools.capture.reader import Capture
 from tools.capture.simulated import write_capture
+from tools.capture.writer import CaptureWriter
 
 ROOT = Path(__file__).resolve().parent.parent
 FOREIGN = ROOT / "tests" / "foreign_unit.py"
@@ -272,3 +273,75 @@ seed = 7
     for device in ("imu440", "superstar2", "kvh"):
         assert rep["sent"][device]["commands"] > 0 and rep["sent"][device]["replies"] > 0, device
     assert (tmp_path / "r.png").stat().st_size > 0
+
+
+def test_can_frames_reach_the_units_slcan_end_with_the_can_faults(tmp_path: Path) -> None:
+    """A capture with /can/raw: its frames reach DIR/can (python-can's slcan) but for the span the plan
+    drops them all, with a babbling node's frames in another span; error frames, which slcan cannot
+    carry, are counted as skipped. The test itself is the unit here."""
+    import can
+    import serial
+
+    d = drive(SCENARIO, seed=3, duration=3.0)
+    path = tmp_path / "can.mcap"
+    meta = {"devices": {"imu440": d.devices["imu440"], "can": {"bus": "slcan:/dev/ttyACM0@250000"}}}
+    with CaptureWriter(path, meta) as w:
+        for t, data in d.streams["imu440"]:
+            w.raw("imu440", t, data)
+        for k in range(150):  # a frame every 20 ms
+            w.can(0.02 * k, can.Message(arbitration_id=0x18FEF100 | 0x90, data=bytes([k % 256]) * 8,
+                                        is_extended_id=True))
+    plan = tmp_path / "plan.toml"
+    plan.write_text("""
+[[faults]]
+kind = "can-drop"
+start = 1.0
+duration = 0.5
+rate = 1.0
+
+[[faults]]
+kind = "babble"
+start = 2.0
+duration = 0.2
+load = 0.05
+id = 1
+
+[[faults]]
+kind = "can-error"
+start = 0.2
+duration = 0.5
+rate = 20
+seed = 4
+""")
+    ports = tmp_path / "ports"
+    proc = replay([str(path), "--ports-dir", str(ports), "--plan", str(plan), "--json"])
+    wait_links(ports, proc, ("imu440", "can", "out-can"))
+    got: list[can.Message] = []
+    imu = serial.Serial(str(ports / "imu440"), 115200, timeout=0)
+    bus = can.Bus(interface="slcan", channel=str(ports / "can"), bitrate=250000, sleep_after_open=0)
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            try:
+                imu.read(4096)
+                m = bus.recv(0.05)
+            except (can.CanError, serial.SerialException):
+                break  # the run is over: the bench closed its ends
+            if m is not None:
+                got.append(m)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        imu.close()
+        try:
+            bus.shutdown()
+        except (can.CanError, serial.SerialException, OSError):
+            pass  # the bench closed its end first
+    assert proc.returncode == 0, out + err
+    rep = json.loads(out)
+    data = [bytes(m.data)[0] for m in got if m.arbitration_id == 0x18FEF190]
+    expected = [k % 256 for k in range(150) if not 1.0 <= 0.02 * k < 1.5]
+    assert data == expected
+    babble = [m for m in got if m.arbitration_id == 1 and not m.is_extended_id]
+    assert len(babble) == int(0.2 / (111 / (0.05 * 250_000)))
+    errors = rep["sent"]["can"]["skipped"]
+    assert errors > 0 and rep["sent"]["can"]["sent"] == len(expected) + len(babble) + errors

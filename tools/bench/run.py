@@ -418,7 +418,7 @@ def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_pro
         if status is not None and now >= next_status:
             next_status += STATUS_EVERY
             sent = [int(sim.progress[2 * k]) for k in range(len(names))]
-            parts = [f"{n} {c} (late {sim.progress[2 * k + 1] * 1e3:.2f} ms)" for k, (n, c)
+            parts = [f"{n} {c} (late <= {sim.worst_lateness(k) * 1e3:.2f} ms)" for k, (n, c)
                      in enumerate(zip(names, sent, strict=True))]
             parts += [f"{n} {len(r.got)} received" for n, r in readers.items()]
             done = sum(sent) / total if total else 1.0
