@@ -158,7 +158,11 @@ class _Line:
         else:
             self.serial = ports.open_serial(port.target, port.baud, timeout=0)
             opened.append(self.serial)
-            self.fd = self.serial.fileno()
+            try:
+                self.fd = self.serial.fileno()
+            except (AttributeError, OSError, ValueError):  # a URL without a file (socket://...): no answers
+                self.fd = -1
+                self.responder = None
         self.buf = bytearray()
         self.t_first = 0.0
         self.t_last = 0.0

@@ -345,3 +345,36 @@ seed = 4
     assert len(babble) == int(0.2 / (111 / (0.05 * 250_000)))
     errors = rep["sent"]["can"]["skipped"]
     assert errors > 0 and rep["sent"]["can"]["sent"] == len(expected) + len(babble) + errors
+
+
+def test_device_paths_play_at_once_and_loop(capture: Path) -> None:
+    """``--imu/--gps/--compass`` paths (here pty slaves the test holds the other ends of): the replay
+    starts without waiting for anyone, and ``--loop 2`` plays the window twice, byte for byte."""
+    import os
+    import select
+
+    from hil.vserial import PtyPair
+
+    ptys = {d: PtyPair() for d in ("imu440", "superstar2", "kvh")}
+    try:
+        proc = replay([str(capture), "--imu", ptys["imu440"].path, "--gps", ptys["superstar2"].path,
+                       "--compass", ptys["kvh"].path, "--json", "--loop", "2", "--to", "1"])
+        got = {d: b"" for d in ptys}
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            ready, _, _ = select.select([p.master for p in ptys.values()], [], [], 0.1)
+            for d, p in ptys.items():
+                if p.master in ready:
+                    got[d] += os.read(p.master, 4096)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        for p in ptys.values():
+            p.close()
+    assert proc.returncode == 0, out + err
+    rep = json.loads(out)
+    with Capture(capture) as c:
+        first = min(next(c.raw(d))[0] for d in ptys)  # the window is from the capture's start
+        for d in ptys:
+            once = b"".join(b for t, b in c.raw(d) if t < first + 1.0)
+            assert got[d] == once * 2, d
+            assert rep["sent"][d]["sent"] == 2 * rep["sent"][d]["scheduled"]
