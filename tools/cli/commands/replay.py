@@ -69,8 +69,6 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give --ports-dir or the ports (--imu, --gps, --compass, --can, --out-can), not both")
     if ports_dir is None and not targets and plan.unit is None:
         raise UserError("no ports: give --ports-dir DIR or --imu / --gps / --compass")
-    if ports_dir is None and plan.unit is not None:
-        ports_dir = None  # the unit's command names its ports itself
     outputs = [p for p in (args.output, args.junit, args.png) if p is not None]
     for p in outputs:
         check_output(p, [capture])
@@ -101,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"replay: {name} {where}", file=sys.stderr, flush=True)
 
     with tempfile.TemporaryDirectory(prefix="navhil-replay-") as tmp:
+        if options.ports_dir is None and not targets:  # a plan's unit, no ports given: the bench's own
+            options.ports_dir = Path(tmp) / "ports"
         outcome = bench.run(options, prepared, Path(tmp), announce)
     results = checks.evaluate(outcome, plan.checks)
     rep = report.build(outcome, results)
