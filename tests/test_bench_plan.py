@@ -79,6 +79,8 @@ def test_bad_arguments_are_one_line_and_exit_2(capture: Path, tmp_path: Path) ->
         ([str(capture), "--ports-dir", str(tmp_path / "p"), "-o", str(tmp_path)], "is a directory"),
         ([str(capture), "--ports-dir", str(tmp_path / "p"), "--imu", "/dev/null"], "not both"),
         ([str(capture), "--imu", "/nonexistent/tty"], "no port for"),
+        ([str(capture), "--imu", "/nonexistent/tty", "--gps", "/nonexistent/a",
+          "--compass", "/nonexistent/b"], "cannot open the ports"),
     ]
     for args, expected in cases:
         r = navhil(*args)

@@ -52,6 +52,8 @@ def table(report: Mapping[str, Any]) -> str:
         latency = f"{_ms(lat.get('p50'))}/{_ms(lat.get('p99'))}/{_ms(lat.get('max'))}" if lat else "-"
         lost = str(c["lost"]) if "lost" in c else "-"
         verdict = "ok" if c["passed"] else "FAILED: " + "; ".join(c["failures"])
+        if c.get("distance_m", {}).get("max") is not None:
+            verdict += f" (farthest from its fix {c['distance_m']['max']:.2f} m)"
         lines.append(f"{c['name']:<22}{c['count']:>6}  {_ms(c['rate_hz']):>8}  {_ms(c['max_gap_ms']):>7}  "
                      f"{latency:>22}  {lost:>4}  {verdict}")
     for p in report["problems"]:
