@@ -2,7 +2,8 @@
 
 Per check: the output messages of one kind (a J1939 parameter group by name, from the DBC, or ``any``) in
 its window (``all``, ``faults``: inside the spans of the faults (of kind ``fault`` if given), ``clean``:
-outside them); their rate (messages / window seconds) against ``rate_hz`` +- ``rate_tolerance`` (a
+outside them; a window ending with the run takes the unit's messages up to ``TAIL`` s later, its answers
+to the last stimuli); their rate (messages / window seconds) against ``rate_hz`` +- ``rate_tolerance`` (a
 share), the longest gap between two of them; and with ``after`` (the stimulus: ``imu440`` every IMU
 sample, ``superstar2`` every GPS epoch, ``fix`` the epochs with a fix, ``kvh`` every heading) the
 latency from each stimulus's first byte on the wire to the output matched to it.
@@ -29,6 +30,7 @@ from tools.bench.plan import Check
 from tools.bench.run import Outcome, fault_span, sent_frames
 
 EARTH_RADIUS = 6_371_000.0  # m: enough for metres between a fix and a position sent from it
+TAIL = 0.5  # s after the last stimulus in which a unit's messages still count for its rate and gaps
 
 
 @dataclass
@@ -147,7 +149,10 @@ def evaluate(outcome: Outcome, checks: Sequence[Check]) -> list[Result]:
         seconds = sum(b - a for a, b in windows)
         outs = [(t, m) for t, m in outcome.outputs.get(c.output, [])
                 if c.message == "any" or message_name(m) == c.message]
-        in_win = [t for t, _ in outs if _inside(t, windows)]
+        # a unit answers the run's last stimuli after them: the window that ends with the run counts
+        # its messages up to TAIL s later (the rate is still over the window's own seconds)
+        counted = [(a, b + TAIL if b >= run[1] else b) for a, b in windows]
+        in_win = [t for t, _ in outs if _inside(t, counted)]
         row: dict[str, Any] = {"name": c.name, "output": c.output, "message": c.message, "after": c.after,
                                "window": c.window, "seconds": round(seconds, 3), "count": len(in_win)}
         failures: list[str] = []
