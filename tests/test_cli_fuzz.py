@@ -23,7 +23,7 @@ from tools.cli import build_parser, main
 BOUND = 40.0  # s one run may take: every hostile argument must be refused long before this
 # Commands whose valid arguments start work that lasts (a drive in real time, a cluster, ports held
 # until SIGINT): they are given at least one hostile value, which must stop them before that work.
-LASTING = {"demo", "log", "hil-test", "batch", "simulate"}
+LASTING = {"demo", "log", "hil-test", "batch", "simulate", "replay"}
 BAD_NUMBERS = ["nan", "inf", "-inf", "-1", "0", "-0", "1e999", "abc", "", "0x10", "9" * 30, "1,5", " 3"]
 TEXT = ["", "-", "--", "nope", "kf,nope", ":", "a=b", "imu440=", "=x", "udp_multicast:239.0.0.1",
         "virtual:", "slcan:", "é", "../../..", "*", "{}", "kf", "imu440=5", "suburban"]
