@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -37,6 +37,9 @@ from tools.errors import UserError
 from tools.logger.device_setup import SetupResult
 from tools.logger.port_readers import CanReader, Item, Kind, SerialReader
 from tools.logger.status import DeviceState, Status, decoder_errors
+
+if TYPE_CHECKING:
+    from tools.logger.live_view import LiveView
 
 FLUSH_EVERY = 1.0  # s: what a crash may lose at most
 STATUS_EVERY = 1.0  # s
@@ -226,6 +229,7 @@ class Session:
     setup: bool = True
     navigator: Any | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    live: LiveView | None = None  # the live view serving the recording (navhil log --live), closed with it
 
 
 @dataclass
@@ -253,7 +257,8 @@ class _Live:
         self.gaps: list[_Gap] = []
         self.states = {d: "ok" if r is None or r.state != "silent" else "silent" for d, r in results.items()}
         origin_ns = time.time_ns() - time.monotonic_ns()  # capture clock = monotonic s, log times POSIX
-        self.writer = CaptureWriter(session.output, self._metadata(), origin_ns, recoverable=True)
+        tap = session.live.tap() if session.live is not None else None
+        self.writer = CaptureWriter(session.output, self._metadata(), origin_ns, recoverable=True, tap=tap)
         self.can_out: CanOut | None = None
         try:
             self.can_out = CanOut(session.can_out) if session.can_out else None
@@ -429,10 +434,14 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             if now >= next_flush:
                 live.writer.flush()
                 next_flush = now + FLUSH_EVERY
-            if status is not None and now >= next_status:
+            if (status is not None or session.live is not None) and now >= next_status:
                 size = os.path.getsize(live.writer.part)
-                status(st.line(now, live.device_states(), live.recorder.fix_text(), live.recorder.solutions,
-                               size))
+                states = live.device_states()
+                if status is not None:
+                    status(st.line(now, states, live.recorder.fix_text(), live.recorder.solutions, size))
+                if session.live is not None:
+                    session.live.status(now, live.writer.part, size, states, live.recorder.fix_text(),
+                                        live.recorder.solutions)
                 next_status += STATUS_EVERY * max(1, math.floor((now - next_status) / STATUS_EVERY) + 1)
         _stop(readers, stop)
         _drain(q, live.handle)

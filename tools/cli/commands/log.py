@@ -3,13 +3,14 @@ the decoded frames into one capture (MCAP), fuses them live, and sends the solut
 
     navhil log --imu PORT --gps PORT --compass PORT [--can BUS] [--can-out BUS] -o drive.mcap
                [--config FILE.toml] [--duration S] [--method kf|none] [--no-setup]
+               [--live [HOST:PORT]] [--live-allow-remote]
 
 Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
 at 10 Hz), its baud searched when the configured one gets no answer. A status line goes to stderr once
 a second. SIGINT, SIGTERM or SIGHUP (the SSH session it ran in was lost) finishes the file
 (``drive.mcap.part`` renamed to ``drive.mcap``); a port that goes away is reopened when it returns; a
 full disk stops the logger with one line, the ``.part`` file complete up to the last flush (``navhil
-recover``).
+recover``). ``--live`` serves the recording to Foxglove as it is written (docs/live-view.md).
 
 The options and the output are checked before any port is opened. A ``drive.mcap.part`` left by a
 logger stopped before it recorded anything (empty, or an MCAP without a message: nothing ``navhil
@@ -33,6 +34,7 @@ from tools.capture.recover import holds_no_message
 from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger import config as log_config
+from tools.logger import live_view
 from tools.logger.recorder import PortSpec, Session, make_navigator, record
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -54,6 +56,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                     "list; default kf)")
     p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--live", nargs="?", const=live_view.DEFAULT_ADDRESS, metavar="HOST:PORT",
+                   help="serve the recording live to Foxglove over a WebSocket (default "
+                        f"{live_view.DEFAULT_ADDRESS}; docs/live-view.md)")
+    p.add_argument("--live-allow-remote", action="store_true",
+                   help="let --live serve beyond this machine (the view has no access control)")
     p.set_defaults(run=run)
 
 
@@ -159,10 +166,15 @@ class _Console:
 def run(args: argparse.Namespace) -> int:
     cfg = log_config.load(args.config) if args.config else {}
     session, method = session_from(args, cfg)
+    if args.live_allow_remote and args.live is None:
+        raise UserError("--live-allow-remote needs --live")
+    address = live_view.check_address(args.live, args.live_allow_remote) if args.live is not None else None
     fusion = session.metadata["fusion"]
     imu = session.devices.get("imu440")
     session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"],
                                        imu.rate_hz if imu is not None else None)
+    if address is not None:  # binding the port is the check that it is free, before any device is opened
+        session.live = live_view.LiveView(*address)
     stop = threading.Event()
     for sig in STOP_SIGNALS:
         if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
@@ -170,9 +182,14 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # SIGUSR1: every thread's stack to stderr
     console = _Console(args.quiet)
+    if session.live is not None:
+        console.report(f"live view on {session.live.url} (Foxglove: open connection, Foxglove WebSocket; "
+                       "layout docs/foxglove-layout.json)")
     try:
         path = record(session, stop, console.report, console.status)
     finally:
         console.end()
+        if session.live is not None:
+            session.live.close()
     console.report(f"wrote {path}")
     return 0

@@ -1,0 +1,337 @@
+"""The live view (``navhil log --live``): a real Foxglove WebSocket client (``tests/live_client.py``)
+against the view, in this process beside a capture writer and as a real ``navhil log --live``
+subprocess recording the simulated rig on ptys. The client subscribes, receives and decodes the
+messages with the schemas the server advertised; a stalled client, no client and a client that sends
+garbage cost the recording nothing."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from drivers.frames import ImuFrame
+from firmware_sim.rig import LiveSim
+from firmware_sim.segments import scenario_from_dict
+from firmware_sim.streams import drive
+from tests.live_client import Client
+from tools.capture.reader import Capture
+from tools.capture.writer import CaptureWriter
+from tools.errors import UserError
+from tools.logger import live_view
+from tools.logger.live_view import QUEUE, LiveView, check_address, parse_address
+from tools.logger.status import DeviceState
+
+ROOT = Path(__file__).resolve().parent.parent
+NAVHIL = [sys.executable, "-m", "tools.cli"]
+FLAGS = {"imu440": "--imu", "superstar2": "--gps", "kvh": "--compass"}
+START = 46.0  # s into the drive: past the GPS's time to first fix (firmware_sim.gps_model)
+SCENARIO = scenario_from_dict({
+    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
+    "segments": [{"kind": "standstill", "duration": 20}, {"kind": "accelerate", "speed": 10.0},
+                 {"kind": "cruise", "duration": 120}]})
+TIMEOUT = 60.0  # s: generous, for a loaded machine; no speed is asserted
+
+
+def imu(i: int) -> ImuFrame:
+    return ImuFrame("imu440", "S1", 10.0 + i / 100, (0.1, 0.2, 9.8), (0.01, 0.0, -0.01), seq=i)
+
+
+@pytest.fixture
+def view():
+    v = LiveView("127.0.0.1", 0)
+    yield v
+    v.close()
+
+
+# --- the address ---------------------------------------------------------------------------------
+@pytest.mark.parametrize(("text", "expected"), [
+    ("127.0.0.1:8765", ("127.0.0.1", 8765)), ("localhost:9000", ("localhost", 9000)),
+    ("9001", ("127.0.0.1", 9001)), ("[::1]:8765", ("::1", 8765)), ("127.0.0.1:0", ("127.0.0.1", 0)),
+])
+def test_addresses_parse(text, expected):
+    assert parse_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "host", "127.0.0.1:", ":8765", "1.2.3.4:70000", "::1:8765",
+                                  "[::1]8765", "a:b"])
+def test_a_bad_address_is_a_user_error(text):
+    with pytest.raises(UserError, match="give HOST:PORT"):
+        parse_address(text)
+
+
+def test_a_host_beyond_this_machine_needs_allow_remote():
+    for host in ("0.0.0.0", "192.168.1.10", "example.org", "::"):
+        text = f"[{host}]:8765" if ":" in host else f"{host}:8765"
+        with pytest.raises(UserError, match="--live-allow-remote"):
+            check_address(text, allow_remote=False)
+        assert check_address(text, allow_remote=True)[1] == 8765
+    assert check_address("127.0.0.2:1", allow_remote=False) == ("127.0.0.2", 1)
+
+
+def test_a_port_in_use_is_a_user_error(view):
+    with pytest.raises(UserError, match=r"cannot serve the view there \(.*in use"):
+        LiveView("127.0.0.1", view.port)
+
+
+# --- the tap, in this process --------------------------------------------------------------------
+def test_with_no_client_the_tap_returns_at_once_and_drops_the_oldest(view, tmp_path):
+    """No client: the writer never waits; past QUEUE messages the oldest are dropped and counted."""
+    with CaptureWriter(tmp_path / "a.mcap", tap=view.tap()) as w:
+        view._closing = True  # the publisher leaves: the queue only fills
+        view._wake.set()
+        view._thread.join(5)
+        assert not view._thread.is_alive()
+        for i in range(QUEUE + 500):
+            w.frame(imu(i))
+        w.raw("imu440", 11.0, b"\x55\x55raw bytes")
+    assert view.counts()["dropped"] == 500  # the raw channel's message was never queued
+    assert view.counts()["queued"] == QUEUE
+    with Capture(tmp_path / "a.mcap") as c:
+        assert c.topics()["/imu"][1] == QUEUE + 500  # the capture has every one
+
+
+def test_a_stalled_client_never_blocks_the_writer(view, tmp_path):
+    """A client that subscribes and then reads nothing: its TCP buffers and its SDK outbox fill, the
+    writer goes on at its pace, the client's oldest messages are dropped (not the writer's time) and
+    the SDK's report of it is counted."""
+    n = 5000
+    big = "x" * 8192  # 40 MB in all: more than the sockets' buffers and the SDK's outbox hold
+    with Client(view.port) as stalled:
+        stalled.wait_for_topics(["/status"], TIMEOUT)
+        done = threading.Event()
+
+        def write() -> None:
+            with CaptureWriter(tmp_path / "b.mcap", tap=view.tap()) as w:
+                w.log(1.0, "info", big)
+                time.sleep(0.5)  # the client sees /diagnostics advertised and subscribes
+                for i in range(1, n):
+                    w.log(1.0 + i / 100, "info", big)
+            done.set()
+
+        threading.Thread(target=write, daemon=True).start()
+        stalled.wait_for_topics(["/diagnostics"], TIMEOUT)
+        stalled.subscribe(["/diagnostics"])
+        assert done.wait(TIMEOUT), "the writer was held up by a client that reads nothing"
+        for _ in range(100):  # the publisher hands the rest to the SDK
+            if view.counts()["queued"] == 0 and view.counts()["sent"] >= n - view.counts()["dropped"]:
+                break
+            time.sleep(0.05)
+        got = 0
+        while stalled.recv(1.0) is not None:
+            got += 1
+    with Capture(tmp_path / "b.mcap") as c:
+        assert c.topics()["/diagnostics"][1] == n
+    assert got < n - 1000  # the stalled client lost its oldest messages; the capture lost none
+    assert view.counts()["outbox_full"] >= 1
+
+
+def test_a_later_writer_announces_its_topics_again_harmlessly(view, tmp_path):
+    """Two writers one after the other (a capture split into parts) with channel ids of their own: the
+    client keeps one channel per topic and gets both writers' messages on it, decoded alike."""
+    with Client(view.port) as client:
+        with CaptureWriter(tmp_path / "1.mcap", tap=view.tap()) as w1:
+            w1.log(1.0, "info", "first part", "navhil")  # /diagnostics takes channel id 1 here
+            w1.frame(imu(0))
+            client.wait_for_topics(["/imu", "/diagnostics"], TIMEOUT)
+            first_id = client.channels["/imu"]["id"]
+            client.subscribe(["/imu"])
+            time.sleep(0.5)
+            w1.frame(imu(1))
+            got = [client.recv(TIMEOUT)]
+        with CaptureWriter(tmp_path / "2.mcap", tap=view.tap()) as w2:
+            w2.frame(imu(2))  # /imu takes channel id 1 in this writer
+            w2.log(2.0, "info", "second part", "navhil")
+            got.append(client.recv(TIMEOUT))
+        assert client.channels["/imu"]["id"] == first_id
+        decode = client.decoder("/imu")
+        assert [m.topic for m in got if m] == ["/imu", "/imu"]
+        assert [decode(m.data).seq for m in got if m] == [1, 2]
+
+
+def test_status_gives_rates_sizes_and_the_views_counts(view, tmp_path):
+    with Client(view.port) as client:
+        client.wait_for_topics(["/status"], TIMEOUT)
+        client.subscribe(["/status"])
+        time.sleep(0.5)
+        t = view.started
+        view.status(t + 1.0, tmp_path / "x.mcap.part", 1234, {"imu440": DeviceState(100, 0)}, "3d 8 sv", 0)
+        view.status(t + 2.0, tmp_path / "x.mcap.part", 2345,
+                    {"imu440": DeviceState(200, 2), "kvh": DeviceState(5, 0, "lost")}, "3d 8 sv", 20)
+        msgs = [client.recv(TIMEOUT), client.recv(TIMEOUT)]
+    decode = client.decoder("/status")
+    a, b = (decode(m.data) for m in msgs)
+    assert a["devices"]["imu440"] == {"state": "ok", "rate_hz": 100.0, "frames": 100, "errors": 0}
+    assert b["devices"]["imu440"]["rate_hz"] == 100.0 and b["devices"]["imu440"]["errors"] == 2
+    assert b["devices"]["kvh"]["state"] == "lost"
+    assert b["size_bytes"] == 2345 and b["free_bytes"] > 0 and b["solutions"] == 20
+    assert b["uptime_s"] == pytest.approx(2.0) and b["view"]["clients"] >= 1
+    assert b["view"]["subscriptions"] == 1
+
+
+# --- the real logger -----------------------------------------------------------------------------
+class LiveLogger:
+    """``navhil log --live 127.0.0.1:PORT`` on the simulated rig's ptys; its stderr into a file."""
+
+    def __init__(self, sim: LiveSim, out: Path, port: int, *extra: str) -> None:
+        self.out = out
+        self.err_path = out.with_suffix(".stderr")
+        self.err = open(self.err_path, "w")  # closed in stop
+        args = [a for name, path in sim.paths.items() for a in (FLAGS[name], str(path))]
+        self.proc = subprocess.Popen([*NAVHIL, "log", *args, "-o", str(out), "--method", "none",
+                                      "--live", f"127.0.0.1:{port}", *extra],
+                                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=self.err, text=True)
+
+    def stderr(self) -> str:
+        return self.err_path.read_text()
+
+    def wait_recording(self) -> None:
+        part = self.out.with_name(self.out.name + ".part")
+        deadline = time.monotonic() + TIMEOUT
+        while not part.exists():
+            assert self.proc.poll() is None, self.stderr()
+            assert time.monotonic() < deadline, f"no capture after {TIMEOUT} s: {self.stderr()}"
+            time.sleep(0.05)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(2)
+        try:
+            return self.proc.wait(TIMEOUT)
+        finally:
+            self.err.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def rig(tmp_path):
+    d = drive(SCENARIO, seed=3)
+    with LiveSim(tmp_path / "ports") as sim:
+        yield sim, d
+
+
+@pytest.mark.slow
+def test_a_client_of_the_real_logger_gets_the_rig_decoded(rig, tmp_path):
+    """The logger records the simulated rig and serves it: the client is offered the capture's topics
+    with their schemas, subscribes to /imu, /gps/fix and /status, and decodes sane values: gravity on
+    the IMU, the drive's position in the fixes, the devices streaming in the status. Raw channels are
+    not offered."""
+    sim, d = rig
+    logger = LiveLogger(sim, tmp_path / "drive.mcap", free_port())
+    try:
+        sim.run(d, start=START)
+        logger.wait_recording()
+        port = int(logger.stderr().split("live view on ws://127.0.0.1:")[1].split()[0])
+        with Client(port) as client:
+            client.wait_for_topics(["/imu", "/gps/fix", "/compass/heading", "/status"], TIMEOUT)
+            assert not any(t.endswith("/raw") for t in client.channels)
+            assert client.channels["/imu"]["schemaName"] == "navhil.Imu"
+            assert client.channels["/gps/fix"]["schemaName"] == "foxglove.LocationFix"
+            client.subscribe(["/imu", "/gps/fix", "/status"])
+            got: dict[str, list] = {"/imu": [], "/gps/fix": [], "/status": []}
+            deadline = time.monotonic() + TIMEOUT
+            while (len(got["/gps/fix"]) < 2 or len(got["/status"]) < 2 or len(got["/imu"]) < 200) \
+                    and time.monotonic() < deadline:
+                m = client.recv(1.0)
+                if m is not None:
+                    got[m.topic].append(client.decoder(m.topic)(m.data))
+    finally:
+        rc = logger.stop()
+    assert rc == 0, logger.stderr()
+    assert len(got["/imu"]) >= 200 and len(got["/gps/fix"]) >= 2 and len(got["/status"]) >= 2
+    accel = [math.dist((0, 0, 0), (m.accel.x, m.accel.y, m.accel.z)) for m in got["/imu"]]
+    assert all(8.0 < g < 12.0 for g in accel)  # gravity and the drive's few m/s²
+    seqs = [m.seq for m in got["/imu"]]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    for fix in got["/gps/fix"]:
+        assert fix.latitude == pytest.approx(31.9, abs=0.05)
+        assert fix.longitude == pytest.approx(118.8, abs=0.05)
+    status = got["/status"][-1]
+    assert status["file"].endswith("drive.mcap.part") and status["size_bytes"] > 0
+    assert status["devices"]["imu440"]["state"] == "ok" and status["devices"]["imu440"]["rate_hz"] > 50
+    assert status["view"]["clients"] >= 1 and status["view"]["subscriptions"] == 3
+    with Capture(tmp_path / "drive.mcap") as c:
+        assert c.complete
+        logged = [m.seq for _, m in c.decoded("/imu")]
+    assert set(seqs) <= set(logged)  # what the client got is what the capture holds
+
+
+@pytest.mark.slow
+def test_garbage_from_a_client_does_not_stop_the_recording(rig, tmp_path):
+    """Clients that send what is no protocol message while the logger records: a WebSocket client's
+    JSON garbage and unknown binary opcodes are answered with an error status (the SDK's way) and
+    counted in /status, a connection whose bytes are no WebSocket at all is dropped; the recording goes
+    on, the capture is complete with no gap in its IMU counter, a well-behaved client still gets its
+    messages. The devices are not set up (``--no-setup``: a device answering commands leaves gaps in
+    its own stream), so every gap would be the logger's."""
+    sim, d = rig
+    logger = LiveLogger(sim, tmp_path / "drive.mcap", free_port(), "--no-setup")
+    try:
+        sim.run(d, start=START)
+        logger.wait_recording()
+        port = int(logger.stderr().split("live view on ws://127.0.0.1:")[1].split()[0])
+        with Client(port) as good, Client(port) as bad:
+            good.wait_for_topics(["/imu", "/status"], TIMEOUT)
+            good.subscribe(["/imu", "/status"])
+            for junk in ["garbage{", '{"op": "subscribe", "subscriptions": "x"}', '{"op": 7}']:
+                bad.ws.send(junk)
+            for junk in [b"\xff\x00\x01", b"\x01" + bytes(range(256))]:
+                bad.ws.send(junk)
+            deadline = time.monotonic() + TIMEOUT
+            while len(bad.statuses) < 5 and time.monotonic() < deadline:
+                bad.recv(0.5)
+            assert len(bad.statuses) == 5 and all(st["level"] == 2 for st in bad.statuses), bad.statuses
+            with socket.create_connection(("127.0.0.1", port)) as raw:  # not a WebSocket at all
+                raw.sendall(b"\x16\x03\x01\x02\x00garbage\r\n\r\n" + bytes(range(256)))
+                raw.settimeout(TIMEOUT)
+                answer = b""
+                while chunk := raw.recv(4096):  # until the server hangs up
+                    answer += chunk
+            assert answer == b"" or answer.startswith(b"HTTP/1.1 400"), answer
+            imu, status = [], []
+            deadline = time.monotonic() + TIMEOUT
+            while (len(imu) < 50 or len(status) < 2) and time.monotonic() < deadline:
+                m = good.recv(1.0)
+                if m is not None:
+                    (imu if m.topic == "/imu" else status).append(m)
+            assert len(imu) >= 50
+            assert good.decoder("/status")(status[-1].data)["view"]["client_errors"] >= 4
+            assert logger.proc.poll() is None, logger.stderr()
+    finally:
+        rc = logger.stop()
+    assert rc == 0, logger.stderr()
+    with Capture(tmp_path / "drive.mcap") as c:
+        assert c.complete
+        seqs = [m.seq for _, m in c.decoded("/imu")]
+    assert len(seqs) > 200
+    gaps = [(a, b) for a, b in itertools.pairwise(seqs) if b - a != 1]
+    assert not gaps, f"IMU packets lost: {gaps}"
+
+
+def test_the_layout_names_only_what_the_view_serves():
+    """docs/foxglove-layout.json: its panels' topics are the capture's decoded topics and /status."""
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    served = {"/imu", "/gps/fix", "/nav/fix", "/nav/pose", "/compass/heading", "/diagnostics",
+              live_view.STATUS_TOPIC}
+    text = json.dumps(layout["configById"])
+    named = {t for t in served if f'"{t}' in text}
+    assert {"/imu", "/gps/fix", "/nav/fix", "/compass/heading", "/diagnostics", "/status"} <= named
+    assert "/raw" not in text
+    panels = set(layout["configById"])
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert set(leaves(layout["layout"])) == panels
