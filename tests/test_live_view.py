@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -22,6 +23,7 @@ from drivers.frames import ImuFrame
 from firmware_sim.rig import LiveSim
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
+from hil.vserial import PtyPair
 from tests.live_client import Client
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
@@ -80,6 +82,30 @@ def test_a_host_beyond_this_machine_needs_allow_remote():
 def test_a_port_in_use_is_a_user_error(view):
     with pytest.raises(UserError, match=r"cannot serve the view there \(.*in use"):
         LiveView("127.0.0.1", view.port)
+
+
+@pytest.mark.parametrize("case", ["in use", "remote", "not an address", "allow-remote alone"])
+def test_the_logger_refuses_a_bad_live_address_before_any_port(case, tmp_path):
+    """``navhil log`` with a --live it cannot serve: one line, exit 2, no capture, and the device's port
+    never opened (nothing was sent to it: the logger pings a device as soon as it opens its port)."""
+    with socket.socket() as taken, PtyPair() as pty:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        live = {"in use": ["--live", f"127.0.0.1:{taken.getsockname()[1]}"],
+                "remote": ["--live", "0.0.0.0:8765"], "not an address": ["--live", "kvh"],
+                "allow-remote alone": ["--live-allow-remote"]}[case]
+        r = subprocess.run([*NAVHIL, "log", "--imu", pty.path, "-o", str(tmp_path / "d.mcap"), "--method",
+                            "none", *live], cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
+        os.set_blocking(pty.master, False)
+        try:
+            sent = os.read(pty.master, 4096)
+        except BlockingIOError:
+            sent = b""
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("navhil log: "), r.stderr
+    assert "--live" in r.stderr
+    assert sent == b""
+    assert list(tmp_path.iterdir()) == []
 
 
 # --- the tap, in this process --------------------------------------------------------------------
