@@ -14,7 +14,7 @@ untouched. The SDK does not count those drops for its caller; it logs one line w
 
 Raw channels (``/{device}/raw``, ``/can/raw``) are not served: they have no schema, Foxglove shows
 nothing of them, and the decoded channels beside them carry what they hold; leaving them out saves the
-view a third of its messages.
+view the work of sending them.
 
 Channels are mapped by topic: a later writer (a capture split into parts) announces the same topics
 again with its own channel ids, and its tap maps them onto the channels the clients already have.
@@ -66,7 +66,7 @@ STATUS_SCHEMA = {
             "properties": {"clients": {"type": "integer"}, "subscriptions": {"type": "integer"},
                            "queued": {"type": "integer"}, "sent": {"type": "integer"},
                            "dropped": {"type": "integer"}, "outbox_full": {"type": "integer"},
-                           "client_errors": {"type": "integer"}}},
+                           "client_errors": {"type": "integer"}, "publish_errors": {"type": "integer"}}},
     },
 }
 
@@ -226,6 +226,7 @@ class LiveView:
         self._channels: dict[str, tuple[Any, tuple[str, tuple[str, str, bytes]]]] = {}
         self.sent = 0
         self.dropped = 0
+        self.publish_errors = 0
         self._frames: dict[str, int] = {}
         self._t_status: float | None = None
         self.announce(STATUS_TOPIC, "json",
@@ -287,13 +288,14 @@ class LiveView:
 
     def counts(self) -> dict[str, int]:
         """The view's counts: clients connected, subscriptions, messages queued, sent to the SDK and
-        dropped from the queue, the SDK's outbox-full lines and protocol errors of clients."""
+        dropped from the queue, the SDK's outbox-full lines, protocol errors of clients and messages
+        the SDK refused."""
         _, subscriptions = self._listener.counts()
         with self._lock:
             queued = len(self._queue)
         return {"clients": len(self._log.clients), "subscriptions": subscriptions, "queued": queued,
                 "sent": self.sent, "dropped": self.dropped, "outbox_full": self._log.outbox_full,
-                "client_errors": self._log.client_errors}
+                "client_errors": self._log.client_errors, "publish_errors": self.publish_errors}
 
     def close(self) -> None:
         """Send what is queued (up to ``CLOSE_TIMEOUT``), then stop the server. Idempotent."""
@@ -319,9 +321,14 @@ class LiveView:
                 self._channel(*item)
             for topic, t_ns, data in batch:
                 entry = self._channels.get(topic)
-                if entry is not None:
+                if entry is None:
+                    continue
+                try:
                     entry[0].log(data, log_time=t_ns)
                     self.sent += 1
+                except Exception as e:  # the SDK refused one message: the view goes on with the next
+                    self.publish_errors += 1
+                    self._log.last = f"{type(e).__name__}: {e}"
             if self._closing and not batch and not announced:
                 return
 
