@@ -229,7 +229,7 @@ class Session:
     setup: bool = True
     navigator: Any | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
-    live: LiveView | None = None  # the live view serving the recording (navhil log --live), closed with it
+    live: LiveView | None = None  # serves the recording to Foxglove (navhil log --live); its maker closes it
 
 
 @dataclass
