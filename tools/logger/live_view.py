@@ -42,6 +42,10 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # the WebSocket subprotocol the SDK's server sp
 QUEUE = 4096  # messages waiting for the publisher at most: about 20 s of the rig's decoded channels
 CLIENT_BACKLOG = 1024  # messages the SDK holds per client before it drops that client's oldest
 IDLE_WAIT = 0.5  # s the publisher sleeps when nothing comes (it is woken by the first message)
+# s the publisher lets messages gather after each batch: one wake of it (and of the SDK's sender) per
+# batch instead of one per message (the rig's ~150 a second) saves the logger CPU, for at most this
+# much more delay (benchmarks/live_view_cpu.py, docs/live-view.md#figures)
+BATCH_WAIT = 0.01
 CLOSE_TIMEOUT = 2.0  # s the publisher may take to send what is queued when the view closes
 STATUS_TOPIC = "/status"
 STATUS_SCHEMA = {
@@ -331,6 +335,8 @@ class LiveView:
                     self._log.last = f"{type(e).__name__}: {e}"
             if self._closing and not batch and not announced:
                 return
+            if BATCH_WAIT > 0 and not self._closing:
+                time.sleep(BATCH_WAIT)
 
     def _channel(self, topic: str, encoding: str, schema: tuple[str, str, bytes],
                  metadata: dict[str, str]) -> None:
