@@ -70,7 +70,8 @@ STATUS_SCHEMA = {
             "properties": {"clients": {"type": "integer"}, "subscriptions": {"type": "integer"},
                            "queued": {"type": "integer"}, "sent": {"type": "integer"},
                            "dropped": {"type": "integer"}, "outbox_full": {"type": "integer"},
-                           "client_errors": {"type": "integer"}, "publish_errors": {"type": "integer"}}},
+                           "client_errors": {"type": "integer"}, "publish_errors": {"type": "integer"},
+                           "sdk_last": {"type": "string", "description": "the SDK's last warning"}}},
     },
 }
 
@@ -286,7 +287,7 @@ class LiveView:
             free = -1
         out = {"uptime_s": round(t - self.started, 3), "file": str(file), "size_bytes": int(size),
                "free_bytes": int(free), "fix": fix, "solutions": int(solutions), "devices": per_device,
-               "view": self.counts()}
+               "view": {**self.counts(), "sdk_last": self._log.last}}
         self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
         return out
 
