@@ -249,3 +249,11 @@ def test_plot_refuses_a_folder_it_cannot_write(capture: Path, tmp_path: Path) ->
     file = tmp_path / "f"
     file.write_text("")
     refused(navhil("plot", str(capture), "-o", str(file / "a" / "b")), "plot", "cannot make")
+
+
+def test_demo_refuses_more_seconds_than_its_drive_has(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "tools.cli", "demo", "--seconds", "1e30", "--out",
+                        str(tmp_path / "demo")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "the suburban drive has" in r.stderr, r.stderr
+    assert not list((tmp_path / "demo").glob("*.mcap*"))  # no logger was started

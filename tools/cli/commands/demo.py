@@ -75,10 +75,22 @@ def run(args: argparse.Namespace) -> int:
     _make_out(args.out)
     if args.real:
         return run_real(args.out, args.seconds, 2.0 if args.speed is None else args.speed)
+    length = _drive_length() - START
+    if args.seconds > length:
+        raise UserError(f"--seconds {args.seconds:g}: the {SCENARIO} drive has {length:.0f} s after the "
+                        f"demo's start at {START:g} s")
     try:
         return run_rig(args.out, args.seconds, 1.0 if args.speed is None else args.speed, args.seed)
     except LiveError as e:  # the rig cannot run as asked (its lines at --speed)
         raise UserError(str(e)) from None
+
+
+def _drive_length() -> float:
+    """Seconds of the demo's scenario (its trajectory at a coarse rate: the length is what counts)."""
+    from firmware_sim.segments import load_scenario
+    from firmware_sim.trajectory import generate
+
+    return float(generate(load_scenario(SCENARIO), 10.0).t[-1])
 
 
 def _make_out(out: Path) -> None:
