@@ -66,7 +66,9 @@ class Device:
     rate; ``rate_hz``: the rate the rig runs it at; ``table``: its table in the logger's configuration
     file and its command-line flag (``--imu``, ``--imu-baud``); ``frame``: the frame type it streams;
     ``setup``: the module with its set-up plan ``PLAN`` and ``check_rate(rate_hz)`` (None: it cannot be
-    set up); ``dump_timing``: how a raw dump of it is timed (None: by byte offset at the baud alone)."""
+    set up); ``dump_timing``: how a raw dump of it is timed (None: by byte offset at the baud alone);
+    ``batch``: the module whose ``Decoder(baud)`` decodes whole inputs at once with the same frames and
+    statistics as the streaming one (None: the streaming decoder serves both)."""
 
     name: str
     module: str
@@ -77,12 +79,21 @@ class Device:
     frame: type[Frame] | None = None
     setup: str | None = None
     dump_timing: DumpTiming | None = None
+    batch: str | None = None
 
     def _module(self) -> ModuleType:
         return importlib.import_module(self.module)
 
     def decoder(self, baud: int | None = None) -> StreamDecoder:
         decoder: StreamDecoder = self._module().Decoder(baud or self.baud)
+        return decoder
+
+    def batch_decoder(self, baud: int | None = None) -> StreamDecoder:
+        """A decoder for whole inputs (a dump, a capture's raw channel): the same frames, times and
+        statistics as ``decoder``, fastest fed in big pieces. The live logger keeps ``decoder``."""
+        if self.batch is None:
+            return self.decoder(baud)
+        decoder: StreamDecoder = importlib.import_module(self.batch).Decoder(baud or self.baud)
         return decoder
 
     @property
@@ -118,12 +129,14 @@ IMU_COUNTER_MODULUS = 1 << 16  # the S1/S2 packet counter is 16 bits
 
 DEVICES = {d.name: d for d in (
     Device("imu440", "drivers.imu440", 115200, "MEMSIC IMU-440 (0x5555 packets)", 100.0, "imu", ImuFrame,
-           "drivers.imu440.setup", ByCounter(100.0, IMU_COUNTER_MODULUS, "S1/S2 packet counter")),
+           "drivers.imu440.setup", ByCounter(100.0, IMU_COUNTER_MODULUS, "S1/S2 packet counter"),
+           "drivers.imu440.batch"),
     Device("superstar2", "drivers.superstar2", 19200, "NovAtel Superstar II (binary and NMEA)", 1.0, "gps",
-           GpsFrame, "drivers.superstar2.setup", ByUtc()),
+           GpsFrame, "drivers.superstar2.setup", ByUtc(), "drivers.superstar2.batch"),
     Device("kvh", "drivers.kvh", 4800, "KVH C100 compass (NMEA heading sentences)", 10.0, "compass",
            HeadingFrame, "drivers.kvh.setup",
-           ByRate(10.0, "heading", "the C100 has no counter, so a lost sentence shifts the ones after it")),
+           ByRate(10.0, "heading", "the C100 has no counter, so a lost sentence shifts the ones after it"),
+           "drivers.kvh.batch"),
 )}
 
 

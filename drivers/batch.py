@@ -1,0 +1,249 @@
+"""Whole-input decoding: the streaming decoders' results, bit for bit, for big pieces at once.
+
+A batch decoder is its device's streaming decoder with a faster ``feed``. A numba kernel walks the buffer
+exactly as ``StreamDecoder.feed`` does (skip a line end when in sync, find a start, try a packet there,
+drop one byte and rescan after any failure) and decides every packet it can: the common ones, which it
+checks (checksum, length, fields) and records as (position, kind) for the frames to be built column-wise
+afterwards, and garbage, which it discards and counts. Where the kernel meets a start it does not
+decide (a rare message, a sentence spelled unusually, anything it cannot be sure of), it stops there
+and the streaming decoder's own ``_read`` takes that one step; the kernel then goes on after it. So the
+two paths share every rule that is not written out in a kernel, and where one is, the property tests
+(``tests/test_batch_decode*.py``) hold the kernel to the streaming result: same frames, same statistics,
+same first-byte times, over random splits, corruptions and garbage.
+
+Everything a ``StreamDecoder`` keeps (buffer, chunk times, statistics, ``finish``) is the same object,
+so a batch decoder can be fed like a streaming one, in pieces of any size; it is fastest fed whole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+from collections import deque
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from itertools import repeat
+from typing import Any
+
+import numpy as np
+
+from drivers.binary import TableCodec
+from drivers.frames import Frame
+from drivers.stream import BAD, NEED_MORE, StreamDecoder
+
+# What a kernel says when it returns.
+END = 0  # it walked to the end of the buffer
+MORE = 1  # a packet may start at the returned index but its bytes have not all arrived
+SLOW = 2  # a start at the returned index that the streaming ``_read`` must decide
+
+# Slots of the statistics array every kernel adds to.
+ST_DISCARDED, ST_RESYNCS, ST_CHECKSUM, ST_UNKNOWN = 0, 1, 2, 3
+N_COMMON = 4
+
+
+class BatchMixin:
+    """``feed`` through a kernel, for a subclass of a device's ``StreamDecoder`` (put this class first).
+
+    The device provides ``_kernel(arr, i, in_sync, k) -> (i, in_sync, stop, k)`` that fills
+    ``self._pos`` / ``self._code`` from slot ``k`` on, adds to ``self._st`` (``ST_*`` slots, then the
+    device's ``COUNTERS`` in order), and ``_build(arr, pos, code) -> frames`` for the recorded items.
+    ``_batch_ok`` False (options the kernel does not cover) makes ``feed`` the streaming one.
+    """
+
+    COUNTERS: Sequence[str] = ()  # the device's own counters, in the slots after the common ones
+    MIN_PACKET = 1  # the shortest packet the kernel records: bounds the items a buffer can hold
+    _batch_ok = True
+
+    def feed(self: Any, data: bytes, t_rx: float | None = None, t_end: float | None = None) -> list[Frame]:
+        if not self._batch_ok:
+            return StreamDecoder.feed(self, data, t_rx, t_end)
+        buf = self._buf
+        if data:
+            byte_time = self._byte_time
+            if t_end is not None and t_rx is not None and t_rx + len(data) * byte_time > t_end:
+                byte_time = max(t_end - t_rx, 0.0) / len(data)
+            self._chunk_off.append(self._base + len(buf))
+            self._chunk_t.append(t_rx)
+            self._chunk_bt.append(byte_time)
+            buf += data
+            self.stats.bytes_in += len(data)
+        if not buf:
+            return []
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        cap = len(buf) // self.MIN_PACKET + 2
+        self._pos = np.empty(cap, np.int64)
+        self._code = np.empty(cap, np.int64)
+        self._st = np.zeros(N_COMMON + len(self.COUNTERS), np.int64)
+        slow: list[tuple[int, Frame]] = []  # (fast items before it, frame) of each step taken slowly
+        i, k = 0, 0
+        in_sync = self._in_sync
+        while True:
+            i, in_sync, stop, k = self._kernel(arr, i, in_sync, k)
+            if stop != SLOW:
+                break
+            self._in_sync = in_sync
+            self._settle()
+            n, frame = self._read(buf, i, self._time_at(i))
+            if n == NEED_MORE:
+                in_sync = self._in_sync
+                break
+            if n == BAD:
+                self._discard(1)
+                i += 1
+            else:
+                self._in_sync = True
+                i += n
+                if frame is not None:
+                    slow.append((k, frame))
+            in_sync = self._in_sync
+        self._in_sync = in_sync
+        self._settle()
+        with no_gc():
+            fast = self._build(arr, self._pos[:k], self._code[:k]) if k else []
+        del arr
+        self.stats.frames += len(fast) + len(slow)
+        frames = _merge(fast, slow)
+        if i:
+            del buf[:i]
+            self._base += i
+            self._prune_chunks()
+        return frames
+
+    def _settle(self: Any) -> None:
+        """Move what the kernel counted into ``self.stats`` (before a streaming step, and at the end)."""
+        st = self._st
+        if not st.any():
+            return
+        s = self.stats
+        s.bytes_discarded += int(st[ST_DISCARDED])
+        s.resyncs += int(st[ST_RESYNCS])
+        s.checksum_errors += int(st[ST_CHECKSUM])
+        s.unknown_messages += int(st[ST_UNKNOWN])
+        for name, n in zip(self.COUNTERS, st[N_COMMON:].tolist(), strict=True):
+            if n:
+                s.count(name, n)
+        st[:] = 0
+
+    def _times(self: Any, pos: np.ndarray) -> list[float | None]:
+        """``_time_at`` of each buffer index in ``pos``, as the streaming decoder computes it."""
+        ts = self._chunk_t
+        if any(t is None for t in ts):
+            return [self._time_at(p) for p in pos.tolist()]
+        off = pos + self._base
+        co = np.asarray(self._chunk_off, dtype=np.int64)
+        c = np.searchsorted(co, off, side="right") - 1
+        t0 = np.asarray(ts, dtype=np.float64)[c]
+        bt = np.asarray(self._chunk_bt, dtype=np.float64)[c]
+        out: list[float | None] = (t0 + (off - co[c]).astype(np.float64) * bt).tolist()
+        return out
+
+
+def _merge(fast: list[Frame], slow: list[tuple[int, Frame]]) -> list[Frame]:
+    if not slow:
+        return fast
+    out: list[Frame] = []
+    prev = 0
+    for k, f in slow:
+        out += fast[prev:k]
+        out.append(f)
+        prev = k
+    out += fast[prev:]
+    return out
+
+
+# -- building frames of table messages column-wise -----------------------------------------------------------
+_NP = {"B": "u1", "b": "i1", "H": "u2", "h": "i2", "I": "u4", "i": "i4", "f": "f4", "d": "f8"}
+
+
+def table_dtype(fmt: str) -> np.dtype | None:
+    """The numpy record of a ``struct`` format of single-value codes (None if it has others)."""
+    order = ">" if fmt[0] in ">!" else "<"
+    names, formats = [], []
+    for n, ch in enumerate(fmt[1:]):
+        if ch == "x":
+            names.append(f"pad{n}")
+            formats.append("V1")
+        elif ch in _NP:
+            names.append(f"f{n}")
+            formats.append(order + _NP[ch])
+        else:
+            return None
+    return np.dtype({"names": names, "formats": formats})
+
+
+class TableColumns:
+    """Frames of one fixed-layout table message from many payloads at once: what ``TableCodec.decode``
+    gives for each (the same values, the same frame), for messages without a variable tail or a
+    mapping of fields (those stay with ``decode``)."""
+
+    def __init__(self, codec: TableCodec, kind: str) -> None:
+        plan = codec._plans[kind]
+        if plan.message.decode_extra is not None or plan.mapping_attr is not None:
+            raise ValueError(f"{kind}: not a fixed layout")
+        dtype = table_dtype(plan.struct.format)
+        if dtype is None:
+            raise ValueError(f"{kind}: a field numpy cannot hold as one value")
+        self.device, self.kind, self.size, self.dtype = codec.device, kind, plan.struct.size, dtype
+        self.cls = plan.message.frame
+        value_names = [n for n in dtype.names or () if not n.startswith("pad")]
+        self.rows = list(zip(value_names, plan.rows, strict=True))
+
+    def frames(self, payloads: np.ndarray, times: list[float | None]) -> list[Frame]:
+        """``payloads``: one row of ``size`` bytes a message."""
+        rec = np.ascontiguousarray(payloads).view(self.dtype).reshape(-1)
+        attrs: dict[str, Any] = {"device": repeat(self.device), "kind": repeat(self.kind), "t": times}
+        vectors: dict[str, list[Any]] = {}
+        for name, (key, idx, scale, offset, _is_attr) in self.rows:
+            if key is None:
+                continue
+            col = rec[name]
+            if scale == 1.0 and not offset:
+                v = col.tolist()
+            else:
+                v = (col.astype(np.float64) * scale + offset).tolist()
+            if idx is not None:
+                vectors.setdefault(key, [None, None, None])[idx] = v
+            else:
+                attrs[key] = v
+        n = len(rec)
+        for key, vec in vectors.items():
+            attrs[key] = list(zip(*[c if c is not None else repeat(None) for c in vec], strict=False))
+        return build_frames(self.cls, n, attrs)
+
+
+def build_frames(cls: type, n: int, columns: dict[str, Any]) -> list[Any]:
+    """``n`` frames of the frozen slotted dataclass ``cls``, each field from its column in ``columns``
+    (an iterable of n values; a field without one takes its default): the objects ``cls(...)`` would
+    make, built a field at a time through the slots' descriptors (several times faster than ``n``
+    ``__init__`` calls, which set each field through ``object.__setattr__``)."""
+    with no_gc():
+        objs: list[Any] = list(map(object.__new__, repeat(cls, n)))
+        for f in dataclasses.fields(cls):
+            col = columns.get(f.name)
+            if col is None:
+                if f.default is not dataclasses.MISSING:
+                    col = repeat(f.default)
+                elif f.default_factory is not dataclasses.MISSING:
+                    col = [f.default_factory() for _ in range(n)]
+                else:
+                    raise ValueError(f"{cls.__name__}.{f.name} has no value and no default")
+            deque(map(getattr(cls, f.name).__set__, objs, col), 0)
+    return objs
+
+
+@contextmanager
+def no_gc() -> Iterator[None]:
+    """The cyclic garbage collector off while many new objects are made: each batch of allocations
+    would otherwise start a collection that walks all of them, again and again. Frames hold no cycles."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def gather(arr: np.ndarray, start: np.ndarray, size: int) -> np.ndarray:
+    """Rows of ``size`` bytes of ``arr`` from each index in ``start`` (a copy)."""
+    return arr[start[:, None] + np.arange(size)]
