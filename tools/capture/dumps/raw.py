@@ -18,7 +18,7 @@ from typing import Any
 
 from drivers import registry
 from drivers.clock import counter_step
-from drivers.frames import Frame, GpsFrame, with_time
+from drivers.frames import Frame, GpsFrame
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
@@ -28,7 +28,7 @@ OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps ea
 def first_utc(path: Path, device: str, baud: int) -> float | None:
     """POSIX time (s) at which the first byte of a GPS dump arrived, from its first fix's UTC and
     the bytes before it at the baud (None when no fix in the dump has a date)."""
-    dec = registry.get(device).decoder(OFFSET_BAUD)
+    dec = registry.get(device).batch_decoder(OFFSET_BAUD)
     with open(path, "rb") as f:
         offset = 0
         while chunk := f.read(CHUNK):
@@ -77,7 +77,7 @@ class Retimer:
         self.timing = timing
         self.rate = rate if rate is not None else getattr(timing, "rate_hz", None)
         self._frame = dev.frame
-        self._decoder = dev.decoder(OFFSET_BAUD)
+        self._decoder = dev.batch_decoder(OFFSET_BAUD)  # the streaming decoder's frames, whole dumps at once
         if isinstance(timing, registry.ByCounter):
             method = (f"{timing.what} at {self.rate:g} Hz, unwrapped at {timing.modulus}; the dump's first "
                       "byte at t = 0; untagged frames by byte offset at the baud")
@@ -206,7 +206,7 @@ class Retimer:
         else:
             co, ct, cframes = self._cur
             if o == co:
-                cframes.append(with_time(f, ct))
+                cframes.append(_stamp(f, ct))
                 return out
             earliest = ct + (o - co) * self.byte_time  # the previous message was still on the line
             if t < earliest - 1e-9:
@@ -215,9 +215,24 @@ class Retimer:
             out.append((ct, bytes(self._buf[co - self._base:o - self._base]), cframes))
         del self._buf[:o - self._base]
         self._base = o
-        self._cur = (o, t, [with_time(f, t)])
+        self._cur = (o, t, [_stamp(f, t)])
         self._last = (o, t)
         return out
+
+
+_T_SLOT: dict[type, Any] = {}
+
+
+def _stamp(frame: Frame, t: float) -> Frame:
+    """``drivers.frames.with_time(frame, t)`` for a frame no one else holds (the retimer's own decoder
+    has just made it and nothing has seen it yet): stamped in place through its slot, the frame
+    ``dataclasses.replace`` would give, without running ``__init__`` again (most of a dump's retiming)."""
+    cls = type(frame)
+    put = _T_SLOT.get(cls)
+    if put is None:
+        put = _T_SLOT[cls] = cls.t.__set__  # type: ignore[union-attr]
+    put(frame, t)
+    return frame
 
 
 def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
