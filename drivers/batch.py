@@ -73,6 +73,7 @@ class BatchMixin:
         cap = len(buf) // self.MIN_PACKET + 2
         self._pos = np.empty(cap, np.int64)
         self._code = np.empty(cap, np.int64)
+        self._alloc(cap)
         self._st = np.zeros(N_COMMON + len(self.COUNTERS), np.int64)
         slow: list[tuple[int, Frame]] = []  # (fast items before it, frame) of each step taken slowly
         i, k = 0, 0
@@ -108,6 +109,9 @@ class BatchMixin:
             self._base += i
             self._prune_chunks()
         return frames
+
+    def _alloc(self, cap: int) -> None:
+        """Room for what a device's kernel records beside position and code (``cap`` items)."""
 
     def _settle(self: Any) -> None:
         """Move what the kernel counted into ``self.stats`` (before a streaming step, and at the end)."""

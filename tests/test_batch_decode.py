@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Sequence
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -92,17 +93,25 @@ def run(dec: StreamDecoder, data: bytes, cuts: list[int], timed: bool) -> tuple[
     return frames, dec
 
 
+def equal(got: list, want: list) -> None:
+    """The same frames: == and the same repr (which tells -0.0 from 0.0, and takes a NaN that a
+    sentence spelled ``nan`` gives as equal to itself)."""
+    assert repr(got) == repr(want)
+    if "nan" not in repr(want):
+        assert got == want
+
+
 def same(device: str, data: bytes, cuts: list[int], whole_cuts: list[int] | None = None) -> None:
     """Batch and streaming agree on ``data``: both split at ``cuts`` with times, and (untimed) the
     batch decoder at ``whole_cuts`` (default: fed whole) against the streaming one at ``cuts``."""
     want, ds = run(stream(device), data, cuts, True)
     got, db = run(batch(device), data, cuts, True)
-    assert got == want
+    equal(got, want)
     assert db.stats == ds.stats
     assert db.pending == ds.pending == 0
     want, ds = run(stream(device), data, cuts, False)
     got, db = run(batch(device), data, whole_cuts or [], False)
-    assert got == want
+    equal(got, want)
     assert db.stats == ds.stats
 
 
@@ -177,3 +186,123 @@ def test_kvh_unusual_spellings_are_the_streaming_decoders() -> None:
     assert dec.stats.counters == {"bad_fields": 1}
     same("kvh", data, [])
     assert isinstance(frames[-1], HeadingFrame) and frames[-1].heading == math.radians(360.0)
+
+
+# -- the sentence fields the kernels read themselves, in every spelling -----------------------------------
+ODD = ["", "1e5", "inf", "nan", "+1", " 1", "1_0", "0x1", "1.", ".5", "-", "1.2.3", "12345678901234567",
+       "-0", "-0.0", "00", "5", "-12.5", "1234567890.123456"]
+
+
+def _odd(rng: random.Random, plain: str, more: Sequence[str] = (), p: float = 0.015) -> str:
+    """``plain`` mostly; now and then another spelling or a value out of range."""
+    return rng.choice([*ODD, *more]) if rng.random() < p else plain
+
+
+def _number(rng: random.Random, lo: float, hi: float) -> str:
+    text = f"{rng.uniform(lo, hi):.{rng.randrange(0, 9)}f}"
+    return _odd(rng, text)
+
+
+def _angle(rng: random.Random, deg_digits: int, top: int) -> str:
+    deg = rng.randrange(top + 1) if rng.random() < 0.97 else rng.choice((top, top + 1, 181))
+    minutes = rng.uniform(0.0, 60.0) if rng.random() < 0.97 else rng.choice((59.999999999, 60.0, 60.4))
+    d = rng.randrange(0, 9)
+    return _odd(rng, f"{deg:0{deg_digits}d}{minutes:0{2 + d + (d > 0)}.{d}f}",
+                ("5960.0", "18000.0", "18100.0", "0059.99999999", "9000"))
+
+
+def _time(rng: random.Random) -> str:
+    h = rng.randrange(24) if rng.random() < 0.97 else 24
+    m = rng.randrange(60) if rng.random() < 0.97 else 60
+    sec = rng.uniform(0, 60) if rng.random() < 0.97 else rng.choice((60.5, 61.0, 61.5))
+    return _odd(rng, f"{h:02d}{m:02d}{sec:0{2 + (d := rng.randrange(0, 4)) + (d > 0)}.{d}f}",
+                ("12345", "1234", "12a456", "120000.", "000000"))
+
+
+def _date(rng: random.Random) -> str:
+    day, month, yy = rng.randrange(1, 32), rng.randrange(1, 13), rng.randrange(100)
+    return _odd(rng, f"{day:02d}{month:02d}{yy:02d}",
+                ("230324", "290224", "290223", "310424", "000000", "12345", "1234567", "ab0324", "311279",
+                 "010100", "290200", "290296", "001224", "011324"), p=0.1)
+
+
+def _hemi(rng: random.Random, pos: str, neg: str) -> str:
+    return _odd(rng, rng.choice((pos, neg)), ("NN", "n", "E", "N"), p=0.02)
+
+
+def _int(rng: random.Random, hi: int) -> str:
+    return _odd(rng, str(rng.randrange(hi)), ("08", "-1", "1.0", "a", "123456789012345678"))
+
+
+def random_sentence(rng: random.Random) -> bytes:
+    """A GGA or RMC with a checksum that passes, its fields mostly as the receiver prints them, now
+    and then spelled otherwise, out of range, missing or too many."""
+    if rng.random() < 0.5:
+        fields = ["GGA", _time(rng), _angle(rng, 2, 89), _hemi(rng, "N", "S"), _angle(rng, 3, 179),
+                  _hemi(rng, "E", "W"), _int(rng, 9), _int(rng, 13), _number(rng, 0, 50),
+                  _number(rng, -500, 9000), "M", _number(rng, -100, 100), "M", _odd(rng, "", ("1.5",), 0.2),
+                  _odd(rng, "", ("0012", "ab", "1"), 0.2)]
+    else:
+        fields = ["RMC", _time(rng), _odd(rng, rng.choice("AAAV"), ("AA",)), _angle(rng, 2, 89),
+                  _hemi(rng, "N", "S"), _angle(rng, 3, 179), _hemi(rng, "E", "W"), _number(rng, 0, 200),
+                  _number(rng, 0, 360), _date(rng), _odd(rng, _number(rng, 0, 30), ("",), 0.3),
+                  rng.choice(("E", "W", "W", "", "WW"))]
+        faa = rng.choice((None, None, "", "A", "D", "E", "N", "X", "AD"))
+        if faa is not None:
+            fields.append(faa)
+    if rng.random() < 0.03:
+        fields = fields[:rng.randrange(1, len(fields))]  # too few fields
+    elif rng.random() < 0.03:
+        fields += ["", "7"]
+    talker = rng.choice(("GP", "GP", "GN", "G1", "gp"))
+    return nmea_bytes(talker + ",".join(fields), end=rng.choice((b"\r\n", b"\r\n", b"\n", b"")))
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1))
+def test_property_gga_rmc_fields_in_any_spelling(seed: int) -> None:
+    """GGA and RMC with checksums that pass and fields spelled every way: the kernel's numbers, range
+    checks and ``bad_sentence`` counts are those of ``nmea_sentences``, or it leaves the sentence to it."""
+    rng = random.Random(seed)
+    stream = b"".join(random_sentence(rng) for _ in range(40))
+    same("superstar2", stream, rng.sample(range(1, len(stream)), 3))
+
+
+def test_most_sentences_read_by_the_kernel_and_every_check_met() -> None:
+    """Over many such sentences the kernel reads most itself (so the comparison above tests it), and
+    every rejection the streaming decoder makes happens among them."""
+    rng = random.Random(11)
+    stream = b"".join(random_sentence(rng) for _ in range(3000))
+    dec = batch("superstar2")
+    slow = []
+    read = dec._read
+    dec._read = lambda buf, i, t: slow.append(i) or read(buf, i, t)  # type: ignore[method-assign]
+    frames, _ = run(dec, stream, [], False)
+    want, ds = run(stream_decoder := registry.get("superstar2").decoder(), stream, [], False)
+    assert isinstance(stream_decoder, StreamDecoder)
+    equal(frames, want)
+    assert dec.stats == ds.stats
+    assert len(slow) < len(frames) / 2
+    assert ds.stats.counters["bad_sentence"] > 50
+
+
+def test_gga_rmc_read_by_the_kernel() -> None:
+    """The receiver's own GGA and RMC are read by the kernel, not the streaming reader: its frames."""
+    data = b"".join(_mixed_stream(random.Random(2), 30))
+    dec = batch("superstar2")
+    calls = []
+    read = dec._read
+    dec._read = lambda buf, i, t: calls.append(bytes(buf[i:i + 6])) or read(buf, i, t)  # type: ignore[method-assign]
+    frames, _ = run(dec, data, [], False)
+    assert {f.kind for f in frames} >= {"ss2-20", "GGA", "RMC"}
+    assert not [c for c in calls if c[3:6] in (b"GGA", b"RMC")]
+    same("superstar2", data, [])
+
+
+@settings(max_examples=200, deadline=None)
+@given(heading=st.one_of(st.builds(lambda x: f"{x:05.1f}", st.floats(0, 999.9)),
+                         st.sampled_from(["360.0", "360.1", "000.0", "12.5", "1234", "12a.4", "-12.5", ""])),
+       talker=st.sampled_from(["HC", "HE", "hc"]), unit=st.sampled_from(["M", "T", "m", ""]))
+def test_property_kvh_headings_in_any_spelling(heading: str, talker: str, unit: str) -> None:
+    data = nmea_bytes(f"{talker}HDM,{heading},{unit}") + nmea_bytes("HCHDM,123.4,M")
+    same("kvh", data, [])

@@ -1,16 +1,33 @@
 """Whole-input decoding of a Superstar II port (``drivers.batch``): the kernel frames the binary messages
-in one pass (SOH, ID and its complement, the ID's length, the 16-bit sum) and records every #20, the
-1 Hz fix, for ``codec``'s own #20 decode; NMEA sentences, requests and the other messages go through the
-streaming ``_read``."""
+and NMEA sentences in one pass (SOH, ID and its complement, the ID's length, the 16-bit sum; ``$``, the
+``*hh`` checksum, the line end) and records every #20, the 1 Hz fix, for ``codec``'s own #20 decode.
+GGA and RMC it reads itself, field by field, into numbers (no Python object per sentence): every number
+in the plain spelling the receiver prints (digits, one point, a sign where one may be; at most 15
+digits) is the double ``float`` gives, as an integer over an exact power of ten, and the range checks of
+``nmea_sentences`` (angles, time of day, date) are the same. A sentence spelled any other way, VTG, GSA,
+requests and the other binary messages go through the streaming ``_read``."""
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
 
-from drivers.batch import END, MORE, N_COMMON, SLOW, ST_CHECKSUM, ST_DISCARDED, ST_RESYNCS, BatchMixin
-from drivers.frames import Frame
-from drivers.superstar2 import codec
+from drivers import nmea
+from drivers.batch import (
+    END,
+    MORE,
+    N_COMMON,
+    SLOW,
+    ST_CHECKSUM,
+    ST_DISCARDED,
+    ST_RESYNCS,
+    ST_UNKNOWN,
+    BatchMixin,
+)
+from drivers.frames import Frame, GpsFrame
+from drivers.superstar2 import codec, nmea_sentences
 from drivers.superstar2.messages import (
     DATA_LENGTH,
     MAX_REQUEST_DATA,
@@ -22,8 +39,15 @@ from drivers.superstar2.messages import (
     SOH,
 )
 
-COUNTERS = ("bad_length",)
-_BAD_LENGTH = N_COMMON
+COUNTERS = ("bad_length", "bad_sentence")
+_BAD_LENGTH, _BAD_SENTENCE = N_COMMON, N_COMMON + 1
+_MAX = nmea.MAX_LENGTH
+_GGA, _RMC = 1, 2  # item codes beside #20 (its message ID)
+_NV = 12  # numbers kept per sentence, the talker last
+_POW10 = np.array([10.0**k for k in range(16)])  # exact doubles
+_DEG = nmea_sentences._DEG
+_KNOT = nmea_sentences.KNOT
+_FORMATTERS = np.array([int.from_bytes(k.encode(), "big") for k in ("GGA", "RMC", "VTG", "GSA")], np.int64)
 
 
 def _length_table() -> np.ndarray:
@@ -37,10 +61,288 @@ def _length_table() -> np.ndarray:
 
 _LENGTH = _length_table()
 
+# What ``_sentence`` found at a '$' (besides _GGA and _RMC, a sentence read into ``vals``).
+_R_MORE, _R_SLOW, _R_BAD, _R_SKIP = -1, -2, -3, -4
+
+
+@numba.njit(cache=True)
+def _number(d, a, b, signed, pow10):  # pragma: no cover - compiled
+    """``float(d[a:b])`` for the plain spelling [-]digits[.digits] (at most 15 digits): (1, value);
+    an empty field (1, nan) for None; (0, 0.0) for any other spelling."""
+    if a == b:
+        return 1, np.nan
+    p = a
+    neg = False
+    if signed and d[p] == 0x2D:
+        neg = True
+        p += 1
+    m = 0
+    nd = 0
+    k = 0
+    dot = False
+    while p < b:
+        c = d[p]
+        if 0x30 <= c <= 0x39:
+            m = m * 10 + (int(c) - 0x30)
+            nd += 1
+            if dot:
+                k += 1
+        elif c == 0x2E and not dot and nd > 0:
+            dot = True
+        else:
+            return 0, 0.0
+        p += 1
+    if nd == 0 or nd > 15 or (dot and k == 0):
+        return 0, 0.0
+    v = m / pow10[k]  # one correctly rounded division of exact values: the double nearest the decimal
+    return 1, -v if neg else v
+
+
+@numba.njit(cache=True)
+def _integer(d, a, b):  # pragma: no cover - compiled
+    """``int(d[a:b])`` for plain digits (at most 15): (1, value); empty (1, nan); else (0, 0.0)."""
+    if a == b:
+        return 1, np.nan
+    if b - a > 15:
+        return 0, 0.0
+    m = 0
+    for p in range(a, b):
+        c = d[p]
+        if c < 0x30 or c > 0x39:
+            return 0, 0.0
+        m = m * 10 + (int(c) - 0x30)
+    return 1, float(m)
+
+
+@numba.njit(cache=True)
+def _floor_div(x, y):  # pragma: no cover - compiled
+    """Python's ``x // y`` for floats (CPython's float_floor_div)."""
+    mod = np.fmod(x, y)  # C fmod, exact
+    div = (x - mod) / y
+    if mod != 0.0 and ((y < 0.0) != (mod < 0.0)):
+        div -= 1.0
+    if div != 0.0:
+        fl = math.floor(div)
+        if div - fl > 0.5:
+            fl += 1.0
+        return fl
+    return math.copysign(0.0, x / y)
+
+
+@numba.njit(cache=True)
+def _angle(d, a, b, ha, hb, pos_c, neg_c, pow10, deg_rad):  # pragma: no cover - compiled
+    """``nmea_sentences._angle``: (1, rad or nan), (0, _) another spelling, (-1, _) its ValueError."""
+    ok, x = _number(d, a, b, False, pow10)
+    if ok == 0:
+        return 0, 0.0
+    if a == b:
+        return 1, np.nan
+    deg = _floor_div(x, 100.0)
+    hemi_ok = hb - ha == 1 and (d[ha] == pos_c or d[ha] == neg_c)
+    minutes = x - deg * 100.0
+    if not hemi_ok or not (0.0 <= minutes < 60.0) or deg > 180.0:
+        return -1, 0.0
+    rad = (deg + (x - deg * 100.0) / 60.0) * deg_rad
+    return 1, -rad if d[ha] == neg_c else rad
+
+
+@numba.njit(cache=True)
+def _time_of_day(d, a, b, pow10):  # pragma: no cover - compiled
+    """``nmea_sentences._time_of_day``: (1, s or nan), (0, _) another spelling, (-1, _) its ValueError."""
+    if a == b:
+        return 1, np.nan
+    if b - a < 5:
+        return 0, 0.0
+    for p in range(a, a + 4):
+        if d[p] < 0x30 or d[p] > 0x39:
+            return 0, 0.0
+    ok, sec = _number(d, a + 4, b, False, pow10)
+    if ok == 0:
+        return 0, 0.0
+    h = (int(d[a]) - 0x30) * 10 + int(d[a + 1]) - 0x30
+    m = (int(d[a + 2]) - 0x30) * 10 + int(d[a + 3]) - 0x30
+    if b - a < 6 or h > 23 or m > 59 or not (0.0 <= sec < 61.0):
+        return -1, 0.0
+    return 1, float(h * 3600 + m * 60) + sec
+
+
+@numba.njit(cache=True)
+def _midnight(d, a, b):  # pragma: no cover - compiled
+    """``nmea_sentences._date``: (1, POSIX s of the ddmmyy's midnight), (-1, _) its ValueError."""
+    if b - a != 6:
+        return -1, 0.0
+    for p in range(a, b):
+        if d[p] < 0x30 or d[p] > 0x39:
+            return -1, 0.0
+    day = (int(d[a]) - 0x30) * 10 + int(d[a + 1]) - 0x30
+    month = (int(d[a + 2]) - 0x30) * 10 + int(d[a + 3]) - 0x30
+    yy = (int(d[a + 4]) - 0x30) * 10 + int(d[a + 5]) - 0x30
+    year = yy + (1900 if yy >= 80 else 2000)
+    if month < 1 or month > 12:
+        return -1, 0.0
+    leap = (year % 4 == 0 and year % 100 != 0) or year % 400 == 0
+    days_in = (31, 29 if leap else 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31)
+    if day < 1 or day > days_in[month - 1]:
+        return -1, 0.0
+    # days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's days_from_civil)
+    y = year - 1 if month <= 2 else year
+    era = y // 400
+    yoe = y - era * 400
+    mp = month - 3 if month > 2 else month + 9
+    doy = (153 * mp + 2) // 5 + day - 1
+    doe = yoe * 365 + yoe // 4 - yoe // 100 + doy
+    return 1, float((era * 146097 + doe - 719468) * 86400)
+
+
+@numba.njit(cache=True)
+def _sentence(d, i, k, vals, st, formatters, pow10, deg_rad, knot):  # pragma: no cover - compiled
+    """The sentence at ``d[i] == '$'`` as ``drivers.nmea.read`` and ``nmea_sentences.decode`` take it:
+    (_GGA | _RMC, end) read into ``vals[k]``; (_R_SKIP, end) consumed without a frame (an unknown
+    sentence, counted); _R_BAD (counted where the streaming decoder counts); _R_MORE; _R_SLOW."""
+    n_end = d.shape[0]
+    stop = min(i + _MAX, n_end)
+    star = i + 1
+    while star < stop and d[star] != 0x2A:
+        star += 1
+    if star >= stop:  # no '*' yet: a bare line end or too long is no sentence; else wait
+        if n_end - i < _MAX:
+            eol = i + 1
+            while eol < n_end and d[eol] != 0x0D and d[eol] != 0x0A:
+                eol += 1
+            if eol >= n_end:
+                return _R_MORE, 0
+        return _R_BAD, 0
+    if n_end < star + 3:
+        return _R_MORE, 0
+    x = 0
+    for p in range(i + 1, star):
+        b = d[p]
+        if b < 0x20 or b > 0x7E:
+            return _R_BAD, 0
+        x ^= b
+    h1 = _hex(d[star + 1])
+    h2 = _hex(d[star + 2])
+    if h1 < 0 or h2 < 0:
+        return _R_BAD, 0
+    if h1 * 16 + h2 != x:
+        st[ST_CHECKSUM] += 1
+        return _R_BAD, 0
+    end = star + 3
+    if end < n_end and d[end] == 0x0D:
+        end += 1
+    if end < n_end and d[end] == 0x0A:
+        end += 1
+    # fields: starts[f] .. stops[f], the address first
+    starts = np.empty(40, np.int64)
+    stops = np.empty(40, np.int64)
+    nf = 0
+    a = i + 1
+    for p in range(i + 1, star + 1):
+        if p == star or d[p] == 0x2C:
+            if nf == 40:
+                return _R_SLOW, 0
+            starts[nf] = a
+            stops[nf] = p
+            nf += 1
+            a = p + 1
+    a0 = starts[0]
+    if stops[0] - a0 != 5 or not (_alpha(d[a0]) and _alpha(d[a0 + 1])):
+        st[ST_UNKNOWN] += 1
+        return _R_SKIP, end
+    fmt = int(d[a0 + 2]) << 16 | int(d[a0 + 3]) << 8 | int(d[a0 + 4])
+    which = -1
+    for q in range(formatters.shape[0]):
+        if formatters[q] == fmt:
+            which = q
+    if which < 0:
+        st[ST_UNKNOWN] += 1
+        return _R_SKIP, end
+    if which > 1:  # VTG, GSA
+        return _R_SLOW, 0
+    row = vals[k]
+    row[:] = np.nan
+    row[_NV - 1] = int(d[a0]) << 8 | int(d[a0 + 1])  # the talker
+    if which == 0:  # GGA: time, lat, N/S, lon, E/W, quality, sats, HDOP, alt, M, geoid, M, age, station
+        if nf < 15:
+            return _bad(st)
+        ok_t, tod = _time_of_day(d, starts[1], stops[1], pow10)
+        ok_a, lat = _angle(d, starts[2], stops[2], starts[3], stops[3], 0x4E, 0x53, pow10, deg_rad)
+        ok_o, lon = _angle(d, starts[4], stops[4], starts[5], stops[5], 0x45, 0x57, pow10, deg_rad)
+        ok_q, quality = _integer(d, starts[6], stops[6])
+        ok_s, sats = _integer(d, starts[7], stops[7])
+        ok_h, hdop = _number(d, starts[8], stops[8], False, pow10)
+        ok_z, height = _number(d, starts[9], stops[9], True, pow10)
+        ok_g, geoid = _number(d, starts[11], stops[11], True, pow10)
+        ok_d, age = _number(d, starts[13], stops[13], False, pow10)
+        if min(ok_t, ok_a, ok_o, ok_q, ok_s, ok_h, ok_z, ok_g, ok_d) == 0:
+            return _R_SLOW, 0
+        if min(ok_t, ok_a, ok_o) < 0:
+            return _bad(st)
+        row[0], row[1], row[2], row[3], row[4] = tod, lat, lon, quality, sats
+        row[5], row[6], row[7], row[8] = hdop, height, geoid, age
+        row[9] = starts[14]  # the station's text, taken as it is
+        row[10] = stops[14]
+        return _GGA, end
+    # RMC: time, status, lat, N/S, lon, E/W, knots, track, date, magvar, E/W[, FAA mode]
+    if nf < 12:
+        return _bad(st)
+    if stops[2] - starts[2] > 1 or (nf > 12 and stops[12] - starts[12] > 1):
+        return _R_SLOW, 0
+    ok_t, tod = _time_of_day(d, starts[1], stops[1], pow10)
+    ok_a, lat = _angle(d, starts[3], stops[3], starts[4], stops[4], 0x4E, 0x53, pow10, deg_rad)
+    ok_o, lon = _angle(d, starts[5], stops[5], starts[6], stops[6], 0x45, 0x57, pow10, deg_rad)
+    ok_k, knots = _number(d, starts[7], stops[7], False, pow10)
+    ok_r, track = _number(d, starts[8], stops[8], False, pow10)
+    ok_v, var = _number(d, starts[10], stops[10], False, pow10)
+    if min(ok_t, ok_a, ok_o, ok_k, ok_r, ok_v) == 0:
+        return _R_SLOW, 0
+    if min(ok_t, ok_a, ok_o) < 0:
+        return _bad(st)
+    utc = np.nan
+    if stops[9] > starts[9] and not np.isnan(tod):
+        ok_u, midnight = _midnight(d, starts[9], stops[9])
+        if ok_u < 0:
+            return _bad(st)
+        utc = midnight + tod
+        tod = np.nan
+    if not np.isnan(var) and stops[11] - starts[11] == 1 and d[starts[11]] == 0x57:
+        var = -var
+    row[0], row[1], row[2] = tod, lat, lon
+    row[3] = knots * knot
+    row[4] = track * deg_rad
+    row[5] = utc
+    row[6] = var * deg_rad
+    row[7] = d[starts[2]] if stops[2] > starts[2] else -1  # status: its letter, -1 empty
+    row[8] = -2 if nf <= 12 else (d[starts[12]] if stops[12] > starts[12] else -1)  # FAA mode, -2 none
+    return _RMC, end
+
+
+@numba.njit(cache=True)
+def _bad(st):  # pragma: no cover - compiled
+    """A sentence whose fields do not parse (the streaming decoder's ValueError): counted, dropped."""
+    st[_BAD_SENTENCE] += 1
+    return _R_BAD, 0
+
+
+@numba.njit(cache=True)
+def _hex(c):  # pragma: no cover - compiled
+    if 0x30 <= c <= 0x39:
+        return c - 0x30
+    if 0x41 <= c <= 0x46:
+        return c - 0x41 + 10
+    if 0x61 <= c <= 0x66:
+        return c - 0x61 + 10
+    return -1
+
+
+@numba.njit(cache=True)
+def _alpha(c):  # pragma: no cover - compiled
+    return (0x41 <= c <= 0x5A) or (0x61 <= c <= 0x7A)
+
 
 @numba.njit(cache=True)
 def _scan(d, i, in_sync, k, pos, code, st, length, soh, nav, request_bit, max_request, m_head,
-          m_size):  # pragma: no cover - compiled
+          m_size, vals, formatters, pow10, deg_rad, knot):  # pragma: no cover - compiled
     n_end = d.shape[0]
     while i < n_end:
         c = d[i]
@@ -59,7 +361,25 @@ def _scan(d, i, in_sync, k, pos, code, st, length, soh, nav, request_bit, max_re
             if i >= n_end:
                 return i, in_sync, END, k
         if d[i] == 0x24:
-            return i, in_sync, SLOW, k
+            r, end = _sentence(d, i, k, vals, st, formatters, pow10, deg_rad, knot)
+            if r == _R_MORE:
+                return i, in_sync, MORE, k
+            if r == _R_SLOW:
+                return i, in_sync, SLOW, k
+            if r == _R_BAD:
+                if in_sync:
+                    st[ST_RESYNCS] += 1
+                    in_sync = False
+                st[ST_DISCARDED] += 1
+                i += 1
+                continue
+            in_sync = True
+            if r == _GGA or r == _RMC:
+                pos[k] = i
+                code[k] = r
+                k += 1
+            i = end
+            continue
         avail = n_end - i
         bad = False
         if avail < 4:
@@ -123,10 +443,62 @@ class Decoder(BatchMixin, codec.Decoder):
     def _kernel(self, arr: np.ndarray, i: int, in_sync: bool, k: int) -> tuple[int, bool, int, int]:
         i, in_sync, stop, k = _scan(arr, i, in_sync, k, self._pos, self._code, self._st, _LENGTH, SOH,
                                     NAV_LLA, REQUEST_BIT, MAX_REQUEST_DATA, MEASUREMENT_HEADER,
-                                    MEASUREMENT_SIZE)
+                                    MEASUREMENT_SIZE, self._vals, _FORMATTERS, _POW10, _DEG, _KNOT)
         return int(i), bool(in_sync), int(stop), int(k)
+
+    def _alloc(self, cap: int) -> None:
+        self._vals = np.empty((cap, _NV), np.float64)
 
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
         decode = codec._decode_nav
         buf = self._buf  # the bytes arr views
-        return [decode(buf, p, t) for p, t in zip(pos.tolist(), self._times(pos), strict=True)]
+        rows = self._vals[:len(pos)].tolist()
+        out: list[Frame] = []
+        for p, c, t, row in zip(pos.tolist(), code.tolist(), self._times(pos), rows, strict=True):
+            if c == NAV_LLA:
+                out.append(decode(buf, p, t))
+            elif c == _GGA:
+                out.append(_gga(buf, t, row))
+            else:
+                out.append(_rmc(t, row))
+        return out
+
+
+_TALKERS: dict[int, str] = {}
+_gps_frame = nmea_sentences._gps_frame
+_gga_mode, _rmc_mode = nmea_sentences._gga_mode, nmea_sentences._rmc_mode
+
+
+def _talker(code: float) -> str:
+    c = int(code)
+    name = _TALKERS.get(c)
+    if name is None:
+        name = _TALKERS[c] = bytes((c >> 8, c & 0xFF)).decode("ascii")
+    return name
+
+
+def _none(v: float) -> float | None:
+    return None if v != v else v
+
+
+def _gga(buf: bytearray, t: float | None, row: list[float]) -> GpsFrame:
+    tod, lat, lon, quality, sats, hdop, height, geoid, age, a, b = row[:_NV - 1]
+    quality = None if quality != quality else int(quality)
+    height = _none(height)
+    station = buf[int(a):int(b)].decode("ascii") if b > a else None
+    extra = {"talker": _talker(row[_NV - 1]), "quality": quality, "geoid_sep": _none(geoid),
+             "dgps_age": _none(age), "dgps_station": station}
+    return _gps_frame(codec.DEVICE, "GGA", t, lat=_none(lat), lon=_none(lon), height=height, hdop=_none(hdop),
+                      sats=None if sats != sats else int(sats), mode=_gga_mode(quality, height is not None),
+                      tod=_none(tod), extra=extra)
+
+
+def _rmc(t: float | None, row: list[float]) -> GpsFrame:
+    tod, lat, lon, speed, track, utc, magvar, status_c, faa_c = row[:9]
+    status = "" if status_c < 0 else chr(int(status_c))
+    faa = None if faa_c == -2 else ("" if faa_c < 0 else chr(int(faa_c)))
+    extra = {"talker": _talker(row[_NV - 1]), "status": status, "magvar": _none(magvar), "faa_mode": faa}
+    return _gps_frame(codec.DEVICE, "RMC", t, lat=_none(lat), lon=_none(lon), speed=_none(speed),
+                      track=_none(track), mode=_rmc_mode(status, faa), utc=_none(utc), tod=_none(tod),
+                      extra=extra)
+
