@@ -482,9 +482,9 @@ def _none(v: float) -> float | None:
 
 
 def _gga(buf: bytearray, t: float | None, row: list[float]) -> GpsFrame:
-    tod, lat, lon, quality, sats, hdop, height, geoid, age, a, b = row[:_NV - 1]
-    quality = None if quality != quality else int(quality)
-    height = _none(height)
+    tod, lat, lon, q, sats, hdop, z, geoid, age, a, b = row[:_NV - 1]
+    quality = None if q != q else int(q)
+    height = _none(z)
     station = buf[int(a):int(b)].decode("ascii") if b > a else None
     extra = {"talker": _talker(row[_NV - 1]), "quality": quality, "geoid_sep": _none(geoid),
              "dgps_age": _none(age), "dgps_station": station}
