@@ -4,9 +4,10 @@
 
 The input is the raw dumps (no times) of firmware_sim's drive: IMU-440 S1 at 100 Hz, Superstar II #20 at
 1 Hz, KVH $HCHDM at 10 Hz, each device's bytes as its port delivered them. Prints the conversion time
-(and real-time factor), the baseline (the registry decoders fed the same bytes in the same 64 KiB pieces,
-nothing written), their ratio, the size of the capture, and how far the rebuilt times are from the
-simulator's send times (after the constant offset each device's placement has).
+(and real-time factor), two baselines that decode the same bytes in the same 64 KiB pieces and write
+nothing (the registry's batch decoders, which convert uses, and its streaming decoders, which the
+logger uses), convert's ratio to the first, the size of the capture, and how far the rebuilt times are
+from the simulator's send times (after the constant offset each device's placement has).
 """
 
 from __future__ import annotations
@@ -25,13 +26,15 @@ from tools.capture.dumps.raw import CHUNK
 from tools.capture.reader import Capture
 
 
-def decode_only(paths: dict[str, Path]) -> tuple[float, int]:
-    """Seconds and frames to decode every dump with its registry decoder, nothing written."""
+def decode_only(paths: dict[str, Path], batch: bool = True) -> tuple[float, int]:
+    """Seconds and frames to decode every dump with its registry decoder (batch or streaming), nothing
+    written."""
     start = time.perf_counter()
     frames = 0
     for device, path in paths.items():
         data = path.read_bytes()
-        dec = registry.get(device).decoder()
+        dev = registry.get(device)
+        dec = dev.batch_decoder() if batch else dev.decoder()
         for i in range(0, len(data), CHUNK):
             frames += len(dec.feed(data[i:i + CHUNK], 0.0))
         frames += len(dec.finish())
@@ -56,17 +59,20 @@ def main() -> None:
             print(f"  {dev}: {paths[dev].stat().st_size / 1e6:.2f} MB, {len(writes)} writes")
         out = where / "capture.mcap"
         base, base_frames = decode_only(paths)  # warms the decoders' imports too
+        streaming, _ = decode_only(paths, batch=False)
         start = time.perf_counter()
         summary = convert(list(paths.values()), out)
         conv = time.perf_counter() - start
         base2, _ = decode_only(paths)
         base = min(base, base2)
+        streaming = min(streaming, decode_only(paths, batch=False)[0])
         frames = sum(s["frames"] for s in summary["inputs"])
         span = float(d.truth["t"][-1])
         print(f"convert: {conv:.1f} s for {span:.0f} s of drive ({span / conv:.0f}x real time), "
               f"{frames} frames, capture {out.stat().st_size / 1e6:.1f} MB")
-        print(f"baseline, decoding the same bytes only: {base:.1f} s ({base_frames} frames)")
-        print(f"ratio convert / decode-only: {conv / base:.2f}")
+        print(f"baseline, decoding the same bytes only: {base:.2f} s with the batch decoders ({base_frames} "
+              f"frames), {streaming:.2f} s with the streaming ones")
+        print(f"ratio convert / decode-only (batch): {conv / base:.2f}")
         print("rebuilt times against the simulator's send times (each device's constant offset removed):")
         report_times(out, d.streams)
         by_rate = where / "kvh-by-rate.mcap"

@@ -4,9 +4,12 @@
 
 - imu440: 100 Hz S1 (the rig's default), against Aceinna's python-openimu framer + payload parser (the
   vendor's own Python tool for this protocol family; run on a slice, it is slow).
-- kvh: 10 Hz $HCHDM, against pynmea2 (line split + pynmea2.parse per sentence).
+- kvh: 10 Hz $HCHDM, against pynmea2 (line split + pynmea2.parse per sentence, no resync).
 - superstar2: see benchmarks/superstar2_vs_gpsdecode.py (against gpsd's C gpsdecode).
-Prints MB/s and frames/s for ours and the baseline, and the ratio. Best of several runs.
+Per device three of ours: the streaming decoder (``feed`` in 4 kB reads, as the logger reads a port),
+the batch decoder fed the whole stream (as ``navhil convert`` decodes a dump: the same frames and
+statistics, with resync), and the batch decoder's kernel alone (framing, checksums, counters; no frame
+objects built). Prints MB/s and frames/s for each and the baseline, and the ratios. Best of several runs.
 """
 
 from __future__ import annotations
@@ -57,6 +60,29 @@ def ours(device: str) -> Callable[[bytes], int]:
     return run
 
 
+def batch(device: str) -> Callable[[bytes], int]:
+    def run(data: bytes) -> int:
+        dec = DEVICES[device].batch_decoder()
+        return len(dec.feed(data)) + len(dec.finish())
+    return run
+
+
+def kernel_only(device: str) -> Callable[[bytes], int]:
+    """The batch decoder with its frames left unbuilt: what finding and checking the packets costs."""
+    def run(data: bytes) -> int:
+        dec = DEVICES[device].batch_decoder()
+        found = [0]
+
+        def count(arr: object, pos: list, code: object) -> list:
+            found[0] += len(pos)
+            return []
+        dec._build = count  # type: ignore[attr-defined]
+        dec.feed(data)
+        dec.finish()
+        return found[0]
+    return run
+
+
 def openimu_baseline(data: bytes) -> int:
     import json
     from pathlib import Path
@@ -97,16 +123,22 @@ def best_of(fn: Callable[[bytes], int], data: bytes, runs: int) -> tuple[float, 
 
 def report(name: str, data: bytes, base_name: str, base: Callable[[bytes], int] | None,
            base_data: bytes, runs: int) -> None:
-    t, n = best_of(ours(name), data, runs)
     mb = len(data) / 1e6
-    line = f"{name:10s} ours: {mb / t:7.2f} MB/s {n / t:10.0f} frames/s ({mb:.1f} MB, {n} frames, {t:.2f} s)"
+    print(f"{name}: {mb:.1f} MB")
+    rates = {}
+    runners = (("streaming", ours(name)), ("batch", batch(name)), ("batch kernel only", kernel_only(name)))
+    for what, fn in runners:
+        t, n = best_of(fn, data, runs)
+        rates[what] = mb / t
+        print(f"  {what:18s} {mb / t:7.2f} MB/s {n / t:10.0f} frames/s ({n} frames, {t:.3f} s)")
     if base is None:
-        print(line + f" | {base_name}: not installed")
+        print(f"  {base_name}: not installed")
         return
     tb, nb = best_of(base, base_data, max(1, runs // 2))
     mbb = len(base_data) / 1e6
-    ratio = (mb / t) / (mbb / tb)
-    print(line + f" | {base_name}: {mbb / tb:7.3f} MB/s {nb / tb:9.0f} frames/s | ratio {ratio:.1f}x")
+    print(f"  {base_name:18s} {mbb / tb:7.3f} MB/s {nb / tb:10.0f} frames/s ({len(base_data) / 1e6:.2f} MB)")
+    ratios = ", ".join(f"{w} {r / (mbb / tb):.1f}x" for w, r in rates.items())
+    print(f"  ratios to {base_name}: {ratios}")
 
 
 def main() -> None:

@@ -3,9 +3,11 @@
     python benchmarks/superstar2_vs_gpsdecode.py [--minutes 60] [--runs 7]
 
 Streams of a one-hour drive: "mixed" is what the rig's port carries at 1 Hz (message #20, GGA, RMC);
-"binary" is #20 alone. Ours: ``Decoder.feed`` in 4 kB reads, in this process. gpsdecode: ``gpsdecode
--j`` as a subprocess, bytes on stdin, wall time including its start-up (about 1.5 ms here) and its JSON
-output. The two run alternately, best of ``--runs`` each.
+"binary" is #20 alone. Ours: the streaming ``Decoder.feed`` in 4 kB reads, in this process, and the batch
+decoder (``drivers.superstar2.batch``, what ``navhil convert`` uses) fed the whole stream: the same
+frames and statistics, resync included. gpsdecode: ``gpsdecode -j`` as a subprocess, bytes on stdin,
+wall time including its start-up (about 1.5 ms here) and its JSON output. They run in turn, best of
+``--runs`` each.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from collections.abc import Callable
 
 from drivers.frames import GpsFrame
 from drivers.superstar2 import Decoder, encode
+from drivers.superstar2.batch import Decoder as BatchDecoder
 
 DEV = "superstar2"
 READ = 4096
@@ -56,6 +59,11 @@ def ours(data: bytes) -> int:
     return n + len(dec.finish())
 
 
+def ours_batch(data: bytes) -> int:
+    dec = BatchDecoder()
+    return len(dec.feed(data)) + len(dec.finish())
+
+
 def gpsdecode(exe: str) -> Callable[[bytes], int]:
     def run(data: bytes) -> int:
         out = subprocess.run([exe, "-j"], input=data, capture_output=True, check=True).stdout
@@ -79,20 +87,24 @@ def main() -> None:
     for name, nmea in (("mixed", True), ("binary", False)):
         data = drive(secs, nmea)
         mb = len(data) / 1e6
-        t = tg = math.inf
-        n = ng = 0
-        for _ in range(args.runs):  # alternate, so a busy machine slows both alike
+        t = tb = tg = math.inf
+        n = nb = ng = 0
+        for _ in range(args.runs):  # in turn, so a busy machine slows all alike
             dt, n = timed(ours, data)
             t = min(t, dt)
+            dt, nb = timed(ours_batch, data)
+            tb = min(tb, dt)
             if exe is not None:
                 dt, ng = timed(gpsdecode(exe), data)
                 tg = min(tg, dt)
-        line = f"{name:6s} {mb:.2f} MB | ours {mb / t:6.2f} MB/s {t * 1e3:7.1f} ms ({n} frames) | "
+        assert nb == n, "the batch decoder gives the streaming decoder's frames"
+        line = (f"{name:6s} {mb:.2f} MB | streaming {mb / t:6.2f} MB/s {t * 1e3:7.1f} ms | "
+                f"batch {mb / tb:6.2f} MB/s {tb * 1e3:7.1f} ms ({n} frames) | ")
         if exe is None:
             print(line + "gpsdecode: not installed (Debian gpsd-clients)")
             continue
         print(line + f"gpsdecode {mb / tg:6.2f} MB/s {tg * 1e3:7.1f} ms ({ng} TPV) | "
-                     f"ours/gpsdecode {tg / t:.2f}x")
+                     f"streaming/gpsdecode {tg / t:.2f}x, batch/gpsdecode {tg / tb:.2f}x")
 
 
 if __name__ == "__main__":

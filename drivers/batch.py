@@ -131,6 +131,8 @@ class BatchMixin:
     def _times(self: Any, pos: np.ndarray) -> list[float | None]:
         """``_time_at`` of each buffer index in ``pos``, as the streaming decoder computes it."""
         ts = self._chunk_t
+        if all(t is None for t in ts):
+            return [None] * len(pos)
         if any(t is None for t in ts):
             return [self._time_at(p) for p in pos.tolist()]
         off = pos + self._base

@@ -10,6 +10,8 @@ requests and the other binary messages go through the streaming ``_read``."""
 from __future__ import annotations
 
 import math
+from itertools import repeat
+from typing import Any
 
 import numba
 import numpy as np
@@ -25,6 +27,7 @@ from drivers.batch import (
     ST_RESYNCS,
     ST_UNKNOWN,
     BatchMixin,
+    build_frames,
 )
 from drivers.frames import Frame, GpsFrame
 from drivers.superstar2 import codec, nmea_sentences
@@ -450,22 +453,22 @@ class Decoder(BatchMixin, codec.Decoder):
         self._vals = np.empty((cap, _NV), np.float64)
 
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
-        decode = codec._decode_nav
+        times = self._times(pos)
+        out: list[Any] = [None] * len(pos)
         buf = self._buf  # the bytes arr views
-        rows = self._vals[:len(pos)].tolist()
-        out: list[Frame] = []
-        for p, c, t, row in zip(pos.tolist(), code.tolist(), self._times(pos), rows, strict=True):
-            if c == NAV_LLA:
-                out.append(decode(buf, p, t))
-            elif c == _GGA:
-                out.append(_gga(buf, t, row))
-            else:
-                out.append(_rmc(t, row))
+        decode = codec._decode_nav
+        for s in np.flatnonzero(code == NAV_LLA).tolist():
+            out[s] = decode(buf, int(pos[s]), times[s])
+        for which, make in ((_GGA, _gga), (_RMC, _rmc)):
+            sel = np.flatnonzero(code == which)
+            if len(sel):
+                idx = sel.tolist()
+                for s, f in zip(idx, make(buf, [times[s] for s in idx], self._vals[sel]), strict=True):
+                    out[s] = f
         return out
 
 
 _TALKERS: dict[int, str] = {}
-_gps_frame = nmea_sentences._gps_frame
 _gga_mode, _rmc_mode = nmea_sentences._gga_mode, nmea_sentences._rmc_mode
 
 
@@ -477,28 +480,47 @@ def _talker(code: float) -> str:
     return name
 
 
-def _none(v: float) -> float | None:
-    return None if v != v else v
+def _column(col: np.ndarray) -> list[float | None]:
+    """A column of numbers with NaN for an empty field: floats, None where empty."""
+    values: list[float | None] = col.tolist()
+    if np.isnan(col).any():
+        values = [None if v != v else v for v in values]
+    return values
 
 
-def _gga(buf: bytearray, t: float | None, row: list[float]) -> GpsFrame:
-    tod, lat, lon, q, sats, hdop, z, geoid, age, a, b = row[:_NV - 1]
-    quality = None if q != q else int(q)
-    height = _none(z)
-    station = buf[int(a):int(b)].decode("ascii") if b > a else None
-    extra = {"talker": _talker(row[_NV - 1]), "quality": quality, "geoid_sep": _none(geoid),
-             "dgps_age": _none(age), "dgps_station": station}
-    return _gps_frame(codec.DEVICE, "GGA", t, lat=_none(lat), lon=_none(lon), height=height, hdop=_none(hdop),
-                      sats=None if sats != sats else int(sats), mode=_gga_mode(quality, height is not None),
-                      tod=_none(tod), extra=extra)
+def _ints(col: np.ndarray) -> list[int | None]:
+    return [None if v != v else int(v) for v in col.tolist()]
 
 
-def _rmc(t: float | None, row: list[float]) -> GpsFrame:
-    tod, lat, lon, speed, track, utc, magvar, status_c, faa_c = row[:9]
-    status = "" if status_c < 0 else chr(int(status_c))
-    faa = None if faa_c == -2 else ("" if faa_c < 0 else chr(int(faa_c)))
-    extra = {"talker": _talker(row[_NV - 1]), "status": status, "magvar": _none(magvar), "faa_mode": faa}
-    return _gps_frame(codec.DEVICE, "RMC", t, lat=_none(lat), lon=_none(lon), speed=_none(speed),
-                      track=_none(track), mode=_rmc_mode(status, faa), utc=_none(utc), tod=_none(tod),
-                      extra=extra)
+def _talkers(col: np.ndarray) -> list[str]:
+    codes = col.astype(np.int64)
+    names = {c: _talker(c) for c in np.unique(codes).tolist()}
+    return [names[c] for c in codes.tolist()]
 
+
+def _gga(buf: bytearray, times: list[float | None], v: np.ndarray) -> list[GpsFrame]:
+    n = len(times)
+    quality = _ints(v[:, 3])
+    height = _column(v[:, 6])
+    stations = [buf[int(a):int(b)].decode("ascii") if b > a else None for a, b in v[:, 9:11].tolist()]
+    extras = [{"talker": t, "quality": q, "geoid_sep": g, "dgps_age": a, "dgps_station": s}
+              for t, q, g, a, s in zip(_talkers(v[:, _NV - 1]), quality, _column(v[:, 7]), _column(v[:, 8]),
+                                       stations, strict=True)]
+    modes = list(map(_gga_mode, quality, [h is not None for h in height]))
+    return build_frames(GpsFrame, n, {
+        "device": repeat(codec.DEVICE), "kind": repeat("GGA"), "t": times, "lat": _column(v[:, 1]),
+        "lon": _column(v[:, 2]), "height": height, "hdop": _column(v[:, 5]), "sats": _ints(v[:, 4]),
+        "mode": modes, "tod": _column(v[:, 0]), "extra": extras})
+
+
+def _rmc(buf: bytearray, times: list[float | None], v: np.ndarray) -> list[GpsFrame]:
+    n = len(times)
+    status = ["" if c < 0 else chr(int(c)) for c in v[:, 7].tolist()]
+    faa = [None if c == -2 else ("" if c < 0 else chr(int(c))) for c in v[:, 8].tolist()]
+    extras = [{"talker": t, "status": s, "magvar": m, "faa_mode": f}
+              for t, s, m, f in zip(_talkers(v[:, _NV - 1]), status, _column(v[:, 6]), faa, strict=True)]
+    return build_frames(GpsFrame, n, {
+        "device": repeat(codec.DEVICE), "kind": repeat("RMC"), "t": times, "lat": _column(v[:, 1]),
+        "lon": _column(v[:, 2]), "speed": _column(v[:, 3]), "track": _column(v[:, 4]),
+        "mode": list(map(_rmc_mode, status, faa)), "utc": _column(v[:, 5]), "tod": _column(v[:, 0]),
+        "extra": extras})
