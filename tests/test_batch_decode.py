@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers import registry
-from drivers.frames import HeadingFrame, ImuFrame
+from drivers.frames import AttitudeFrame, HeadingFrame, ImuDeltaFrame, ImuFrame
 from drivers.imu440 import crc16
 from drivers.imu440 import encode as imu_encode
 from drivers.imu440 import packet as imu_packet
@@ -47,8 +47,16 @@ def imu_packets(rng: random.Random, n: int) -> list[bytes]:
             out.append(imu_packet("GF", bytes([2, 0, 1, 0, 1, 0, 3, 0x53, 0x31])))
         elif r < 0.06:
             out.append(unknown_imu_packet(b"ZZ", b"\x01\x02"))
+        elif r < 0.09:  # the other output packets, with their own counter (S2) or none
+            s2 = (seq + k) & 0xFFFF
+            out.append(imu_encode(ImuDeltaFrame("imu440", "S2", None, (0.01, -0.02, 0.098 * k),
+                                                (1e-4, 0.0, -1e-3), 0, s2)))
+        elif r < 0.11:
+            out.append(imu_encode(AttitudeFrame("imu440", "A2", None, 0.01, -0.02, 1.5, (0.001, 0.0, -0.01),
+                                                (0.1, 0.2, -9.8), rate_temperature=(30.0, 31.0, 32.0),
+                                                t_dev=123.456 + k, status=3)))
         else:
-            seq = 0 if r < 0.07 else (seq + (2 if r < 0.1 else 1)) & 0xFFFF
+            seq = 0 if r < 0.12 else (seq + (2 if r < 0.15 else 1)) & 0xFFFF
             out.append(imu_encode(ImuFrame("imu440", "S1", None, (rng.gauss(0, 1), 0.1 * k, -9.8),
                                            (rng.gauss(0, 0.05), 0.0, -0.01 * k), 35.0 + 0.01 * k,
                                            (35.0, 34.5, 36.0), None, rng.choice((0, 0, 1)), seq)))
@@ -173,7 +181,7 @@ def test_imu_counters_and_replies_go_through_the_streaming_reader() -> None:
     frames, dec = run(batch("imu440"), data, [], False)
     counters = dec.stats.counters
     assert counters["packets_lost"] > 0 and counters["counter_resets"] > 0
-    assert {f.kind for f in frames} >= {"S1", "ID", "GF"}
+    assert {f.kind for f in frames} >= {"S1", "S2", "A2", "ID", "GF"}
     same("imu440", data, [])
 
 
