@@ -251,5 +251,7 @@ def no_gc() -> Iterator[None]:
 
 
 def gather(arr: np.ndarray, start: np.ndarray, size: int) -> np.ndarray:
-    """Rows of ``size`` bytes of ``arr`` from each index in ``start`` (a copy)."""
-    return arr[start[:, None] + np.arange(size)]
+    """Rows of ``size`` bytes of ``arr`` from each index in ``start`` (a copy; every row must fit)."""
+    windows = np.lib.stride_tricks.as_strided(arr, shape=(len(arr) - size + 1, size), strides=(1, 1),
+                                              writeable=False)
+    return windows[start]
