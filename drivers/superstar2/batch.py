@@ -457,8 +457,9 @@ class Decoder(BatchMixin, codec.Decoder):
         out: list[Any] = [None] * len(pos)
         buf = self._buf  # the bytes arr views
         decode = codec._decode_nav
+        starts = pos.tolist()
         for s in np.flatnonzero(code == NAV_LLA).tolist():
-            out[s] = decode(buf, int(pos[s]), times[s])
+            out[s] = decode(buf, starts[s], times[s])
         for which, make in ((_GGA, _gga), (_RMC, _rmc)):
             sel = np.flatnonzero(code == which)
             if len(sel):
