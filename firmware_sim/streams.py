@@ -9,8 +9,10 @@ and then through the simulated firmware (``devices``) at the rig's configuration
 | superstar2 | #20, 1 Hz | 77 (71 + 6, docs/devices.md) | 19200 | 40.1 ms | 1000 ms | 4 % |
 | kvh | $HCHDM, 10 Hz | 19 (``$HCHDM,ddd.d,M*hh`` CR LF) | 4800 | 39.6 ms | 100 ms | 40 % |
 
-(8N1: 10 bits a byte.) Each line carries its stream with room to spare; ``line_use`` measures it on
-the actual schedule, and ``assemble`` refuses a configuration that would make a device drop packets.
+(8N1: 10 bits a byte.) Beside them the vehicle's own CAN bus carries its wheel-based speed (J1939 CCVS1 at
+10 Hz, ``odometer``), the messages a logger with ``--can`` records on ``/can/raw``. Each line carries
+its stream with room to spare; ``line_use`` measures it on the actual schedule, and ``assemble`` refuses
+a configuration that would make a device drop packets.
 At 38400 baud (the IMU-440's assumed factory rate) S1 at 100 Hz would fill 81 % of the line.
 
 The same seed gives the same bytes: each model draws from its own stream of one ``SeedSequence``.
@@ -22,6 +24,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import can
 import numpy as np
 
 from drivers.frames import SOLUTION_DTYPE
@@ -29,6 +32,7 @@ from firmware_sim.compass_model import KVH_C100, CompassReadings, compass_headin
 from firmware_sim.devices import Imu440, Kvh, Schedule, SimDevice, Superstar2
 from firmware_sim.errors import IMU440, ImuModel, ImuSamples, imu_output
 from firmware_sim.gps_model import SUPERSTAR2, GpsFixes, gps_fixes
+from firmware_sim.odometer import ODOMETER, OdometerModel, messages, wheel_speeds
 from firmware_sim.segments import Scenario, load_scenario
 from firmware_sim.trajectory import Truth, generate
 
@@ -44,7 +48,8 @@ class Drive:
     values the devices report. ``streams``: per device (registry name) the writes ``(t_first_byte,
     bytes)``. ``devices``: per device ``{"baud", "settings"}`` as a capture's metadata holds them.
     ``metadata``: what was simulated or imported and how (JSON-ready). ``utc0``: UTC (POSIX s) at t = 0.
-    ``trajectory``: the full truth of a simulated drive (None for an import).
+    ``trajectory``: the full truth of a simulated drive (None for an import). ``bus``: the vehicle bus's
+    frames ``(t, can.Message)`` in time order (the wheel speed; empty when the drive has none).
     """
 
     truth: np.ndarray
@@ -56,6 +61,7 @@ class Drive:
     metadata: dict[str, Any]
     utc0: float
     trajectory: Truth | None = None
+    bus: tuple[tuple[float, can.Message], ...] = ()
 
     def rig(self) -> dict[str, SimDevice]:
         """Fresh devices at the rig's configuration over this drive's sensor values (for ``live``)."""
@@ -63,15 +69,17 @@ class Drive:
 
 
 def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None,
-          imu_model: ImuModel = IMU440) -> Drive:
+          imu_model: ImuModel = IMU440, odometer: OdometerModel | None = ODOMETER) -> Drive:
     """The drive of ``scenario`` (object, shipped name or TOML path) with the sensors of unit ``seed``,
     the first ``duration`` s of it (all of it when None). ``imu_model``: the IMU's error model (another
-    one, e.g. ``IMU440.replace(...)`` with error sources switched off, keeps every other draw)."""
+    one, e.g. ``IMU440.replace(...)`` with error sources switched off, keeps every other draw);
+    ``odometer``: the wheel-speed signal's (None: a vehicle bus without one). The odometer draws from a
+    stream of its own after the other three, so adding or removing it changes no other sensor's values."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     truth = generate(sc, IMU_RATE)
     if duration is not None:
         truth = cut(truth, duration)
-    s_imu, s_gps, s_cmp = (int(s) for s in np.random.SeedSequence(seed).generate_state(3))
+    s_imu, s_gps, s_cmp, s_odo = (int(s) for s in np.random.SeedSequence(seed).generate_state(4))
     imu = imu_output(truth, imu_model, seed=s_imu)
     gps = gps_fixes(truth, SUPERSTAR2, seed=s_gps)
     compass = compass_headings(truth, KVH_C100, seed=s_cmp)
@@ -88,13 +96,22 @@ def drive(scenario: Scenario | str, seed: int = 0, duration: float | None = None
     }
     if imu_model != IMU440:
         metadata["imu_model"] = repr(imu_model)
-    return assemble(solution(truth), imu, gps, compass, sc.start.utc, metadata, trajectory=truth)
+    frames: list[tuple[float, can.Message]] = []
+    if odometer is not None:
+        wheel = wheel_speeds(truth, odometer, seed=s_odo)
+        metadata["odometer"] = wheel.metadata()
+        metadata["synthesised"] += "; wheel speed on the vehicle's CAN bus (firmware_sim.odometer)"
+        frames = messages(wheel)
+    return assemble(solution(truth), imu, gps, compass, sc.start.utc, metadata, trajectory=truth,
+                    bus=frames)
 
 
 def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: CompassReadings, utc0: float,
-             metadata: dict[str, Any], trajectory: Truth | None = None) -> Drive:
+             metadata: dict[str, Any], trajectory: Truth | None = None,
+             bus: list[tuple[float, can.Message]] | None = None) -> Drive:
     """A drive from its sensor values: the devices at the rig's configuration stream them; ``utc0`` is the
-    UTC (POSIX s) at t = 0. Raises ValueError if a device could not keep up with its line."""
+    UTC (POSIX s) at t = 0; ``bus``: the vehicle bus's frames. Raises ValueError if a device could not
+    keep up with its line."""
     devices = list(rig_devices(imu, gps, compass, utc0, _start(truth)).values())
     end = max(imu.t[-1], gps.t[-1], compass.t[-1]) + 1.0
     streams = {d.name: d.output(0.0, end) for d in devices}
@@ -103,7 +120,8 @@ def assemble(truth: np.ndarray, imu: ImuSamples, gps: GpsFixes, compass: Compass
         raise ValueError(f"{', '.join(slow)}: the line cannot carry the output at its baud")
     use = {d.name: line_use(streams[d.name], d.baud) for d in devices}
     info = {d.name: {"baud": d.baud, "settings": d.settings} for d in devices}
-    return Drive(truth, imu, gps, compass, streams, info, {**metadata, "line": use}, utc0, trajectory)
+    return Drive(truth, imu, gps, compass, streams, info, {**metadata, "line": use}, utc0, trajectory,
+                 tuple(bus or ()))
 
 
 def rig_devices(imu: ImuSamples, gps: GpsFixes, compass: CompassReadings, utc0: float,

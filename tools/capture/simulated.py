@@ -1,6 +1,7 @@
 """A drive of ``firmware_sim`` (a simulated scenario, or a public real drive brought in by
 ``firmware_sim.importers``) as a capture, laid out as a logger on the rig would have recorded it: one
-raw message per device write (log time = its first byte), the channels the drivers decode from those
+raw message per device write (log time = its first byte), the vehicle bus's frames on ``/can/raw`` (the
+wheel speed, decoded by the J1939 decoder as the logger does), the channels the drivers decode from those
 bytes, the truth (``/truth/*``) and the metadata of what was simulated. Time 0 is the drive's start UTC.
 """
 
@@ -12,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
-from drivers import registry
+from drivers import j1939, registry
 from drivers.frames import SolutionFrame
 from tools.capture.writer import CaptureWriter
 
@@ -31,12 +32,19 @@ def write_capture(d: Drive, output: str | Path, truth_rate: float | None = TRUTH
     meta = {**d.metadata, "devices": devices}
     w = CaptureWriter(output, meta, origin_ns=round(d.utc0 * 1e9))
     try:
-        total = sum(len(s) for s in d.streams.values())
+        total = sum(len(s) for s in d.streams.values()) + len(d.bus)
         with tqdm(total=total, unit="write", disable=not progress, desc="capture") as bar:
             for name, schedule in d.streams.items():
                 dec = registry.get(name).decoder(d.devices[name]["baud"])
                 w.raw_through(name, dec, ((t, None, data) for t, data in schedule))
                 bar.update(len(schedule))
+            if d.bus:
+                dec = j1939.Decoder()
+                for t, msg in d.bus:
+                    w.can(t, msg)
+                    w.frames(dec.feed_message(msg))
+                w.frames(dec.finish())
+                bar.update(len(d.bus))
         for s in _truth_frames(d.truth, truth_rate):
             w.frame(s)
     except BaseException:
