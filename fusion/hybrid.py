@@ -33,7 +33,8 @@ returns the navigator's KF1 takes its first fix and the output is KF1's INS agai
 With ``HybridConfig.constraints`` the land vehicle's non-holonomic constraint and zero-velocity updates
 (``fusion.constraints``) aid KF1 (fed back) and KF2 (open loop) in both modes; the NHC holds in the
 vehicle's axes, which ``MountEstimator`` finds from the GPS-aided velocity (epochs with a fix) before
-the NHC is first applied.
+the NHC is first applied. With ``HybridConfig.odometer`` the vehicle's wheel speed (``fusion.odometer``)
+aids both filters the same way, along the vehicle's forward axis.
 
 ``method_parts`` builds every composed method (``fusion.methods``) that has a de-noiser, a learner or an
 aid: the paper's ``rbf-kf``, ``lssvm-narx-kf``, ``wavelet-lssvm-narx-kf`` and ``eitf-lssvm-narx-kf``, and
@@ -59,6 +60,7 @@ from fusion.kf import metres_to_state
 from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
 from fusion.navigator import EpochView, MethodParts, NavConfig
+from fusion.odometer import OdometerNoise, WheelSpeedAid
 
 Array = NDArray[np.float64]
 DT = 1.0  # s between the hybrid's rows: the paper's 1 Hz LSSVM-NARX/KF module
@@ -180,7 +182,8 @@ CANDIDATES: dict[str, tuple[dict[str, Any], ...]] = {
 class HybridConfig:
     """The hybrid's settings: the learner (``fusion.narx.regressor`` name) and its candidate settings
     (default ``CANDIDATES[regressor]``), the NARX layout, how many windows to train on (``keep``),
-    ``min_rows`` of a window cut by an outage, ``settle`` (s), the vehicle constraints (None: none), and
+    ``min_rows`` of a window cut by an outage, ``settle`` (s), the vehicle constraints and the wheel-speed
+    aid (``odometer``) (None: none), and
     ``guard``: predict nothing unless the best candidate's error on held-out windows is under this share
     of predicting nothing's (``select``); None always predicts with the best candidate, as the paper.
     ``frame``: the axes delta P_E is learned in: "enu" (the paper's) or "window" (along, left, up of the
@@ -193,6 +196,7 @@ class HybridConfig:
     min_rows: int = MIN_ROWS
     settle: float = SETTLE
     constraints: ConstraintNoise | None = None
+    odometer: OdometerNoise | None = None
     guard: float | None = GUARD
     frame: str = "window"
 
@@ -336,11 +340,15 @@ class Hybrid:
         self._heading = 0.0  # rad: the vehicle's heading at the window's start (``HybridConfig.frame``)
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
         self.constraints: tuple[Constraints, Constraints] | None = None  # for KF1 and KF2
+        self.odometer: WheelSpeedAid | None = None
+        if config.constraints is not None or config.odometer is not None:
+            self.mount_fit = MountEstimator()
         if config.constraints is not None:
             nav = nav or NavConfig()
             self.stops = StopDetector(nav.imu, nav.imu_rate)
-            self.mount_fit = MountEstimator()
             self.constraints = (Constraints(config.constraints), Constraints(config.constraints))
+        if config.odometer is not None:
+            self.odometer = WheelSpeedAid(config.odometer)
 
     def __call__(self, view: EpochView) -> tuple[float, float, float] | None:
         body = view.samples[:, 1:7].reshape(-1, 2, 3) @ self.mount.T
@@ -348,6 +356,8 @@ class Hybrid:
             self._mean.add(row)
         if self.constraints is not None:
             self._constrain(view)
+        if self.odometer is not None:
+            self._wheel_speed(view)
         window = view.window
         assert window.ains is not None and window.start is not None, _STARTED
         for ev in self.schedule.epoch(view.t, window.start, view.outage):
@@ -380,6 +390,19 @@ class Hybrid:
         w = view.window
         assert w.kf is not None and w.ains is not None, _STARTED
         kf2_rules.apply(w.kf, w.ains.nav, view.t, self.stops.still(w.ains.nav), r, r is not None)
+
+    def _wheel_speed(self, view: EpochView) -> None:
+        assert self.odometer is not None  # called only with the wheel-speed aid
+        if self.constraints is None and view.gps_used:
+            self.mount_fit.add(view.ins.nav)  # with the constraints, _constrain has added it
+
+        def feed_back() -> None:
+            view.ins.correct(view.kf1.x)
+            view.kf1.reset()
+
+        w = view.window
+        self.odometer.epoch(view.t, view.ins.nav, view.kf1, None if w.ains is None else w.ains.nav, w.kf,
+                            w.start, view.speeds, view.gps_fix, self.mount_fit.body_to_vehicle, feed_back)
 
     def _tick(self, view: EpochView, tick: Tick) -> None:
         try:
@@ -436,9 +459,10 @@ def method_parts(method: Method | str, config: NavConfig, hybrid: HybridConfig |
                               else None,
                               constraints=(base.constraints or ConstraintNoise()) if method.constrained
                               else None,
+                              odometer=(base.odometer or OdometerNoise()) if method.odometer else None,
                               guard=base.guard if learner else 0.0)
     stage = None
     if method.denoise is not None:
         name, tilt_raw = IMU_STAGES[method.denoise]
         stage = DenoisingStage(name, config.imu_rate, raw=tilt_gyros(config.mount) if tilt_raw else ())
-    return MethodParts(method.filter, stage, Hybrid(cfg, np.array(config.mount), config))
+    return MethodParts(method.filter, stage, Hybrid(cfg, np.array(config.mount), config), method.odometer)

@@ -7,11 +7,13 @@ A name composes as ``[DENOISE-]CORE[-AID...]``:
   baseline); none: the raw samples.
 - CORE: ``kf`` and ``ukf`` (the filters alone), ``rbf-kf`` and ``lssvm-narx-kf`` (the paper's learned
   models of the error KF2 cannot see, bridging GPS outages).
-- AID: ``nhc`` (the land vehicle's non-holonomic constraint and zero-velocity updates at stops).
+- AID: ``nhc`` (the land vehicle's non-holonomic constraint and zero-velocity updates at stops), ``odo``
+  (the vehicle's wheel speed from its CAN bus, ``fusion.odometer``); in that order when both are named.
 
-So ``eitf-lssvm-narx-kf`` is the paper's method, ``kf-nhc`` the KF with the constraints, and
-``eitf-ay-lssvm-narx-kf-nhc`` all of them. ``register`` adds a method under a name of its own (a test's
-or a benchmark's variant); a registered name takes precedence over a composed one.
+So ``eitf-lssvm-narx-kf`` is the paper's method, ``kf-nhc`` the KF with the constraints, ``kf-nhc-odo``
+the KF with the constraints and the wheel speed, and ``eitf-ay-lssvm-narx-kf-nhc-odo`` all of them.
+``register`` adds a method under a name of its own (a test's or a benchmark's variant); a registered name
+takes precedence over a composed one.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ IMU_STAGES: dict[str, tuple[str, bool]] = {"eitf": ("eitf", False), "eitf-ay": (
 # core name -> (filter class, learner: a ``fusion.hybrid`` regressor, or None)
 CORES: dict[str, tuple[type[Kf], str | None]] = {"kf": (Kf, None), "ukf": (Ukf, None), "rbf-kf": (Kf, "rbf"),
                                                  "lssvm-narx-kf": (Kf, "lssvm")}
-AIDS = ("nhc",)
+AIDS = ("nhc", "odo")
 
 Factory = Callable[[NavConfig], MethodParts]
 _REGISTERED: dict[str, Factory] = {}
@@ -65,6 +67,11 @@ class Method:
         return "nhc" in self.aids
 
     @property
+    def odometer(self) -> bool:
+        """It takes the vehicle's wheel speed (a capture or a bus without one cannot run it)."""
+        return "odo" in self.aids
+
+    @property
     def plain(self) -> bool:
         """The filter alone: no IMU stage, no corrector."""
         return self.denoise is None and self.learner is None and not self.aids
@@ -82,6 +89,8 @@ def parse(name: str) -> Method:
         rest = rest[: -len(aid) - 1]
     if len(set(aids)) != len(aids):
         raise UnknownMethod(f"unknown method {name!r}: an aid is named twice")
+    if aids != sorted(aids, key=AIDS.index):
+        raise UnknownMethod(f"unknown method {name!r}: name the aids as {'-'.join(AIDS)}")
     denoise = None
     for d in sorted(IMU_STAGES, key=len, reverse=True):  # eitf-ay before eitf
         if rest.startswith(f"{d}-"):
@@ -102,6 +111,16 @@ def composed() -> list[Method]:
 def names() -> list[str]:
     """Every method name: each composition of the parts, and the registered ones, sorted."""
     return sorted({*(m.name for m in composed()), *_REGISTERED})
+
+
+def uses_wheel_speed(name: str) -> bool:
+    """Method ``name`` takes the vehicle's wheel speed (a composed name with the ``odo`` aid)."""
+    if name in _REGISTERED:
+        return False
+    try:
+        return parse(name).odometer
+    except UnknownMethod:
+        return False
 
 
 def known(name: str) -> bool:

@@ -2,7 +2,8 @@
 (docs/architecture.md#data-flow).
 
 ``Navigator(method, config).step(frame)`` takes ImuFrame (100 Hz), GpsFrame (1 Hz; mode "none" / "init"
-or no position = no fix) and HeadingFrame (10 Hz) in time order and returns the SolutionFrames that became
+or no position = no fix), HeadingFrame (10 Hz) and, for a method with the wheel-speed aid, the J1939
+decoder's CCVS1 MessageFrame (``wheel_speed``, 10 Hz) in time order and returns the SolutionFrames that became
 due. ``run(method, frames, config)`` is the batch path: the same ``step`` over a whole recording, the
 solutions as a ``SOLUTION_DTYPE`` array.
 
@@ -43,6 +44,7 @@ from drivers.frames import (
     GpsFrame,
     HeadingFrame,
     ImuFrame,
+    MessageFrame,
     SolutionFrame,
 )
 from fusion import earth
@@ -59,12 +61,16 @@ class Aid(IntEnum):
 
     GPS = 0
     COMPASS = 1
+    SPEED = 2
+
+
+WHEEL_SPEED = "CCVS1"  # the MessageFrame kind whose ``wheel_speed`` (m/s) the wheel-speed aid takes
 
 
 class _Aiding(NamedTuple):
-    t: float  # s, when the measurement holds
+    t: float  # s, when the measurement holds (a wheel speed: when it arrived)
     kind: Aid
-    payload: tuple  # GPS: (fix [lat, lon, h, ve, vn, vu], sigmas); compass: (true heading,)
+    payload: tuple  # GPS: (fix [lat, lon, h, ve, vn, vu], sigmas); compass: (true heading,); speed: (m/s,)
 
 
 class Row(NamedTuple):
@@ -138,8 +144,10 @@ class EpochView:
     """What a corrector sees at the end of each epoch: time ``t`` (s), the INS (after KF1's feedback),
     KF1, the KF2 / A-INS ``window`` (``window.ains.nav``, ``window.delta_p_c``, ``window.start``),
     ``gps_up`` and ``outage`` (an outage window is running), ``gps_used`` (KF1 took a fix this epoch),
-    ``last_gps`` (time of the last accepted fix, s) and the epoch's IMU ``samples`` (sensor axes,
-    ``EpochBuffer`` layout)."""
+    ``last_gps`` (time of the last accepted fix, s), the epoch's IMU ``samples`` (sensor axes,
+    ``EpochBuffer`` layout), the wheel ``speeds`` that became due ((arrival t s, m/s) each; only for a
+    method whose parts ask for them) and ``gps_fix``, the fix KF1 took this epoch as (the time it holds s,
+    [lat, lon, h, ve, vn, vu] then), None when it took none."""
 
     t: float
     ins: Strapdown
@@ -150,6 +158,8 @@ class EpochView:
     gps_used: bool
     last_gps: float
     samples: Array
+    speeds: tuple[tuple[float, float], ...] = ()
+    gps_fix: tuple[float, Array] | None = None
 
 
 class Corrector(Protocol):
@@ -160,11 +170,13 @@ class Corrector(Protocol):
 
 @dataclass
 class MethodParts:
-    """A method: its filter class (``Kf`` interface), IMU stage and corrector (None: none)."""
+    """A method: its filter class (``Kf`` interface), IMU stage and corrector (None: none); ``speeds``:
+    the corrector takes the vehicle's wheel speed (``EpochView.speeds``)."""
 
     filter: type[Kf]
     imu_stage: ImuStage | None = None
     corrector: Corrector | None = None
+    speeds: bool = False
 
 
 class Navigator:
@@ -237,6 +249,11 @@ class Navigator:
                 true += (frame.deviation or 0.0) + (
                     self.config.declination if frame.variation is None else frame.variation)
             self._aid.append(_Aiding(frame.t, Aid.COMPASS, (true,)))
+        elif type(frame) is MessageFrame and frame.kind == WHEEL_SPEED and self.parts.speeds:
+            speed = frame.fields.get("wheel_speed")
+            if speed is None or frame.t is None or not math.isfinite(speed):
+                return  # not available (the sender's error indicator): nothing to measure
+            self._aid.append(_Aiding(frame.t, Aid.SPEED, (float(speed),)))
 
     def _flush(self) -> None:
         if self.parts.imu_stage is not None:
@@ -260,6 +277,8 @@ class Navigator:
             if kind is Aid.COMPASS:
                 self._aligner.add_heading(ta, payload[0], True)
                 continue
+            if kind is Aid.SPEED:
+                continue  # before the INS runs there is nothing for a speed to aid
             fix = _forward(payload[0], t - ta)
             result = self._aligner.align(fix[0], fix[1], fix[2], fix[3:6])
             if result is not None:
@@ -288,13 +307,18 @@ class Navigator:
             window.propagate(samples)
         aiding = "none"
         gps_used = False
+        speeds: list[tuple[float, float]] = []
+        gps_fix: tuple[float, Array] | None = None
         while self._aid and self._aid[0].t <= t:
             ta, kind, payload = self._aid.popleft()
-            if kind is Aid.GPS:
+            if kind is Aid.SPEED:
+                speeds.append((ta, payload[0]))
+            elif kind is Aid.GPS:
                 if kf1.update_gps(ins.nav, _forward(payload[0], t - ta), payload[1]):
                     ins.correct(kf1.x)
                     kf1.reset()
                     gps_used = True
+                    gps_fix = (ta, payload[0])
                     aiding = "gps"
                     self.last_gps = t
             elif t - self._last_compass >= cfg.aiding.compass_interval - 1e-6:
@@ -318,7 +342,7 @@ class Navigator:
         fixed = None
         if corrector is not None:  # it may also correct the INS (the hybrid's vehicle constraints)
             view = EpochView(t, ins, kf1, window, t - self.last_gps <= cfg.gps_timeout, self.outage, gps_used,
-                             self.last_gps, samples)
+                             self.last_gps, samples, tuple(speeds), gps_fix)
             fixed = corrector(view)
         nav = ins.nav  # read after the corrector, so the row is one state: position, velocity and attitude
         lat, lon, h = nav[0], nav[1], nav[2]

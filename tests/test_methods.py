@@ -32,11 +32,23 @@ def test_every_name_of_the_readme_parses_into_its_parts() -> None:
 def test_names_and_parts_go_both_ways() -> None:
     for m in methods.composed():
         assert methods.parse(m.name) == m
-    assert len(methods.composed()) == len({m.name for m in methods.composed()}) == 4 * 4 * 2
+    # no de-noiser or three, four cores, and each subset of the two aids (nhc, odo)
+    assert len(methods.composed()) == len({m.name for m in methods.composed()}) == 4 * 4 * 4
+
+
+def test_the_wheel_speed_aid_composes_after_the_constraints() -> None:
+    m = methods.parse("eitf-ay-lssvm-narx-kf-nhc-odo")
+    assert (m.denoise, m.core, m.aids, m.constrained, m.odometer) == ("eitf-ay", "lssvm-narx-kf",
+                                                                       ("nhc", "odo"), True, True)
+    assert methods.parse("kf-odo").odometer and not methods.parse("kf-odo").constrained
+    assert methods.uses_wheel_speed("kf-nhc-odo") and not methods.uses_wheel_speed("kf-nhc")
+    assert not methods.uses_wheel_speed("nope-odo")
+    parts = methods.build("kf-odo", NavConfig())
+    assert parts.speeds and not methods.build("kf-nhc", NavConfig()).speeds
 
 
 @pytest.mark.parametrize("name", ["", "nope", "kf-kf", "eitf", "nhc", "kf-nhc-nhc", "eitf-eitf-kf", "-kf",
-                                  "kf-", "KF", "wavelet-eitf-kf"])
+                                  "kf-", "KF", "wavelet-eitf-kf", "kf-odo-nhc", "kf-odo-odo"])
 def test_what_is_not_a_composition_is_refused_with_the_known_names(name: str) -> None:
     with pytest.raises(methods.UnknownMethod, match="kf"):
         methods.parse(name)

@@ -5,7 +5,9 @@ maximum and RMS horizontal error against the capture's ``/truth/*``, and their m
 Outage starts that are given must fit: from the navigator's alignment (before it no method has a
 solution) to the end of the capture and its truth, one after the other. Anything else is refused before
 the methods run; the message names the span and the latest start that fits. A method without a
-solution in an outage (an IMU gap, say) has NaN there.
+solution in an outage (an IMU gap, say) has NaN there. A method with the wheel-speed aid (``-odo``) needs
+the vehicle's wheel speed in the capture (J1939 CCVS1 on ``/can/raw``, decoded with the rest of the
+frames); a capture without it is refused before any method runs.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.frames import Frame
+from drivers.frames import Frame, MessageFrame
+from fusion import methods as registry
 from fusion import navigator, outages
 from tools.capture.reader import Capture
 from tools.errors import UserError
@@ -47,6 +50,20 @@ def check_starts(path: str | Path, starts: Sequence[float], length: float, span:
         if b < a + length:
             raise UserError(f"the outages at {a:g} and {b:g} s overlap ({length:g} s each): give starts at "
                             f"least {length:g} s apart")
+
+
+def has_wheel_speed(frames: Sequence[Frame]) -> bool:
+    """Some frame carries a wheel speed the navigator's wheel-speed aid takes (not "not available")."""
+    return any(type(f) is MessageFrame and f.kind == navigator.WHEEL_SPEED
+               and f.fields.get("wheel_speed") is not None for f in frames)
+
+
+def check_wheel_speed(path: str | Path, methods: Sequence[str], frames: Sequence[Frame]) -> None:
+    """Refuse ``-odo`` methods for a capture without a wheel speed: one line naming them."""
+    need = [m for m in methods if registry.uses_wheel_speed(m)]
+    if need and not has_wheel_speed(frames):
+        raise UserError(f"{path} has no wheel speed (J1939 CCVS1 on /can/raw) for {', '.join(need)}: "
+                        "record the vehicle's CAN bus (navhil log --can), or leave out the -odo methods")
 
 
 RATE_TOLERANCE = 0.01  # an IMU within 1 % of the navigator's rate is taken at that nominal rate
@@ -97,6 +114,7 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
     runs."""
     damage: list[dict[str, Any]] = []
     frames, truth, config = load(path, damage)
+    check_wheel_speed(path, methods, frames)
     t0 = next(f.t for f in frames if f.t is not None)
     t_end = max(f.t for f in frames if f.t is not None)
     span = min(t_end, float(truth["t"][-1])) - t0  # where both the methods and their truth are
