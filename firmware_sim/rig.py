@@ -1,13 +1,16 @@
 """The simulated rig on pty ports: a pty per device, reached through a stable symlink ``DIR/<device>``
 (``DIR/imu440``, ``DIR/superstar2``, ``DIR/kvh``), made at once so that a logger can open them before the
 devices run; the devices themselves run in processes of their own (``firmware_sim.live``) from any point
-of their drive. A mistake in what was asked (a folder that is a file, a start outside the drive, a speed
-the lines cannot carry) is a ``LiveError``.
+of their drive. With ``can`` the vehicle's CAN bus too: an slcan adapter end at ``DIR/can``
+(``hil.canlink.SlcanHub``; the logger opens it with ``--can slcan:DIR/can@250000``) carrying the drive's
+wheel speed (``hil.replay``, on the devices' clock). A mistake in what was asked (a folder that is a
+file, a start outside the drive, a speed the lines cannot carry) is a ``LiveError``.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,6 +20,8 @@ if TYPE_CHECKING:
     from firmware_sim.devices import Schedule, SimDevice
     from firmware_sim.live import LiveRig
     from firmware_sim.streams import Drive
+    from hil.canlink import SlcanHub
+    from hil.replay import Replay
 
 
 class LiveError(Exception):
@@ -24,6 +29,9 @@ class LiveError(Exception):
 
 
 RIG = ("imu440", "superstar2", "kvh")  # the devices of a simulated rig (drivers.registry names)
+CAN = "can"  # the vehicle bus's port link (tools.capture.CAN_DEVICE)
+CAN_BITRATE = 250_000  # bit/s: J1939's
+CAN_LEAD = 1.0  # s from the start of a run with the bus to simulation time 0: the slcan ends open first
 
 
 def check_ports_dir(folder: Path) -> None:
@@ -49,11 +57,14 @@ def check_live(d: Drive, speed: float, start: float) -> float:
 
 class LiveSim:
     """A pty port per device, reached through a symlink ``ports_dir/<device>``, made at once so that a
-    logger can open them before the devices run; ``run`` starts a drive's devices on them, ``close``
-    stops them and removes the links. A context manager."""
+    logger can open them before the devices run, and with ``can`` an slcan end of the vehicle bus at
+    ``ports_dir/can``; ``run`` starts a drive's devices (and its bus) on them, ``close`` stops them and
+    removes the links. A context manager."""
 
-    def __init__(self, ports_dir: Path, names: tuple[str, ...] = RIG) -> None:
+    def __init__(self, ports_dir: Path, names: tuple[str, ...] = RIG, can: bool = False) -> None:
         self.rig: LiveRig | None = None
+        self.bus: Replay | None = None
+        self._hub: SlcanHub | None = None
         self._ptys: dict[str, PtyPair] = {}
         self.paths: dict[str, Path] = {}
         try:
@@ -65,13 +76,25 @@ class LiveSim:
             for name in names:
                 self._ptys[name] = PtyPair()
                 self.paths[name] = _link(ports_dir / name, self._ptys[name].path)
+            if can:
+                from hil.canlink import SlcanHub
+
+                self._hub = SlcanHub(2)
+                self.paths[CAN] = _link(ports_dir / CAN, self._hub.paths[0])
         except BaseException:
             self.close()
             raise
 
     def tty(self, name: str) -> str:
         """The pty slave that ``paths[name]`` points to."""
+        if name == CAN and self._hub is not None:
+            return self._hub.paths[0]
         return self._ptys[name].path
+
+    @property
+    def running(self) -> bool:
+        """Some device, or the bus, still sends."""
+        return (self.rig is not None and self.rig.running) or (self.bus is not None and self.bus.running)
 
     def run(self, d: Drive, speed: float = 1.0, start: float = 0.0, lead: float = 0.1) -> LiveRig:
         """Start ``d``'s devices (a forked process each), simulation time 0 = ``start`` s into the drive,
@@ -81,14 +104,30 @@ class LiveSim:
         seconds = check_live(d, speed, start)
         devices = {name: _From(dev, start) for name, dev in d.rig().items()}
         targets = {name: pty.master for name, pty in self._ptys.items()}
-        self.rig = live.start(devices, targets, speed, until=seconds, lead=lead)
+        t0 = None
+        schedule = [(t - start, msg) for t, msg in d.bus if start <= t < start + seconds]
+        if self._hub is not None and schedule:
+            from hil import replay
+
+            t0 = time.monotonic() + CAN_LEAD
+            track = replay.CanTrack(CAN, self._hub.bus_kwargs(1, CAN_BITRATE), schedule)
+            self.bus = replay.start([track], speed=speed, t0=t0 + schedule[0][0] / speed)
+        self.rig = live.start(devices, targets, speed, t0=t0, until=seconds, lead=lead)
         return self.rig
 
     def close(self) -> None:
+        if self.bus is not None:
+            self.bus.stop()
+            try:
+                self.bus.wait(5.0)
+            except Exception:  # the replay's own failure is not the rig's to report at its close
+                pass
+        if self._hub is not None:
+            self._hub.close()
         if self.rig is not None:
             self.rig.stop()
         for name, path in self.paths.items():
-            if path.is_symlink() and os.readlink(path) == self._ptys[name].path:
+            if path.is_symlink() and os.readlink(path) == self.tty(name):
                 path.unlink()
         for pty in self._ptys.values():
             pty.close()

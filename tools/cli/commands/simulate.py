@@ -1,16 +1,20 @@
 """``navhil simulate SCENARIO -o capture.mcap [--seed N] [--duration S]``: a simulated drive as a capture.
-``navhil simulate SCENARIO --live [--speed X] [--start S] [--ports-dir DIR]``: the drive's devices live.
+``navhil simulate SCENARIO --live [--speed X] [--start S] [--ports-dir DIR] [--can]``: the drive's devices
+live.
 
 The scenario (a shipped name such as ``suburban``, or a TOML file) goes through the trajectory, the sensor
 error models and the simulated firmware of the three devices (``firmware_sim.streams``). The capture holds
 what a logger on the rig would have recorded: one raw message per device write (log time = its first
-byte), the channels the drivers decode from those bytes, and the truth (``/truth/*``) at 10 Hz, with the
-metadata of what was simulated. Time 0 is the scenario's start UTC.
+byte), the vehicle bus's wheel speed on ``/can/raw`` (J1939 CCVS1, ``firmware_sim.odometer``), the
+channels the drivers decode from those, and the truth (``/truth/*``) at 10 Hz, with the metadata of what
+was simulated. Time 0 is the scenario's start UTC.
 
 With ``--live`` the three devices run in real time (``firmware_sim.live``), each on a pty reached through
 a stable symlink ``DIR/imu440``, ``DIR/superstar2``, ``DIR/kvh``: they stream at the rig's configuration
 and answer the logger's commands, until SIGINT / SIGTERM / SIGHUP or the drive's end, so ``navhil log``
-runs here as on the rig. The devices' processes end with this one, however it ends.
+runs here as on the rig. With ``--can`` the vehicle's CAN bus too, an slcan adapter end at ``DIR/can``
+carrying the wheel speed (``navhil log --can slcan:DIR/can@250000``). The devices' processes end with
+this one, however it ends.
 """
 
 from __future__ import annotations
@@ -54,6 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="with --live: begin S s into the drive (the rig was powered up S s before)")
     p.add_argument("--ports-dir", type=Path,
                    help="with --live: where the port symlinks go (default: a new temporary directory)")
+    p.add_argument("--can", action="store_true",
+                   help="with --live: the vehicle's CAN bus too (the wheel speed), an slcan end at DIR/can")
     p.set_defaults(run=run)
 
 
@@ -62,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give either -o FILE.mcap (a capture) or --live (devices on ports)")
     if args.output is not None:
         check_output(args.output, what="capture")
+    if args.can and not args.live:
+        raise UserError("--can goes with --live (a capture always has the vehicle bus on /can/raw)")
     try:
         if args.live and args.ports_dir is not None:
             check_ports_dir(args.ports_dir)
@@ -80,34 +88,40 @@ def _simulate(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as e:
         raise UserError(str(e)) from None
     if args.live:
-        return run_live(d, args.speed, args.start, args.ports_dir)
+        return run_live(d, args.speed, args.start, args.ports_dir, args.can)
     path = write_capture(d, args.output, progress=not args.no_progress)
     print(f"wrote {path}: {d.metadata['source']}, {d.metadata['duration']:.0f} s, "
           + ", ".join(f"{n} {len(s)} writes" for n, s in d.streams.items()), file=sys.stderr)
     return 0
 
 
-def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None) -> int:
-    """``navhil simulate --live``: the ports are printed, then the devices run until SIGINT / SIGTERM /
-    SIGHUP or the drive's end."""
+def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None, can: bool = False) -> int:
+    """``navhil simulate --live``: the ports are printed, then the devices (and with ``can`` the vehicle
+    bus) run until SIGINT / SIGTERM / SIGHUP or the drive's end."""
+    from firmware_sim.rig import CAN, CAN_BITRATE
+
     seconds = check_live(d, speed, start)
     made = ports_dir is None
     folder = Path(tempfile.mkdtemp(prefix="navhil-sim-")) if made else ports_dir
     try:
-        with LiveSim(folder, tuple(d.devices)) as sim:
+        with LiveSim(folder, tuple(d.devices), can=can) as sim:
             print(f"simulate: {d.metadata['source']} live at {speed:g}x from {start:g} s "
                   f"({seconds:.0f} s of drive); ports:")
             for name, path in sim.paths.items():
-                print(f"  {name:<11} {path}  ({d.devices[name]['baud']} baud, {sim.tty(name)})")
-            print("log it with: navhil log " + " ".join(f"--{FLAGS[n]} {p}" for n, p in sim.paths.items())
-                  + " -o drive.mcap", flush=True)
+                if name == CAN:
+                    print(f"  {name:<11} {path}  (slcan, {CAN_BITRATE} bit/s, {sim.tty(name)})")
+                else:
+                    print(f"  {name:<11} {path}  ({d.devices[name]['baud']} baud, {sim.tty(name)})")
+            bus = f" --can slcan:{sim.paths[CAN]}@{CAN_BITRATE}" if CAN in sim.paths else ""
+            print("log it with: navhil log " + " ".join(f"--{FLAGS[n]} {p}" for n, p in sim.paths.items()
+                                                       if n != CAN) + bus + " -o drive.mcap", flush=True)
             stop = threading.Event()
             for sig in STOP_SIGNALS:
                 if sig == signal.SIGHUP and signal.getsignal(sig) == signal.SIG_IGN:
                     continue  # under nohup: meant to outlive the terminal
                 signal.signal(sig, lambda *_: stop.set())
-            rig = sim.run(d, speed, start)
-            while rig.running and not stop.wait(0.1):
+            sim.run(d, speed, start)
+            while sim.running and not stop.wait(0.1):
                 pass
             print("simulate: stopped" if stop.is_set() else "simulate: the drive has ended", flush=True)
     finally:
