@@ -132,14 +132,21 @@ class MountEstimator:
     body-axis velocity whenever the speed exceeds ``min_speed`` (m/s); ``body_to_vehicle`` is the
     rotation whose first row is that mean direction (roll about it is not observable this way and is
     taken as zero), or None before ``min_samples`` were summed.
+
+    ``prior``: (pitch, yaw) of the forward axis (rad, as ``angles``) known before the drive (given in the
+    configuration, or what an earlier run of the same installation estimated): used from the start, so
+    the NHC holds from the first minute, until the drive's own ``min_samples`` replace it. Those are
+    measured through an INS the NHC has held to the prior, so they refine a prior that is nearly right
+    and do not find one that is far off.
     """
 
-    def __init__(self, min_speed: float = 5.0, min_samples: int = 60) -> None:
+    def __init__(self, min_speed: float = 5.0, min_samples: int = 60,
+                 prior: tuple[float, float] | None = None) -> None:
         self.min_speed = min_speed
         self.min_samples = min_samples
         self._sum = np.zeros(3)
         self.samples = 0
-        self.body_to_vehicle: Array | None = None
+        self.body_to_vehicle: Array | None = None if prior is None else vehicle_axes(forward(*prior))
 
     def add(self, nav: Array) -> None:
         v_b = dcm(nav).T @ nav[3:6]
@@ -149,9 +156,7 @@ class MountEstimator:
         self._sum += v_b / speed
         self.samples += 1
         if self.samples >= self.min_samples:
-            x = self._sum / math.sqrt(self._sum @ self._sum)
-            y = np.array([-x[1], x[0], 0.0]) / math.hypot(x[0], x[1])  # z_body x forward: level, left
-            self.body_to_vehicle = np.array([x, y, [-y[1] * x[2], y[0] * x[2], y[1] * x[0] - y[0] * x[1]]])
+            self.body_to_vehicle = vehicle_axes(self._sum / math.sqrt(self._sum @ self._sum))
 
     @property
     def angles(self) -> tuple[float, float] | None:
@@ -160,6 +165,18 @@ class MountEstimator:
         if r is None:
             return None
         return math.asin(r[0, 2]), math.atan2(r[0, 1], r[0, 0])
+
+
+def forward(pitch: float, yaw: float) -> Array:
+    """The unit forward axis in body axes at ``pitch`` (nose up) and ``yaw`` (to the left), rad."""
+    return np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
+
+
+def vehicle_axes(x: Array) -> Array:
+    """The body-to-vehicle rotation whose first row is the forward axis ``x`` (unit, body axes), its
+    left axis level in the body (roll about the forward axis taken as zero)."""
+    y = np.array([-x[1], x[0], 0.0]) / math.hypot(x[0], x[1])  # z_body x forward: level, left
+    return np.array([x, y, [-y[1] * x[2], y[0] * x[2], y[1] * x[0] - y[0] * x[1]]])
 
 
 class StopDetector:

@@ -341,10 +341,10 @@ class Hybrid:
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
         self.constraints: tuple[Constraints, Constraints] | None = None  # for KF1 and KF2
         self.odometer: WheelSpeedAid | None = None
+        nav = nav or NavConfig()
         if config.constraints is not None or config.odometer is not None:
-            self.mount_fit = MountEstimator()
+            self.mount_fit = MountEstimator(prior=nav.vehicle_mount)
         if config.constraints is not None:
-            nav = nav or NavConfig()
             self.stops = StopDetector(nav.imu, nav.imu_rate)
             self.constraints = (Constraints(config.constraints), Constraints(config.constraints))
         if config.odometer is not None:

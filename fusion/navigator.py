@@ -100,7 +100,10 @@ class NavConfig:
     ``mount``: C_s^b, sensor -> body; ``declination`` (rad, east positive) for magnetic compass headings
     whose sentence carries no variation (the KVH's HDM);
     ``window``: KF2 / A-INS window (s); ``gps_timeout``: no accepted fix for this long = outage (s);
-    ``gps_latency``: fix time = frame time minus this (s); filter and alignment settings."""
+    ``gps_latency``: fix time = frame time minus this (s); ``vehicle_mount``: (pitch, yaw) rad of the
+    vehicle's forward axis in body axes known before the drive, for the vehicle constraints from the
+    start (``fusion.constraints.MountEstimator``; None: estimated during the drive); filter and
+    alignment settings."""
 
     imu_rate: float = 100.0
     epoch_samples: int = 5
@@ -109,6 +112,7 @@ class NavConfig:
     window: float = 45.0
     gps_timeout: float = 1.5
     gps_latency: float = 0.0
+    vehicle_mount: tuple[float, float] | None = None
     imu: ImuNoise = field(default_factory=ImuNoise)
     aiding: AidingNoise = field(default_factory=AidingNoise)
     align: AlignConfig = field(default_factory=AlignConfig)

@@ -71,15 +71,21 @@ RATE_TOLERANCE = 0.01  # an IMU within 1 % of the navigator's rate is taken at t
 
 def nav_config(metadata: dict[str, Any]) -> navigator.NavConfig:
     """The navigator's settings for a capture: the compass declination (``declination_deg``, east
-    positive) and IMU mounting (``imu_mount``: C_s^b rows) its producer recorded, over the defaults."""
+    positive), IMU mounting (``imu_mount``: C_s^b rows) and the vehicle's forward axis in body axes
+    (``vehicle_mount_deg``: pitch, yaw; the vehicle constraints hold from the start) its producer
+    recorded, over the defaults."""
     fields: dict[str, Any] = {}
     try:
         if "declination_deg" in metadata:
             fields["declination"] = math.radians(float(metadata["declination_deg"]))
         if "imu_mount" in metadata:
             fields["mount"] = tuple(tuple(float(x) for x in row) for row in metadata["imu_mount"])
+        if "vehicle_mount_deg" in metadata:
+            pitch, yaw = (math.radians(float(x)) for x in metadata["vehicle_mount_deg"])
+            fields["vehicle_mount"] = (pitch, yaw)
     except (TypeError, ValueError):
-        raise UserError("the capture's declination_deg / imu_mount metadata is malformed") from None
+        raise UserError("the capture's declination_deg / imu_mount / vehicle_mount_deg metadata is "
+                        "malformed") from None
     return navigator.NavConfig(**fields)
 
 
