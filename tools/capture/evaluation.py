@@ -7,11 +7,14 @@ solution) to the end of the capture and its truth, one after the other. Anything
 the methods run; the message names the span and the latest start that fits. A method without a
 solution in an outage (an IMU gap, say) has NaN there. A method with the wheel-speed aid (``-odo``) needs
 the vehicle's wheel speed in the capture (J1939 CCVS1 on ``/can/raw``, decoded with the rest of the
-frames); a capture without it is refused before any method runs.
+frames); a capture without it is refused before any method runs. With ``imu_noise="auto"`` the filters'
+IMU noise is identified from the capture's standstill before the navigator aligns at rest
+(``fusion.imu_noise``) instead of the IMU-440 datasheet's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Sequence
@@ -20,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.frames import Frame, MessageFrame
+from drivers.frames import Frame, GpsFrame, ImuFrame, MessageFrame
+from fusion import imu_noise as identification
 from fusion import methods as registry
 from fusion import navigator, outages
 from tools.capture.reader import Capture
@@ -64,6 +68,37 @@ def check_wheel_speed(path: str | Path, methods: Sequence[str], frames: Sequence
     if need and not has_wheel_speed(frames):
         raise UserError(f"{path} has no wheel speed (J1939 CCVS1 on /can/raw) for {', '.join(need)}: "
                         "record the vehicle's CAN bus (navhil log --can), or leave out the -odo methods")
+
+
+IMU_NOISE = ("imu440", "auto")  # the filters' IMU noise: the datasheet's, or identified at the standstill
+MOVING = 0.5  # m/s: a GPS fix this fast ends the standstill
+
+
+def identified_noise(frames: Sequence[Frame], config: navigator.NavConfig
+                     ) -> tuple[navigator.NavConfig, dict[str, Any]]:
+    """``config`` with the IMU noise identified from the standstill around the navigator's alignment at
+    rest (up to the first fix that moves), and what was identified (JSON-ready); ``config`` unchanged,
+    and the reason, when the navigator aligns moving or the stop is too short."""
+    nav = navigator.Navigator("kf", config)
+    aligned = None
+    for f in frames:
+        nav.step(f)
+        if nav.alignment is not None:
+            aligned = f.t
+            break
+    if aligned is None or nav.alignment is None or nav.alignment.mode != "static":
+        return config, {"identified": False, "reason": "the navigator does not align at rest"}
+    moving = next((f.t for f in frames if type(f) is GpsFrame and f.t is not None and f.t > aligned
+                   and f.vel_enu is not None and math.hypot(*f.vel_enu[:2]) > MOVING), math.inf)
+    imu = [f for f in frames if type(f) is ImuFrame and f.t is not None and f.t < moving]
+    t = np.array([f.t for f in imu])
+    accel, gyro = np.array([f.accel for f in imu]), np.array([f.gyro for f in imu])
+    span = identification.still_span(t, accel, gyro, aligned, config.imu_rate, moving)
+    if span is None:
+        return config, {"identified": False, "reason": f"under {identification.MIN_SECONDS:g} s at rest "
+                                                       "where the navigator aligns"}
+    found = identification.identify(t, accel, gyro, span, config.imu_rate, config.imu)
+    return dataclasses.replace(config, imu=found.noise), {"identified": True, **found.as_dict()}
 
 
 RATE_TOLERANCE = 0.01  # an IMU within 1 % of the navigator's rate is taken at that nominal rate
@@ -112,15 +147,21 @@ def load(path: str | Path, damage: list[dict[str, Any]] | None = None
 
 def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), length: float = 45.0,
                      starts: Sequence[float] | str = "auto", count: int = 8,
-                     keep_solutions: bool = False) -> dict[str, Any]:
+                     keep_solutions: bool = False, imu_noise: str = "imu440") -> dict[str, Any]:
     """The ``--json`` result for one capture (also what ``navhil batch --run evaluate`` gathers).
     ``starts``: outage starts (s from the capture's start), or "auto" (``count`` spread over the drive)
     or "real" (the capture's own GPS outages, each stretched to at least ``length`` s, those that then
     fit in the capture). Given starts that do not fit are refused (``check_starts``) before any method
-    runs."""
+    runs. ``imu_noise``: "imu440" (the datasheet's) or "auto" (identified at the capture's first
+    standstill, ``identified_noise``; the result's "imu_noise" says what was found)."""
+    if imu_noise not in IMU_NOISE:
+        raise UserError(f"--imu-noise must be one of {', '.join(IMU_NOISE)}, not {imu_noise!r}")
     damage: list[dict[str, Any]] = []
     frames, truth, config = load(path, damage)
     check_wheel_speed(path, methods, frames)
+    identified = None
+    if imu_noise == "auto":
+        config, identified = identified_noise(frames, config)
     t0 = next(f.t for f in frames if f.t is not None)
     t_end = max(f.t for f in frames if f.t is not None)
     span = min(t_end, float(truth["t"][-1])) - t0  # where both the methods and their truth are
@@ -141,6 +182,8 @@ def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), l
                               keep_solutions=keep_solutions)
     result["capture"] = str(path)
     result["t0"] = t0
+    if identified is not None:
+        result["imu_noise"] = identified
     if damage:  # parts of the capture skipped as damaged (each told on stderr too)
         result["damage"] = damage
     if keep_solutions:

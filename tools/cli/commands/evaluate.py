@@ -5,7 +5,9 @@ paper's tables 1-3), as a table or ``--json``; ``--plots DIR`` draws each outage
 Outage starts given with ``--outages`` must fit: from the navigator's alignment (before it no method has
 a solution) to the end of the capture and its truth, one after the other. Anything else is refused
 before the methods run; the message names the span and the latest start that fits. A cell without a
-solution in its outage (an IMU gap, say) is ``-`` in the table and ``null`` in the JSON."""
+solution in its outage (an IMU gap, say) is ``-`` in the table and ``null`` in the JSON. ``--imu-noise auto``
+identifies the filters' IMU noise at the capture's standstill before the navigator aligns (an imported
+IMU is not an IMU-440), and says on stderr what it found."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import sys
 from typing import Any
 
 from fusion import methods
-from tools.capture.evaluation import evaluate_capture
+from tools.capture.evaluation import IMU_NOISE, evaluate_capture
 from tools.cli.arguments import number_arg, parse_methods, parse_starts
 from tools.cli.tables import outage_table
 from tools.errors import UserError
@@ -37,6 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "to --outage-length), or comma-separated starts in s from the capture's start")
     p.add_argument("--count", type=number_arg(int), default=8,
                    help="with --outages auto: how many (default 8)")
+    p.add_argument("--imu-noise", choices=IMU_NOISE, default="imu440",
+                   help="the filters' IMU noise: imu440 (the datasheet's, default) or auto (identified "
+                        "at the capture's standstill before alignment)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
     p.set_defaults(run=run)
@@ -79,7 +84,15 @@ def run(args: argparse.Namespace) -> int:
         pyplot("evaluate --plots")
         plots = check_folder(args.plots, "--plots")
     result = evaluate_capture(args.capture, chosen, args.outage_length, starts, args.count,
-                              keep_solutions=plots is not None)
+                              keep_solutions=plots is not None, imu_noise=args.imu_noise)
+    noise = result.get("imu_noise")
+    if noise is not None:
+        print("navhil evaluate: " + (
+            f"IMU noise identified at rest from {noise['start']:.1f} to {noise['end']:.1f} s: accelerometers "
+            + ", ".join(f"{v:.3f}" for v in noise["accel_vrw_m_s_sqrt_h"]) + " m/s/sqrt(h), gyros "
+            + ", ".join(f"{v:.3f}" for v in noise["gyro_arw_deg_sqrt_h"]) + " deg/sqrt(h)"
+            if noise["identified"] else f"IMU noise not identified ({noise['reason']}): the IMU-440's"),
+            file=sys.stderr)
     shown = {k: v for k, v in result.items() if k not in ("solutions", "truth")}
     if args.json:
         print(json.dumps(json_ready(shown), indent=2, allow_nan=False))
