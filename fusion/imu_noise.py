@@ -1,7 +1,8 @@
 """The IMU's noise identified from its own samples at a standstill, instead of assumed from a datasheet.
 
 At rest the samples are the sensor's noise about a constant (gravity, earth rate, the biases), and the
-vibration of an idling engine. Their overlapping Allan deviation (``firmware_sim.allan``) gives per axis
+vibration of an idling engine. Their overlapping Allan deviation (IEEE Std 952; the simulator's
+``firmware_sim.allan`` fits the whole curve, this needs only its white-noise part) gives per axis
 the white-noise density: the velocity random walk of the accelerometers and the angle random walk of
 the gyros, with whatever vibration the unit sees at rest counted in. A stop of tens of seconds reaches
 cluster times of a few seconds, which is enough for white noise but not for bias instability (hundreds
@@ -22,7 +23,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_sim.allan import allan_deviation
 from fusion.kf import ImuNoise
 
 Array = NDArray[np.float64]
@@ -101,11 +101,26 @@ def still_span(t: Array, accel: Array, gyro: Array, at: float, rate: float, movi
     return span if span[1] - span[0] >= MIN_SECONDS else None
 
 
+def allan(x: Array, rate: float) -> tuple[Array, Array]:
+    """Overlapping Allan deviation of rate samples ``x`` (n, k) at ``rate`` Hz, at cluster times of one
+    sample and each doubling up to a quarter of the record: (tau (m,) s, deviation (m, k))."""
+    dt = 1.0 / rate
+    theta = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x - x.mean(axis=0), axis=0) * dt])
+    taus, devs = [], []
+    m = 1
+    while 4 * m <= len(x):
+        d = theta[2 * m:] - 2.0 * theta[m:-m] + theta[:-2 * m]
+        taus.append(m * dt)
+        devs.append(np.sqrt(np.mean(d * d, axis=0) / (2.0 * (m * dt) ** 2)))
+        m *= 2
+    return np.array(taus), np.array(devs)
+
+
 def white_noise(x: Array, rate: float) -> Array:
     """Per column, the white-noise density (unit * sqrt(s)) of rate samples ``x`` (n, k) at ``rate`` Hz:
     the Allan deviation times sqrt(tau), its median over cluster times from ``MIN_TAU`` to ``MAX_TAU``,
     where white noise dominates a MEMS sensor's curve."""
-    tau, adev = allan_deviation(x, 1.0 / rate, max_fraction=0.25)
+    tau, adev = allan(x, rate)
     used = (tau >= MIN_TAU) & (tau <= MAX_TAU)
     if not np.any(used):
         used = tau <= MAX_TAU
