@@ -48,11 +48,13 @@ def test_replay_through_the_logger_loses_nothing(capture: Path) -> None:
     assert r.returncode == 0, r.stdout + r.stderr
     report = json.loads(r.stdout)
     plan, bauds = hil_test_cmd.schedules(capture)
-    expected = {d: len(timing.decode(d, s, bauds[d])) for d, s in plan.items()}
+    # the simulated drive carries the vehicle's wheel speed on CAN beside the three serial devices
+    expected = {d: len(timing.decode(d, s, bauds[d])) for d, s in plan.items() if d != "can"}
     assert expected["imu440"] == 601 and expected["kvh"] == 61 and expected["superstar2"] >= 6
-    assert set(report) == {"devices"} and set(report["devices"]) == set(expected)
+    assert set(report) == {"devices"} and set(report["devices"]) == {*expected, "can"}
+    assert report["devices"]["can"]["sent"] == report["devices"]["can"]["received"] == len(plan["can"]) > 0
     for device, got in report["devices"].items():
-        assert got["sent"] == got["received"] == expected[device], device
+        assert got["sent"] == got["received"] == expected.get(device, len(plan[device])), device
         assert (got["lost"], got["duplicated"], got["altered"]) == (0, 0, 0), device
         e = got["error_us"]
         assert 0 <= e["p50"] <= e["p99"] <= e["max"] and e["p99"] < MARGIN_US, (device, e)
@@ -99,7 +101,7 @@ def test_bytes_dropped_on_the_way_are_counted_lost(capture: Path, tmp_path: Path
     result, got, _ = hil_test_cmd.replay_into_logger(damaged, bauds, 1.0, tmp_path)
     sent = result.tracks
     intended = {d: [(float(t), plan[d][i][1]) for t, i in zip(sent[d].planned, sent[d].index, strict=True)]
-                for d in plan}
+                for d in damaged}
     report = timing.compare(intended, got, bauds)
     assert hil_test_cmd.failed(report)
     for device, d in report["devices"].items():
