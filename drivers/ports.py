@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -35,6 +36,58 @@ def open_serial(url: str, baud: int, timeout: float = 0.05) -> serial.SerialBase
                                      timeout=timeout, exclusive=None if "://" in url else True)
     except (serial.SerialException, OSError, ValueError) as e:
         raise PortError(f"cannot open {url}: {_reason(e)}") from None
+
+
+def set_low_latency(port: serial.SerialBase) -> str:
+    """Ask the serial driver to hand bytes over at once (Linux ``ASYNC_LOW_LATENCY``, which USB-serial
+    drivers such as ftdi_sio turn into a 1 ms latency timer instead of 16 ms). Returns ``"on"``, or
+    ``"not supported: REASON"`` where the driver refuses it (a pty answers ENOTTY) or the port is no local
+    serial device (``socket://``, ``loop://``); nothing depends on it."""
+    setter = getattr(port, "set_low_latency_mode", None)
+    if setter is None:
+        return "not supported: not a local serial port"
+    try:
+        setter(True)
+    except (ValueError, OSError, NotImplementedError, serial.SerialException) as e:
+        return f"not supported: {_reason(e)}"
+    return "on"
+
+
+COARSE = 0.001  # s: first-byte stamps coarser than this are worth a warning
+GRANULARITY_READS = 100  # reads before the delivery granularity is judged ...
+GRANULARITY_WINDOW = 1000  # ... over the last this many
+
+
+class DeliveryGranularity:
+    """How coarsely a port hands its bytes over, measured from the reads: per read, the time since the
+    previous read returned beyond what its own bytes took on the line (at least 0), and of those the
+    10th percentile over the last ``GRANULARITY_WINDOW`` reads.
+
+    A port that delivers bytes as they come shows about 0 (while a message is on the line, each read's
+    bytes fill the wait before it); one that holds bytes back, as a USB adapter's latency timer does (16
+    ms by default), shows about that period less the bytes' line time, since every read then waits for
+    it. First-byte stamps (read time minus line time) are off by up to that much."""
+
+    def __init__(self, byte_time: float) -> None:
+        self.byte_time = byte_time
+        self.reads = 0
+        self._last: float | None = None
+        self._waits: deque[float] = deque(maxlen=GRANULARITY_WINDOW)
+
+    def add(self, t_read: float, n_bytes: int) -> None:
+        """One read that returned ``n_bytes`` at ``t_read`` (s)."""
+        self.reads += 1
+        if self._last is not None:
+            self._waits.append(max(0.0, t_read - self._last - n_bytes * self.byte_time))
+        self._last = t_read
+
+    @property
+    def value(self) -> float | None:
+        """The granularity (s), or None before ``GRANULARITY_READS`` reads."""
+        if len(self._waits) < GRANULARITY_READS:
+            return None
+        ordered = sorted(self._waits)
+        return ordered[len(ordered) // 10]
 
 
 def _reason(e: Exception) -> str:

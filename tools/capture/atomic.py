@@ -138,3 +138,19 @@ def replacing(path: str | Path, inputs: Iterable[str | Path] = ()) -> Iterator[P
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Replace ``path`` with a file holding ``text``: written to a temporary of its own beside it and
+    renamed over it, so a reader sees the old content or the new, never a part. Not fsynced: a file
+    rewritten each second for a display is worth no disk flush; after a power loss it holds one of its
+    versions or, at worst, is empty."""
+    path = Path(path)
+    tmp = temporary(path)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -37,7 +37,8 @@ def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict[str, float]]:
 
 
 def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
-    """The report ``navhil info`` prints, as a dict (times in s on the capture clock)."""
+    """The report ``navhil info`` prints, as a dict (times in s on the capture clock). ``path`` is a
+    capture or a split drive's parts (a folder or a glob), read as one; ``parts`` lists the files."""
     with Capture(path) as c:
         topics = c.topics()
         times = c.times(topics)  # every topic: every chunk is opened, so all of the damage is found here
@@ -60,7 +61,8 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
         t0 = min(starts) if starts else 0.0
         t1 = max(ends) if ends else 0.0
         return {
-            "file": str(path), "complete": c.complete, "origin_ns": c.origin_ns,
+            "file": str(path), "parts": [str(p) for p in c.parts], "complete": c.complete,
+            "origin_ns": c.origin_ns,
             "start_utc": _utc(c.origin_ns + round(t0 * 1e9)) if starts else None,
             "start": t0, "end": t1, "duration": t1 - t0, "messages": sum(ch["messages"] for ch in channels),
             "source": c.metadata.get("source", ""), "software": c.metadata.get("software", ""),

@@ -1,6 +1,10 @@
 """Captures read back: a capture's channels, its metadata, and its frames decoded afresh from the raw
 channels by the drivers (so a decoder fix reaches old captures), with damaged chunks skipped and told.
 
+A capture is one file, or a drive the logger split into parts (a folder or a glob: ``drive.parts``),
+read as one: messages merged in log-time order across the parts, and each device's raw reads fed to
+one decoder from the first part to the last, so a frame whose bytes a part boundary cut is decoded once.
+
 Times are seconds on the capture's clock, as ``writer`` wrote them (``origin_ns`` in the metadata).
 """
 
@@ -23,7 +27,7 @@ from drivers import registry
 from drivers.attitude import from_quaternion
 from drivers.frames import SOLUTION_DTYPE, Frame
 from drivers.j1939 import Decoder as J1939Decoder
-from tools.capture import CAN_DEVICE, CaptureError, raw_topic
+from tools.capture import CAN_DEVICE, CaptureError, drive, raw_topic
 from tools.capture.codecs import MESSAGE_CLASSES, can_message
 from tools.capture.mcap_scan import MAGIC, Damage, McapFile, Message
 
@@ -33,65 +37,89 @@ def warn_on_stderr(text: str) -> None:
 
 
 class Capture:
-    """Read a capture. A truncated file (no summary) is read up to where it ends; ``complete`` says
-    which it was. A chunk that fails its CRC or does not decompress is skipped: ``warn`` is told once
-    (default: a line on stderr), ``damage()`` lists it with the messages it held, and reading goes on
-    with the next chunk."""
+    """Read a capture: a file, or a split drive's parts (a folder or a glob) as one. A truncated file
+    (no summary) is read up to where it ends; ``complete`` says whether every file was whole. A chunk
+    that fails its CRC or does not decompress is skipped: ``warn`` is told once (default: a line on
+    stderr), ``damage()`` lists it with the messages it held, and reading goes on with the next
+    chunk."""
 
     def __init__(self, path: str | Path, warn: Any = warn_on_stderr) -> None:
         self.path = Path(path)
         self._warn = warn
-        self._told: set[int] = set()
+        self._told: set[tuple[int, int]] = set()
+        self.parts: list[Path] = drive.parts(path)  # one file, or the parts of a split drive in order
+        self._files: list[McapFile] = []
+        metas: list[dict[str, Any]] = []
         try:
-            self._mcap = McapFile(self.path)
-        except OSError as e:
-            raise CaptureError(f"cannot read {self.path}: {e.strerror}") from None
-        if self._mcap.buf[:len(MAGIC)] != MAGIC:
-            self._mcap.close()
-            raise CaptureError(f"{self.path} is not an MCAP file")
-        self.complete = self._mcap.complete
+            for p in self.parts:
+                f, meta = _open(p)
+                self._files.append(f)
+                metas.append(meta)
+            if len(self._files) > 1:
+                _check_one_run(self.path, self.parts, metas, warn)
+        except BaseException:
+            self.close()
+            raise
+        self.complete = all(f.complete for f in self._files)
+        self._mcap = self._files[0]
         self._metadata = {m.name: m.metadata for m in self._mcap.metadata}
-        raw = self._metadata.get("navhil")
-        if raw is None:
-            self._mcap.close()
-            raise CaptureError(f"{self.path} has no navhil metadata: not a navhil capture")
-        meta = navhil_metadata(raw)
-        if meta is None:
-            self._mcap.close()
-            raise CaptureError(f"{self.path}: its navhil metadata is damaged (origin_ns "
-                               f"{raw.get('origin_ns')!r}): navhil recover can rewrite it with POSIX times")
+        meta = metas[0]
         self.metadata: dict[str, Any] = meta
+        self.part_metadata: list[dict[str, Any]] = metas  # each part's navhil record, in order
         self.origin_ns: int = meta.get("origin_ns", 0)
         self.devices: dict[str, dict[str, Any]] = meta.get("devices", {})
         self._tell()
 
+    def records(self, name: str) -> list[dict[str, Any]]:
+        """The metadata records called ``name`` of every part, in order, each value parsed as JSON."""
+        return [{k: _json_or_text(v) for k, v in m.metadata.items()}
+                for f in self._files for m in f.metadata if m.name == name]
+
     def _tell(self) -> None:
-        for offset, d in self._mcap.damage.items():
-            if offset not in self._told:
-                self._told.add(offset)
-                self._warn(f"{self.path}: {describe(self._damage_dict(d))}")
+        for i, f in enumerate(self._files):
+            for offset, d in f.damage.items():
+                if (i, offset) not in self._told:
+                    self._told.add((i, offset))
+                    self._warn(f"{self.parts[i]}: {describe(self._damage_dict(i, d))}")
+
+    def _damaged(self) -> int:
+        return sum(len(f.damage) for f in self._files)
 
     def _messages(self, topics: list[str]) -> Iterator[tuple[Any, Message]]:
-        """(channel, message) in log-time order, damaged chunks skipped (and told)."""
-        for item in self._mcap.messages(topics):
-            if len(self._mcap.damage) != len(self._told):
+        """(channel, message) in log-time order across the parts (ties: the earlier part first), damaged
+        chunks skipped (and told)."""
+        if len(self._files) == 1:
+            stream: Iterable[tuple[Any, Message]] = self._mcap.messages(topics)
+        else:
+            stream = heapq.merge(*(f.messages(topics) for f in self._files), key=_log_time)
+        for item in stream:
+            if self._damaged() != len(self._told):
                 self._tell()
             yield item
         self._tell()
 
     def verify(self) -> list[dict[str, Any]]:
         """Open every chunk once; the damage found (``damage()``)."""
-        self._mcap.verify()
+        for f in self._files:
+            f.verify()
         self._tell()
         return self.damage()
 
     def damage(self) -> list[dict[str, Any]]:
         """What was skipped so far: one entry per damaged chunk or region, with the messages it held
-        (per topic, when its index says) and its time span on the capture clock."""
-        return [self._damage_dict(d) for _, d in sorted(self._mcap.damage.items())]
+        (per topic, when its index says) and its time span on the capture clock; for a drive of
+        several parts, ``file`` says which part."""
+        out = []
+        for i, f in enumerate(self._files):
+            for _, d in sorted(f.damage.items()):
+                entry = self._damage_dict(i, d)
+                if len(self._files) > 1:
+                    entry["file"] = str(self.parts[i])
+                out.append(entry)
+        return out
 
-    def _damage_dict(self, d: Damage) -> dict[str, Any]:
-        return damage_entry(d, self._mcap.channels, self.origin_ns)
+    def _damage_dict(self, i: int, d: Damage) -> dict[str, Any]:
+        return damage_entry(d, self._files[i].channels, self.origin_ns)
 
     def t(self, log_time: int) -> float:
         return (log_time - self.origin_ns) / 1e9
@@ -99,12 +127,13 @@ class Capture:
     def topics(self) -> dict[str, tuple[str, int]]:
         """{topic: (schema name, message count)} ('' for the raw channels). A complete file's counts
         are its summary's; a truncated one's, those of the chunks that verified."""
-        counts = self._mcap.counts or {}
         out: dict[str, tuple[str, int]] = {}
-        for cid, ch in self._mcap.channels.items():
-            schema = self._mcap.schemas.get(ch.schema_id)
-            name, n = out.get(ch.topic, (schema.name if schema else "", 0))
-            out[ch.topic] = (name, n + counts.get(cid, 0))
+        for f in self._files:
+            counts = f.counts or {}
+            for cid, ch in f.channels.items():
+                schema = f.schemas.get(ch.schema_id)
+                name, n = out.get(ch.topic, (schema.name if schema else "", 0))
+                out[ch.topic] = (name or (schema.name if schema else ""), n + counts.get(cid, 0))
         return out
 
     def times(self, topics: Iterable[str] | None = None) -> dict[str, np.ndarray]:
@@ -206,13 +235,68 @@ class Capture:
                 raise CaptureError(f"{self.path}: a message on {topic} does not decode ({e})") from None
 
     def close(self) -> None:
-        self._mcap.close()
+        for f in self._files:
+            f.close()
 
     def __enter__(self) -> Capture:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open(path: Path) -> tuple[McapFile, dict[str, Any]]:
+    """One capture file opened, and its navhil record; CaptureError when it is none."""
+    try:
+        f = McapFile(path)
+    except OSError as e:
+        raise CaptureError(f"cannot read {path}: {e.strerror}") from None
+    try:
+        if f.buf[:len(MAGIC)] != MAGIC:
+            raise CaptureError(f"{path} is not an MCAP file")
+        raw = next((m.metadata for m in f.metadata if m.name == "navhil"), None)
+        if raw is None:
+            raise CaptureError(f"{path} has no navhil metadata: not a navhil capture")
+        meta = navhil_metadata(raw)
+        if meta is None:
+            raise CaptureError(f"{path}: its navhil metadata is damaged (origin_ns "
+                               f"{raw.get('origin_ns')!r}): navhil recover can rewrite it with POSIX times")
+    except BaseException:
+        f.close()
+        raise
+    return f, meta
+
+
+def _check_one_run(path: Path, parts: list[Path], metas: list[dict[str, Any]], warn: Any) -> None:
+    """Several files read as one drive must be the parts of one logger run (one clock, one decoder
+    state carried from part to part); parts missing between them (deleted, lost) are told."""
+    runs: dict[str, list[int]] = {}
+    for p, m in zip(parts, metas, strict=True):
+        part = m.get("part")
+        if not isinstance(part, dict) or not isinstance(part.get("run"), str) \
+                or not isinstance(part.get("index"), int):
+            raise CaptureError(f"{path}: {p.name} is not a part of a split drive (navhil log --split-size "
+                               "or --split-duration): give one capture, or the parts of one run")
+        runs.setdefault(part["run"], []).append(part["index"])
+    if len(runs) > 1:
+        names = ", ".join(sorted(runs))
+        raise CaptureError(f"{path} holds the parts of {len(runs)} runs ({names}): give one run's parts, "
+                           f"e.g. {Path(str(path)) if Path(str(path)).is_dir() else Path(str(path)).parent}"
+                           f"/{sorted(runs)[0]}-*.mcap")
+    indexes = next(iter(runs.values()))
+    if len(set(m.get("origin_ns") for m in metas)) > 1:
+        raise CaptureError(f"{path}: its parts do not share one clock (origin_ns differs)")
+    if len(set(indexes)) != len(indexes):
+        raise CaptureError(f"{path}: a part is given twice (index {sorted(indexes)})")
+    missing = sorted(set(range(min(indexes), max(indexes) + 1)) - set(indexes))
+    if missing or min(indexes) != 0:
+        gone = ([f"000-{min(indexes) - 1:03d}"] if min(indexes) else []) + [f"{k:03d}" for k in missing]
+        warn(f"{path}: parts {', '.join(gone)} of the run are not there: the drive is read without them "
+             "(a frame cut by a missing part is lost)")
+
+
+def _log_time(item: tuple[Any, Message]) -> int:
+    return item[1].log_time
 
 
 def navhil_metadata(raw: Mapping[str, str]) -> dict[str, Any] | None:

@@ -126,11 +126,15 @@ class CaptureWriter:
     ``with``) removes it. ``recoverable=True`` is the logger's: it writes ``path.part`` (made new, never
     an existing file) under an exclusive lock, keeps it when stopped by an error (``abandon``) for
     ``navhil recover``, and flushes the header and metadata at once, so even a writer killed in its
-    first second leaves a valid capture."""
+    first second leaves a valid capture.
+
+    ``enu_origin`` (lat, lon in rad, height in m) fixes the origin of the poses' ENU frame, which is
+    otherwise the first solution written: the parts of a split drive share their first part's."""
 
     def __init__(self, path: str | Path, metadata: Mapping[str, Any] | None = None, origin_ns: int = 0,
                  chunk_size: int = 1 << 20, recoverable: bool = False,
-                 inputs: Iterable[str | Path] = (), tap: Tap | None = None) -> None:
+                 inputs: Iterable[str | Path] = (), tap: Tap | None = None,
+                 enu_origin: tuple[float, float, float] | None = None) -> None:
         self.path = Path(path)
         self.tap = tap
         self.recoverable = recoverable
@@ -159,7 +163,7 @@ class CaptureWriter:
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
-        self._origin_llh: tuple[float, float, float] | None = None
+        self._origin_llh: tuple[float, float, float] | None = enu_origin
         self._json_schema_id: int | None = None
         meta = {"software": f"navhil {__version__}", **(metadata or {}), "origin_ns": self.origin_ns}
         try:
@@ -171,6 +175,11 @@ class CaptureWriter:
         except OSError as e:
             self.discard()
             raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
+
+    @property
+    def enu_origin(self) -> tuple[float, float, float] | None:
+        """The origin of the poses' ENU frame (None until the first solution)."""
+        return self._origin_llh
 
     # --- low level -------------------------------------------------------------------------------
     def _failed(self, e: OSError) -> CaptureError:

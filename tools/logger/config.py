@@ -6,6 +6,11 @@ duration = 3600.0            # s; none: until SIGINT / SIGTERM
 method = "kf"                # or "none"
 mounting = [[1, 0, 0], [0, -1, 0], [0, 0, -1]]   # C_s^b, sensor -> body (rows), applied in fusion
 declination_deg = -3.5       # magnetic declination at the site, east positive
+split_size = 500.0           # MB: a new part NAME-YYYYmmddTHHMMSS-NNN.mcap once a part holds this much
+split_duration = 300.0       # s: ... or spans this long, whichever comes first
+keep_free = 2.0              # GB: delete this output's oldest complete parts before the disk falls below
+status_every = 60.0          # s between status lines on stderr (the journal under systemd)
+status_file = "/run/navhil/status.json"   # rewritten each second with the status as one JSON line
 
 [imu]                        # MEMSIC IMU-440
 port = "/dev/ttyUSB0"
@@ -81,10 +86,12 @@ SENSORS: Mapping[str, str] = _Tables()
 FLAGS: Mapping[str, str] = _Flags()
 NUMBER = (int, float)
 TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
-       "declination_deg": NUMBER, "setup": (bool,)}
+       "declination_deg": NUMBER, "setup": (bool,), "split_size": NUMBER, "split_duration": NUMBER,
+       "keep_free": NUMBER, "status_every": NUMBER, "status_file": (str,)}
 SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
-POSITIVE = {"duration", "baud", "rate_hz"}  # keys whose value must be a finite number above 0
+# keys whose value must be a finite number above 0
+POSITIVE = {"duration", "baud", "rate_hz", "split_size", "split_duration", "keep_free", "status_every"}
 FINITE = {"declination_deg"}
 
 

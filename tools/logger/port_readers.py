@@ -10,6 +10,9 @@ Items on the queue are ``Item(kind, device, t, payload)`` with ``t`` on the mono
 - ``Kind.CAN`` (device ``can``), payload ``can.Message``: one CAN frame, ``t`` = when ``recv`` returned it;
 - ``Kind.SETUP``, payload ``SetupResult`` or None: what ``device_setup`` found (again after each return);
 - ``Kind.LOST`` (payload the reason) and ``Kind.BACK`` (payload the url): the port went away / came back;
+- ``Kind.PORT``, payload ``PortDelivery``: the port's low-latency setting and its delivery granularity
+  measured from the reads (``drivers.ports.DeliveryGranularity``): when opened, then every
+  ``GRANULARITY_EVERY`` reads;
 - ``Kind.STOPPED``: the reader has ended.
 
 Threads are enough for stamping: the stamp is taken when the read returns, and a reader waiting in
@@ -23,6 +26,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, NamedTuple, TypeVar
 
@@ -30,7 +34,7 @@ import can
 import serial
 
 from drivers import ports, registry
-from drivers.ports import LineRateCheck, PortError, TimedReader
+from drivers.ports import DeliveryGranularity, LineRateCheck, PortError, TimedReader
 from tools.logger.device_setup import SetupResult, configure, set_up
 
 
@@ -41,6 +45,7 @@ class Kind(StrEnum):
     SETUP = "setup"
     LOST = "lost"
     BACK = "back"
+    PORT = "port"
     STOPPED = "stopped"
 
 
@@ -53,6 +58,22 @@ class Item(NamedTuple):
     payload: Any
 
 
+@dataclass(frozen=True)
+class PortDelivery:
+    """How a serial port delivers: ``low_latency`` (``"on"`` or ``"not supported: REASON"``), the
+    delivery granularity (s, None until measured) over ``reads`` reads, at ``baud``."""
+
+    low_latency: str
+    granularity: float | None
+    reads: int
+    baud: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"low_latency": self.low_latency, "reads": self.reads, "baud": self.baud,
+                "granularity_ms": None if self.granularity is None else round(self.granularity * 1e3, 4)}
+
+
+GRANULARITY_EVERY = 500  # reads between reports of a port's delivery granularity
 REOPEN_EVERY = 0.2  # s between attempts to reopen a lost port
 CAN_POLL = 0.05  # s: longest wait in recv, so a stop is seen
 T = TypeVar("T")
@@ -88,6 +109,7 @@ class SerialReader(threading.Thread):
         self.out, self.stop, self.setup = out, stop, setup
         self.plan = registry.get(device).plan if setup else None  # NotSupported: before the port opens
         self._port = ports.open_serial(url, baud)
+        self.low_latency = ports.set_low_latency(self._port)
         self._overrun_told: set[int] = set()  # the bauds an overrun was reported at
         self._judging = False  # arrivals are judged against the baud once setup is over, not in a search
         self._new_reader()
@@ -95,6 +117,13 @@ class SerialReader(threading.Thread):
     def _new_reader(self) -> None:
         self._reader = TimedReader(self._port, self.baud)
         self._rate = LineRateCheck(self._reader)
+        self._delivery = DeliveryGranularity(self._reader.byte_time)
+        self._tell_delivery(self.clock())
+
+    def _tell_delivery(self, t: float) -> None:
+        d = self._delivery
+        self.out.put(Item(Kind.PORT, self.device, t,
+                          PortDelivery(self.low_latency, d.value, d.reads, self.baud)))
 
     # -- the Link that device_setup talks through ----------------------------------------------------
     def clock(self) -> float:
@@ -113,6 +142,9 @@ class SerialReader(threading.Thread):
         data, t, t_read = self._reader.receive()  # stamps in order, as a raw channel is read back
         if data:
             self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
+            self._delivery.add(t_read, len(data))
+            if self._delivery.reads % GRANULARITY_EVERY == 0:
+                self._tell_delivery(t_read)
             overrun = self._rate.check(t_read) if self._judging else None
             if overrun is not None and overrun.baud not in self._overrun_told:
                 self._overrun_told.add(overrun.baud)
@@ -146,6 +178,7 @@ class SerialReader(threading.Thread):
             pass
         finally:
             self.close()
+            self._tell_delivery(self.clock())  # the last measure, for the closing record
             # wakes the recorder's blocking get: on CPython 3.11 a SimpleQueue.get(timeout) that a
             # signal interrupted was seen never to return (a logger hung after SIGINT, in 1 run of 5)
             self.out.put(Item(Kind.STOPPED, self.device, self.clock(), None))
@@ -177,6 +210,7 @@ class SerialReader(threading.Thread):
     def _reopen(self) -> None:
         self.close()
         self._port = reopen(lambda: ports.open_serial(self.url, self.baud), self.stop)
+        self.low_latency = ports.set_low_latency(self._port)
         self._new_reader()
 
     def close(self) -> None:

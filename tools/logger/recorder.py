@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -31,15 +32,18 @@ import can
 
 from drivers import j1939, ports, registry
 from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
-from tools.capture import CAN_DEVICE, CaptureError
+from tools.capture import CAN_DEVICE, CaptureError, drive
+from tools.capture.atomic import write_atomic
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
 from tools.logger.device_setup import SetupResult
+from tools.logger.parts import KeepFree, Split, free_bytes
 from tools.logger.port_readers import CanReader, Item, Kind, SerialReader
 from tools.logger.status import DeviceState, Status, decoder_errors
 
 FLUSH_EVERY = 1.0  # s: what a crash may lose at most
-STATUS_EVERY = 1.0  # s
+STATUS_EVERY = 1.0  # s: the default between status lines
+STATUS_FILE_EVERY = 1.0  # s between rewrites of the status file
 JOIN_TIMEOUT = 2.0  # s a reader may take to leave its read
 BATCH = 256  # queue items handled between looks at the clock
 # Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
@@ -226,6 +230,10 @@ class Session:
     setup: bool = True
     navigator: Any | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    split: Split = field(default_factory=Split)  # parts NAME-YYYYmmddTHHMMSS-NNN.mcap (off by default)
+    keep_free: int | None = None  # bytes to keep free by deleting this output's oldest parts
+    status_every: float = 1.0  # s between status lines (a minute under systemd: the journal)
+    status_file: Path | None = None  # rewritten each second with the status as one JSON line
 
 
 @dataclass
@@ -244,16 +252,28 @@ Report = Callable[[str], None]
 
 
 class _Live:
-    """The state of a running session on top of its Recorder: setup results, gaps, states."""
+    """The state of a running session on top of its Recorder: setup results, gaps, states, and the
+    capture being written: one file, or (``session.split``) the current part of a run of parts."""
 
-    def __init__(self, session: Session, results: dict[str, SetupResult | None], report: Report) -> None:
+    def __init__(self, session: Session, results: dict[str, SetupResult | None], report: Report,
+                 tap: Any | None = None) -> None:
         self.session = session
         self.results = results
         self.report = report
+        self.tap = tap  # every writer of the run gets it, each part's too
         self.gaps: list[_Gap] = []
+        self.delivery: dict[str, dict[str, Any]] = {}  # per serial port: low latency, granularity
+        self._coarse_told: set[str] = set()
         self.states = {d: "ok" if r is None or r.state != "silent" else "silent" for d, r in results.items()}
-        origin_ns = time.time_ns() - time.monotonic_ns()  # capture clock = monotonic s, log times POSIX
-        self.writer = CaptureWriter(session.output, self._metadata(), origin_ns, recoverable=True)
+        self.origin_ns = time.time_ns() - time.monotonic_ns()  # capture clock = monotonic s, log times POSIX
+        self.index = 0  # of the part being written
+        self.run: str | None = None  # the run's name, NAME-YYYYmmddTHHMMSS of its first part
+        self.written: list[Path] = []  # parts closed so far
+        self.closed_bytes = 0  # their size when closed
+        self.recorder: Recorder | None = None
+        self.part_started = time.monotonic()
+        self.part_size = 0  # bytes of the current part at its last flush
+        self.writer = self._open_writer(self.part_started)
         self.can_out: CanOut | None = None
         try:
             self.can_out = CanOut(session.can_out) if session.can_out else None
@@ -262,6 +282,85 @@ class _Live:
             raise
         bauds = {d: self._baud(d) for d in session.devices}
         self.recorder = Recorder(self.writer, bauds, session.navigator, self.can_out)
+        self.keep_free = (KeepFree(session.output, session.keep_free, self._tell_disk)
+                          if session.keep_free is not None else None)
+
+    def _open_writer(self, t: float) -> CaptureWriter:
+        """The writer of the next part (or of the one capture), opened at ``t`` on the capture clock."""
+        meta = self._metadata()
+        path = self.session.output
+        previous = self.writer.path.name if self.index else None
+        if self.session.split.on:
+            path = drive.part_name(self.session.output, self.origin_ns / 1e9 + t, self.index)
+            if self.run is None:
+                self.run = path.name[:-len(f"-{self.index:03d}{drive.SUFFIX}")]
+            carried = ({d: dec.pending for d, dec in self.recorder.decoders.items()}
+                       if self.recorder is not None else {})
+            meta["part"] = {"run": self.run, "index": self.index,
+                            "previous": previous,
+                            "split": self.session.split.as_dict(), "carried_bytes": carried}
+        origin = self.writer.enu_origin if self.index else None  # one ENU frame for the run's poses
+        w = CaptureWriter(path, meta, self.origin_ns, recoverable=True, tap=self.tap, enu_origin=origin)
+        if self.index:
+            w.log(t, "info", f"part {self.index} of {self.run}, continuing {previous}: a frame "
+                  "whose bytes began there is in this part, decoded from both", "navhil")
+        self.part_started = t
+        self.part_size = 0
+        return w
+
+    def rotate(self, t: float) -> None:
+        """End the current part and go on in a new one, between two reads: the decoders, the fusion
+        and their held bytes and frames carry over, only the writer changes."""
+        old = self.writer
+        self.index += 1
+        try:
+            new = self._open_writer(t)
+        except CaptureError:
+            self.index -= 1
+            raise
+        self.writer = new
+        assert self.recorder is not None
+        self.recorder.writer = new
+        try:
+            self.written.append(self._close_writer(old, t))
+            self.closed_bytes += os.path.getsize(self.written[-1])
+            self.report(f"wrote {self.written[-1]}; recording goes on in {new.part}")
+        except CaptureError:
+            new.discard()
+            self.writer = self.recorder.writer = old
+            raise
+        if self.keep_free is not None:
+            self.keep_free.check()
+
+    def split_due(self, now: float) -> bool:
+        return self.session.split.on and self.session.split.due(self.part_started, now, self.part_size)
+
+    def flush(self) -> None:
+        self.writer.flush()
+        try:
+            self.part_size = os.path.getsize(self.writer.part)
+        except OSError:
+            pass
+        if self.keep_free is not None:
+            self.keep_free.check()
+
+    def status_extra(self, now: float, started: float, state: str = "recording") -> dict[str, Any]:
+        """What the status file says beside the devices: the file, sizes, free space, uptime."""
+        try:
+            free: int | None = free_bytes(self.session.output.parent)
+            size = os.path.getsize(self.writer.part if not self.writer.closed else self.writer.path)
+        except OSError:
+            free, size = None, 0
+        return {"state": state, "time_utc": _utc_text(self.origin_ns / 1e9 + now),
+                "uptime_s": round(now - started, 3), "file": str(self.writer.part if state == "recording"
+                                                                 else self.writer.path),
+                "part": self.index if self.session.split.on else None, "parts_written": len(self.written),
+                "file_bytes": size, "run_bytes": size + self.closed_bytes, "free_bytes": free,
+                "output": str(self.session.output), "ports": self.delivery}
+
+    def _tell_disk(self, text: str) -> None:
+        self.writer.log(time.monotonic(), "warning", text, "navhil")
+        self.report(text)
 
     def _baud(self, device: str) -> int:
         r = self.results.get(device)
@@ -293,6 +392,17 @@ class _Live:
                 ok = payload.state == "answered" and payload.configured
                 self.writer.log(t, "info" if ok else "warning",
                                 payload.summary(self.session.devices[device].baud), device)
+        elif kind is Kind.PORT:
+            self.delivery[device] = payload.as_dict()
+            g = payload.granularity
+            if g is not None and g > ports.COARSE and device not in self._coarse_told:
+                self._coarse_told.add(device)
+                text = (f"{device}: the port hands bytes over every {g * 1e3:.1f} ms or so (low latency: "
+                        f"{payload.low_latency}): first-byte stamps are that coarse, not 1 ms; a USB-serial "
+                        "adapter's latency timer does this (set it low: setserial PORT low_latency, or "
+                        "/sys/bus/usb-serial/devices/*/latency_timer)")
+                self.writer.log(t, "warning", text, device)
+                self.report(text)
         elif kind is Kind.OVERRUN:
             text = payload.text(device)
             self.writer.log(t, "warning", text, device)
@@ -324,20 +434,39 @@ class _Live:
                                           self.states.get(CAN_DEVICE, "ok"))
         return out
 
+    def _summary(self) -> dict[str, Any]:
+        assert self.recorder is not None
+        summary: dict[str, Any] = {
+            "gaps": [g.as_dict() for g in self.gaps],
+            "setup": {d: r.as_dict() if r is not None else None for d, r in self.results.items()},
+            "decoders": self.recorder.stats(), "solutions": self.recorder.solutions,
+            "ports": self.delivery}
+        if self.can_out is not None:
+            summary["can_out"] = {"sent": self.can_out.sent, "failed": self.can_out.failed,
+                                  "last_error": self.can_out.last_error}
+        if self.keep_free is not None:
+            summary["keep_free"] = {"bytes": self.keep_free.keep_free, "deleted": self.keep_free.deleted}
+        return summary
+
+    def _close_writer(self, w: CaptureWriter, t: float, last: bool = False) -> Path:
+        """Write the closing ``log`` record (totals of the run so far) and finish the part."""
+        summary = self._summary()
+        if self.session.split.on:
+            summary["part"] = {"index": self.index if last else self.index - 1, "last": last}
+        w.add_metadata("log", {k: json.dumps(v) for k, v in summary.items()})
+        return w.close()
+
     def close(self, t: float) -> Path:
+        assert self.recorder is not None
         self.recorder.finish()
         for g in self.gaps:
             if g.t_back is None:
                 self.writer.log(t, "warning", f"{g.device}: port still lost at the end", g.device)
-        summary = {"gaps": [g.as_dict() for g in self.gaps],
-                   "setup": {d: r.as_dict() if r is not None else None for d, r in self.results.items()},
-                   "decoders": self.recorder.stats(), "solutions": self.recorder.solutions}
         if self.can_out is not None:
-            summary["can_out"] = {"sent": self.can_out.sent, "failed": self.can_out.failed,
-                                  "last_error": self.can_out.last_error}
             self.can_out.close()
-        self.writer.add_metadata("log", {k: json.dumps(v) for k, v in summary.items()})
-        return self.writer.close()
+        path = self._close_writer(self.writer, t, last=True)
+        self.written.append(path)
+        return path
 
 
 def _start_readers(session: Session, out: queue.SimpleQueue,
@@ -374,13 +503,42 @@ def _drain(q: queue.SimpleQueue, handle: Callable[[Any], None], limit: int | Non
         n += 1
 
 
+def _utc_text(posix_s: float) -> str:
+    return datetime.fromtimestamp(posix_s, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class _StatusFile:
+    """The status as one JSON line in ``path``, rewritten atomically; a write that fails (the folder
+    went, the disk is full) is told once and never costs the recording."""
+
+    def __init__(self, path: Path, t0: float, report: Report) -> None:
+        self.path = path
+        self.status = Status(t0)
+        self.report = report
+        self._failed = False
+
+    def write(self, live: _Live, now: float, started: float, state: str = "recording") -> None:
+        assert live.recorder is not None
+        rec = self.status.record(now, live.device_states(), live.recorder.fix_text(), live.recorder.solutions,
+                                 live.status_extra(now, started, state))
+        try:
+            write_atomic(self.path, json.dumps(rec) + "\n")
+            self._failed = False
+        except (OSError, UserError) as e:
+            if not self._failed:
+                self._failed = True
+                self.report(f"cannot write the status file {self.path}: "
+                            f"{getattr(e, 'strerror', None) or e}; recording goes on")
+
+
 def record(session: Session, stop: threading.Event, report: Report, status: Report | None = None) -> Path:
     """Run ``session`` until ``stop`` is set or its duration has passed; returns the capture's path.
     ``report`` gets the lines worth a user's eye (setup results, port events), ``status`` a status line
     every second. A failing write (a full disk) stops the session with CaptureError: the ``.part``
     file keeps everything up to the last flush."""
     q: queue.SimpleQueue = queue.SimpleQueue()
-    st = Status(time.monotonic())  # the reads of the setup phase count in the first rates
+    st_t0 = time.monotonic()
+    st = Status(st_t0)  # the reads of the setup phase count in the first rates
     readers = _start_readers(session, q, stop)
     early: list[Item] = []
     results: dict[str, SetupResult | None] = {}
@@ -410,7 +568,10 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         t_start = time.monotonic()
         end = math.inf if session.duration is None else t_start + session.duration
         next_flush = t_start + FLUSH_EVERY
-        next_status = t_start + STATUS_EVERY
+        every = session.status_every
+        next_status = t_start + every
+        status_file = None if session.status_file is None else _StatusFile(session.status_file, st_t0, report)
+        next_file = t_start
         fusion_reported = False
         while not stop.is_set():
             now = time.monotonic()
@@ -427,16 +588,24 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 report(live.recorder.fusion_failed)
                 fusion_reported = True
             if now >= next_flush:
-                live.writer.flush()
+                live.flush()
                 next_flush = now + FLUSH_EVERY
+            if live.split_due(now):
+                live.rotate(now)
             if status is not None and now >= next_status:
-                size = os.path.getsize(live.writer.part)
+                size = os.path.getsize(live.writer.part) + live.closed_bytes
                 status(st.line(now, live.device_states(), live.recorder.fix_text(), live.recorder.solutions,
                                size))
-                next_status += STATUS_EVERY * max(1, math.floor((now - next_status) / STATUS_EVERY) + 1)
+                next_status += every * max(1, math.floor((now - next_status) / every) + 1)
+            if status_file is not None and now >= next_file:
+                status_file.write(live, now, t_start)
+                next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
         _stop(readers, stop)
         _drain(q, live.handle)
-        return live.close(time.monotonic())
+        path = live.close(time.monotonic())
+        if status_file is not None:
+            status_file.write(live, time.monotonic(), t_start, "stopped")
+        return path
     except CaptureError as e:
         _stop(readers, stop)
         try:

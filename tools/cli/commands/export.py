@@ -1,6 +1,7 @@
-"""``navhil export FILE.mcap --topic T --csv [-o OUT.csv]``: one channel of a capture as a table for
-spreadsheets and pandas (columns as ``tools.capture.export`` names them). Exit 1 when the capture is
-truncated (the rows up to where it ends are written)."""
+"""``navhil export FILE.mcap --topic T --csv [-o OUT.csv]``: one channel of a capture (or of a split drive's
+parts, a folder or a glob, as one) as a table for spreadsheets and pandas (columns as
+``tools.capture.export`` names them). Exit 1 when the capture is truncated (the rows up to where it ends
+are written)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from tools.capture import drive
 from tools.capture.atomic import check_output, replacing
 from tools.capture.export import export_csv
 from tools.capture.reader import Capture
@@ -18,7 +20,7 @@ EXIT_INCOMPLETE = 1  # written, but from a capture cut short
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="one channel of a capture as CSV (spreadsheets, pandas)")
-    p.add_argument("file", help="the capture (.mcap)")
+    p.add_argument("file", help="the capture (.mcap), or a split drive's parts: a folder or a glob")
     p.add_argument("--topic", required=True, help="the channel, e.g. /imu, /gps/fix, /imu440/raw")
     fmt = p.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--csv", action="store_true", help="comma-separated values with a header row")
@@ -28,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.output != "-":
-        check_output(args.output, [args.file], "CSV")
+        check_output(args.output, drive.parts(args.file), "CSV")
     with Capture(args.file) as c:
         complete = c.complete
     if args.output == "-":
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         out = Path(args.output)
         try:
-            with replacing(out, [args.file]) as part, open(part, "w", newline="") as f:
+            with replacing(out, drive.parts(args.file)) as part, open(part, "w", newline="") as f:
                 n = export_csv(args.file, args.topic, f)
         except OSError as e:
             raise UserError(f"cannot write {out}: {e.strerror}") from None

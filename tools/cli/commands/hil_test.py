@@ -27,7 +27,8 @@ from tools.logger.config import FLAGS
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("hil-test", help="replay a capture into the real logger over ptys and compare")
-    p.add_argument("capture", type=Path, help="the capture (.mcap) whose raw channels are replayed")
+    p.add_argument("capture", type=Path, help="the capture (.mcap) whose raw channels are replayed, or a "
+                                              "split drive's parts (a folder or a glob)")
     p.add_argument("--json", action="store_true", help='print {"devices": {...}} as JSON, not a table')
     p.add_argument("--speed", type=number_arg(), default=1.0, help="replay speed factor (default 1)")
     p.add_argument("--duration", type=number_arg(), help="replay only the first S seconds of the capture")

@@ -1,4 +1,5 @@
-"""``navhil info FILE.mcap [--json]``: what a capture holds (``tools.capture.info``): channels, message
+"""``navhil info FILE.mcap [--json]``: what a capture (or a split drive's parts, a folder or a glob, read as
+one) holds (``tools.capture.info``): channels, message
 counts, rates, time span, the decoders' statistics on its raw channels, and the gaps in each decoded
 channel. A raw channel has no gaps of its own (``null`` in the JSON, ``-`` in the table). Exit 1 when the
 capture is truncated or damaged."""
@@ -18,7 +19,7 @@ EXIT_INCOMPLETE = 1
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="channels, counts, rates, span, decoder statistics and gaps of a capture")
-    p.add_argument("file", help="the capture (.mcap)")
+    p.add_argument("file", help="the capture (.mcap), or a split drive's parts: a folder or a glob")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--gap-factor", type=number_arg(above=1.0), default=GAP_FACTOR,
                    help=f"a gap is an interval over this many median intervals (default {GAP_FACTOR:g})")

@@ -33,7 +33,8 @@ from tools.capture.recover import holds_no_message
 from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger import config as log_config
-from tools.logger.recorder import PortSpec, Session, make_navigator, record
+from tools.logger.parts import GB, MB, Split, check_keep_free
+from tools.logger.recorder import STATUS_EVERY, PortSpec, Session, make_navigator, record
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -54,6 +55,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                     "list; default kf)")
     p.add_argument("--no-setup", action="store_true", help="record the devices as they are: no commands")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--split-size", metavar="MB", type=number_arg(),
+                   help="start a new part NAME-YYYYmmddTHHMMSS-NNN.mcap once a part holds this many MB")
+    p.add_argument("--split-duration", metavar="S", type=number_arg(),
+                   help="start a new part once a part spans this many seconds (with --split-size: "
+                        "whichever comes first)")
+    p.add_argument("--keep-free", metavar="GB", type=number_arg(),
+                   help="delete the oldest complete parts of this output (NAME-*-NNN.mcap) before the "
+                        "disk's free space falls below this many GB")
+    p.add_argument("--status-every", metavar="S", type=number_arg(),
+                   help="seconds between status lines (default 1; 60 for one line a minute in a journal)")
+    p.add_argument("--status-file", metavar="PATH", type=Path,
+                   help="rewrite PATH each second, atomically, with the status as one JSON line")
     p.set_defaults(run=run)
 
 
@@ -91,18 +104,42 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
     method = _pick(args.method, cfg, "method", "kf")
     duration = _pick(args.duration, cfg, "duration")
-    _check_output(Path(output))
+    split = Split(_megabytes(_pick(args.split_size, cfg, "split_size")),
+                  _pick(args.split_duration, cfg, "split_duration"))
+    keep_free_gb = _pick(args.keep_free, cfg, "keep_free")
+    keep_free = None if keep_free_gb is None else round(keep_free_gb * GB)
+    _check_output(Path(output), split.on)
+    if keep_free is not None:
+        check_keep_free(Path(output).parent, keep_free)
     fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
             "config": str(args.config) if args.config else None}
-    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
+    status_every = _pick(args.status_every, cfg, "status_every", STATUS_EVERY)
+    status_file = _pick(args.status_file, cfg, "status_file")
+    if status_file is not None:
+        status_file = Path(status_file)
+        check_output(status_file, [output], what="status file")
+    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta, split=split,
+                   keep_free=keep_free, status_every=status_every, status_file=status_file), method
 
 
-def _check_output(path: Path) -> None:
+def _megabytes(mb: float | None) -> int | None:
+    if mb is None:
+        return None
+    size = round(mb * MB)
+    if size < 1:
+        raise UserError(f"--split-size {mb:g} MB is less than one byte")
+    return size
+
+
+def _check_output(path: Path, split: bool = False) -> None:
     """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made;
-    remove a ``.part`` that an earlier logger left with nothing in it."""
+    remove a ``.part`` that an earlier logger left with nothing in it. A split run writes new parts
+    beside ``path`` (each made new): only its folder is checked."""
     check_output(path, what="capture")
+    if split:
+        return
     part = part_path(path)
     if path.exists():
         raise UserError(f"{path} exists: give another name or remove it")

@@ -1,7 +1,8 @@
-"""``navhil plot FILE.mcap -o DIR``: PNGs of a capture (``tools.cli.plots``): the track (GPS fixes, fused
-solution, truth) in a local east/north frame, the horizontal errors against the truth where the capture
-has one, and the IMU channels. Needs matplotlib (a dev dependency). Exit 1 when the capture is truncated
-(what it holds up to where it ends is drawn)."""
+"""``navhil plot FILE.mcap -o DIR``: PNGs of a capture, or of a split drive's parts (a folder or a glob)
+as one (``tools.cli.plots``): the track (GPS fixes, fused solution, truth) in a local east/north frame,
+the horizontal errors against the truth where the capture has one, and the IMU channels. Needs
+matplotlib (a dev dependency). Exit 1 when the capture is truncated (what it holds up to where it ends is
+drawn)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ EXIT_INCOMPLETE = 1  # drawn, but from a capture cut short
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="PNGs of a capture: track, errors against truth, IMU channels")
-    p.add_argument("file", help="the capture (.mcap)")
+    p.add_argument("file", help="the capture (.mcap), or a split drive's parts: a folder or a glob")
     p.add_argument("-o", "--output", required=True, help="directory for the PNGs (made if missing)")
     p.set_defaults(run=run)
 
