@@ -25,8 +25,11 @@ class DeviceClock:
 
     REFIT = 50  # arrivals between refits of the offset (a scan of the window)
 
-    def __init__(self, window: int = 3000) -> None:
+    def __init__(self, window: int = 3000, refit: int = REFIT) -> None:
+        """``window``: arrivals in the fit; ``refit``: arrivals between refits of the offset (1: at every
+        arrival, as a 1 Hz GPS time can afford)."""
         self.window = window
+        self.refit = refit
         self._offset: tuple[float, float] | None = None  # (rate, offset) of the last refit
         self._since_refit = 0
         self._pts: deque[tuple[float, float]] = deque()
@@ -64,7 +67,7 @@ class DeviceClock:
         """The gateway time at which the device's tag ``t_device`` happened (at least one ``add`` first)."""
         if not self._pts:
             raise ValueError("no arrivals yet to fit the device clock")
-        if self._offset is None or self._since_refit >= self.REFIT:
+        if self._offset is None or self._since_refit >= self.refit:
             rate = self.rate
             self._offset = (rate, min(g - rate * d for d, g in self._pts))
             self._since_refit = 0

@@ -8,6 +8,7 @@ that stopped sending shows as a gap in the channels decoded from it."""
 
 from __future__ import annotations
 
+from collections import deque
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,10 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
         starts = [ch["start"] for ch in channels if ch["start"] is not None]
         ends = [ch["end"] for ch in channels if ch["end"] is not None]
         decoders = {d: c.decoder_stats(d) for d in c.raw_devices()}
+        gps_time = None
+        if "/time/gps" in topics:
+            tail = deque(c.decoded("/time/gps"), maxlen=1)  # the latest estimate
+            gps_time = tail[0][1] if tail and isinstance(tail[0][1], dict) else None
         damage = c.damage()
         t0 = min(starts) if starts else 0.0
         t1 = max(ends) if ends else 0.0
@@ -67,6 +72,7 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
             "start": t0, "end": t1, "duration": t1 - t0, "messages": sum(ch["messages"] for ch in channels),
             "source": c.metadata.get("source", ""), "software": c.metadata.get("software", ""),
             "devices": c.devices, "channels": channels, "decoders": decoders, "damage": damage,
+            "gps_time": gps_time, "clock_sync": c.metadata.get("clock_sync"),
         }
 
 

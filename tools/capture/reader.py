@@ -223,11 +223,11 @@ class Capture:
     def decoded(self, topic: str) -> Iterator[tuple[float, Any]]:
         """(t, protobuf message or JSON dict) of a decoded channel, for inspection and export."""
         schema = self.topics().get(topic, ("", 0))[0]
-        for _, m in self._messages([topic]):
+        for channel, m in self._messages([topic]):
             try:
                 if schema in MESSAGE_CLASSES:
                     yield self.t(m.log_time), MESSAGE_CLASSES[schema].FromString(m.data)
-                elif schema == "navhil.Frame":
+                elif schema == "navhil.Frame" or channel.message_encoding == "json":
                     yield self.t(m.log_time), json.loads(m.data)
                 else:
                     yield self.t(m.log_time), m.data

@@ -264,6 +264,18 @@ class CaptureWriter:
                                     self._json_schema())
             self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
 
+    def json_message(self, topic: str, t: float, value: Mapping[str, Any], schema_name: str,
+                     schema: Mapping[str, Any]) -> None:
+        """One JSON message at ``t`` on ``topic``, whose JSON Schema ``schema`` is registered as
+        ``schema_name`` with the channel (``/time/gps``)."""
+        if topic not in self._channels:
+            sid = self._schemas.get(schema_name)
+            if sid is None:
+                sid = self._schemas[schema_name] = self._new_schema(schema_name, "jsonschema",
+                                                                    json.dumps(schema).encode())
+            self._channel(topic, "json", sid)
+        self._add(self._channels[topic], self._ns(t), json.dumps(value).encode())
+
     def frames(self, frames: Iterable[Frame]) -> None:
         for f in frames:
             self.frame(f)

@@ -36,7 +36,9 @@ from tools.capture import CAN_DEVICE, CaptureError, drive
 from tools.capture.atomic import write_atomic
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
+from tools.logger import gps_time
 from tools.logger.device_setup import SetupResult
+from tools.logger.gps_time import GpsTime
 from tools.logger.parts import KeepFree, Split, free_bytes
 from tools.logger.port_readers import CanReader, Item, Kind, SerialReader
 from tools.logger.status import DeviceState, Status, decoder_errors
@@ -133,6 +135,7 @@ class Recorder:
         # One IMU drives the INS: the IMU-440 when it is logged, else a J1939 IMU on the CAN bus. The
         # bus's other frames (another gateway's VP1, wheel speed) are logged, not fused.
         self.can_imu = "imu440" not in self.decoders
+        self.gps_time = GpsTime(writer.origin_ns)  # the host clock against the receiver's UTC
         self._to_fuse: list[tuple[float, int, Frame]] = []  # heap by first-byte time
         self._n_fused = 0
         self.fusion_failed: str | None = None
@@ -155,6 +158,9 @@ class Recorder:
         from_can = source == CAN_DEVICE
         if isinstance(f, GpsFrame) and not from_can:
             self.last_fix = f
+            msg = self.gps_time.add(f)
+            if msg is not None:
+                self.writer.json_message(gps_time.TOPIC, f.t, msg, gps_time.SCHEMA_NAME, gps_time.SCHEMA)
         if self.can_out is not None and isinstance(f, ImuFrame) and not from_can:
             self.can_out.imu(f)
         if self.navigator is None or (from_can and not (self.can_imu and isinstance(f, ImuFrame))):
@@ -356,7 +362,8 @@ class _Live:
                                                                  else self.writer.path),
                 "part": self.index if self.session.split.on else None, "parts_written": len(self.written),
                 "file_bytes": size, "run_bytes": size + self.closed_bytes, "free_bytes": free,
-                "output": str(self.session.output), "ports": self.delivery}
+                "output": str(self.session.output), "ports": self.delivery,
+                "gps_time": None if self.recorder is None else self.recorder.gps_time.summary()}
 
     def _tell_disk(self, text: str) -> None:
         self.writer.log(time.monotonic(), "warning", text, "navhil")
@@ -377,7 +384,11 @@ class _Live:
                           "setup": r.as_dict() if r is not None else not_set_up}
         if self.session.can:
             devices[CAN_DEVICE] = {"bus": self.session.can}
-        return {"source": "log", "devices": devices, **self.session.metadata}
+        meta = {"source": "log", "devices": devices, **self.session.metadata,
+                "clock_sync": gps_time.clock_sync()}
+        if self.recorder is not None and (gps := self.recorder.gps_time.summary()) is not None:
+            meta["gps_time"] = gps  # a later part: the estimate so far
+        return meta
 
     def handle(self, item: Item) -> None:
         kind, device, t, payload = item
@@ -440,7 +451,7 @@ class _Live:
             "gaps": [g.as_dict() for g in self.gaps],
             "setup": {d: r.as_dict() if r is not None else None for d, r in self.results.items()},
             "decoders": self.recorder.stats(), "solutions": self.recorder.solutions,
-            "ports": self.delivery}
+            "ports": self.delivery, "gps_time": self.recorder.gps_time.summary()}
         if self.can_out is not None:
             summary["can_out"] = {"sent": self.can_out.sent, "failed": self.can_out.failed,
                                   "last_error": self.can_out.last_error}

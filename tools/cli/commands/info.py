@@ -26,12 +26,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def gps_time_text(report: dict) -> str:
+    """The line on the host clock against GPS time (the last ``/time/gps`` estimate)."""
+    g = report.get("gps_time")
+    if not g:
+        return "gps time: no fix with a date (no /time/gps channel)"
+    sync = report.get("clock_sync") or {}
+    kept = [name for name, on in (("chrony", sync.get("chrony_running")), ("PPS", sync.get("pps"))) if on]
+    return (f"gps time: host clock - GPS = {g['offset_s']:+.6f} s, drift {g['drift_ppm']:+.2f} ppm, over "
+            f"{g['fixes']} fixes from {g['device']}"
+            + (f"; host clock kept by {' and '.join(kept)}" if kept else ""))
+
+
 def run(args: argparse.Namespace) -> int:
     report = info(args.file, args.gap_factor)
     if args.json:
         print(json.dumps(report, indent=1))
     else:
         print(info_text(report))
+        print(gps_time_text(report))
     if not report["complete"]:
         print(f"navhil info: {args.file} is truncated (no MCAP summary): read up to where it ends",
               file=sys.stderr)
