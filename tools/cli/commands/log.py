@@ -3,6 +3,8 @@ the decoded frames into one capture (MCAP), fuses them live, and sends the solut
 
     navhil log --imu PORT --gps PORT --compass PORT [--can BUS] [--can-out BUS] -o drive.mcap
                [--config FILE.toml] [--duration S] [--method kf|none] [--no-setup]
+               [--split-size MB] [--split-duration S] [--keep-free GB]
+               [--status-every S] [--status-file PATH]
 
 Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
 at 10 Hz), its baud searched when the configured one gets no answer. A status line goes to stderr once
@@ -10,6 +12,12 @@ a second. SIGINT, SIGTERM or SIGHUP (the SSH session it ran in was lost) finishe
 (``drive.mcap.part`` renamed to ``drive.mcap``); a port that goes away is reopened when it returns; a
 full disk stops the logger with one line, the ``.part`` file complete up to the last flush (``navhil
 recover``).
+
+With ``--split-size`` / ``--split-duration`` the drive is written as parts
+``drive-YYYYmmddTHHMMSS-NNN.mcap``, each a whole capture, and ``--keep-free`` deletes the oldest of this
+output's complete parts before the disk falls below it (docs/logger.md). ``--status-every`` spaces the
+status lines (60 under systemd: one a minute in the journal); ``--status-file`` rewrites a file each
+second with the status as one JSON line.
 
 The options and the output are checked before any port is opened. A ``drive.mcap.part`` left by a
 logger stopped before it recorded anything (empty, or an MCAP without a message: nothing ``navhil
