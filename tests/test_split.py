@@ -182,3 +182,17 @@ def test_bad_split_options_are_one_line_before_any_port_is_opened(tmp_path, argv
     assert words in r.stderr and "Traceback" not in r.stderr
     assert "no-such-port" not in r.stderr  # refused before the port was tried
     assert not list(tmp_path.glob("*.mcap*"))
+
+
+@pytest.mark.parametrize("line, words", [
+    ("split_size = 0", "split_size must be a finite number above 0"),
+    ("split_duration = -5.0", "split_duration must be a finite number above 0"),
+    ("keep_free = 1e300", "not less than the whole disk"),
+    ('split_size = "big"', "split_size must be a number"),
+])
+def test_bad_split_keys_in_the_rig_file_are_one_line(tmp_path, line, words):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'output = "{tmp_path / "d.mcap"}"\n{line}\n[imu]\nport = "{tmp_path / "no-such-port"}"\n')
+    r = subprocess.run([*NAVHIL, "log", "--config", str(rig), "--method", "none"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr

@@ -52,14 +52,14 @@ def disk_bytes(folder: Path) -> int:
     return st.f_blocks * st.f_frsize
 
 
-def check_keep_free(folder: Path, keep_free: int) -> None:
-    """A ``--keep-free`` the disk can never meet is refused before any port is opened."""
+def check_keep_free(folder: Path, keep_free_gb: float) -> None:
+    """A ``--keep-free`` (GB) the disk can never meet is refused before any port is opened."""
     try:
         size = disk_bytes(folder)
     except OSError as e:
         raise UserError(f"--keep-free: cannot read the size of the disk of {folder}: {e.strerror}") from None
-    if keep_free >= size:
-        raise UserError(f"--keep-free {keep_free / GB:g} GB is not less than the whole disk of {folder} "
+    if keep_free_gb * GB >= size:  # in float: 1e308 GB is refused, not an overflow
+        raise UserError(f"--keep-free {keep_free_gb:g} GB is not less than the whole disk of {folder} "
                         f"({size / GB:.3g} GB)")
 
 

@@ -115,10 +115,11 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     split = Split(_megabytes(_pick(args.split_size, cfg, "split_size")),
                   _pick(args.split_duration, cfg, "split_duration"))
     keep_free_gb = _pick(args.keep_free, cfg, "keep_free")
-    keep_free = None if keep_free_gb is None else round(keep_free_gb * GB)
     _check_output(Path(output), split.on)
-    if keep_free is not None:
-        check_keep_free(Path(output).parent, keep_free)
+    keep_free = None
+    if keep_free_gb is not None:
+        check_keep_free(Path(output).parent, keep_free_gb)
+        keep_free = round(keep_free_gb * GB)
     fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
@@ -135,10 +136,10 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
 def _megabytes(mb: float | None) -> int | None:
     if mb is None:
         return None
-    size = round(mb * MB)
+    size = mb * MB
     if size < 1:
         raise UserError(f"--split-size {mb:g} MB is less than one byte")
-    return size
+    return round(min(size, 2.0**62))  # larger than any disk: never reached
 
 
 def _check_output(path: Path, split: bool = False) -> None:
