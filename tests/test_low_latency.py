@@ -69,8 +69,10 @@ def test_a_port_that_holds_bytes_back_is_warned_about_once_and_measured(tmp_path
     assert delivery["granularity_ms"] > 5.0  # 16 ms less a read's line time
     assert delivery["reads"] > 100
     with Capture(out) as c:
-        said = [m.message for _, m in c.decoded("/diagnostics") if COARSE_WORDS in m.message]
-    assert len(said) == 1 and said[0].startswith("imu440:")
+        said = [(t, m.message) for t, m in c.decoded("/diagnostics") if COARSE_WORDS in m.message]
+        last_read = max(t for t, _ in c.raw("imu440"))
+    assert len(said) == 1 and said[0][1].startswith("imu440:")
+    assert said[0][0] < last_read - 1.0  # told while recording, once 100 reads could judge it
 
 
 def test_ports_that_deliver_as_bytes_come_are_measured_fine_and_not_warned_about(tmp_path):

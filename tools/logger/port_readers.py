@@ -11,8 +11,8 @@ Items on the queue are ``Item(kind, device, t, payload)`` with ``t`` on the mono
 - ``Kind.SETUP``, payload ``SetupResult`` or None: what ``device_setup`` found (again after each return);
 - ``Kind.LOST`` (payload the reason) and ``Kind.BACK`` (payload the url): the port went away / came back;
 - ``Kind.PORT``, payload ``PortDelivery``: the port's low-latency setting and its delivery granularity
-  measured from the reads (``drivers.ports.DeliveryGranularity``): when opened, then every
-  ``GRANULARITY_EVERY`` reads;
+  measured from the reads (``drivers.ports.DeliveryGranularity``): when opened, once there are enough
+  reads to judge, every ``GRANULARITY_EVERY`` reads, and when the reader ends;
 - ``Kind.STOPPED``: the reader has ended.
 
 Threads are enough for stamping: the stamp is taken when the read returns, and a reader waiting in
@@ -34,7 +34,7 @@ import can
 import serial
 
 from drivers import ports, registry
-from drivers.ports import DeliveryGranularity, LineRateCheck, PortError, TimedReader
+from drivers.ports import GRANULARITY_READS, DeliveryGranularity, LineRateCheck, PortError, TimedReader
 from tools.logger.device_setup import SetupResult, configure, set_up
 
 
@@ -143,7 +143,8 @@ class SerialReader(threading.Thread):
         if data:
             self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
             self._delivery.add(t_read, len(data))
-            if self._delivery.reads % GRANULARITY_EVERY == 0:
+            n = self._delivery.reads
+            if n % GRANULARITY_EVERY == 0 or n == GRANULARITY_READS + 1:  # first judged, then now and then
                 self._tell_delivery(t_read)
             overrun = self._rate.check(t_read) if self._judging else None
             if overrun is not None and overrun.baud not in self._overrun_told:
