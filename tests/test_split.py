@@ -196,3 +196,20 @@ def test_bad_split_keys_in_the_rig_file_are_one_line(tmp_path, line, words):
     r = subprocess.run([*NAVHIL, "log", "--config", str(rig), "--method", "none"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_a_part_left_by_a_killed_run_is_named_and_left_alone(ports, tmp_path):  # noqa: F811
+    folder = tmp_path / "day"
+    folder.mkdir()
+    left = folder / "drive-20260101T000000-004.mcap.part"
+    left.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 100)
+    proc = start_logger(ports, folder / "drive.mcap", "--method", "none", "--no-setup", "--split-duration",
+                        "60", "--duration", "1.5")
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert f"{left} is left from an interrupted run" in err and "navhil recover" in err
+    assert left.read_bytes() == b"\x89MCAP0\r\n" + b"\0" * 100
+    (part,) = [p for p in folder.iterdir() if p != left]
+    assert PART.fullmatch(part.name)
+    with Capture(folder) as c:  # the .part is not read as a part of the drive
+        assert c.parts == [part]

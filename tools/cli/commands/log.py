@@ -36,7 +36,8 @@ from typing import Any
 
 from drivers import registry
 from tools import __version__
-from tools.capture.atomic import check_output, is_locked, part_path
+from tools.capture import drive
+from tools.capture.atomic import PART_SUFFIX, check_output, is_locked, part_path
 from tools.capture.recover import holds_no_message
 from tools.cli.arguments import number_arg
 from tools.errors import UserError
@@ -148,6 +149,7 @@ def _check_output(path: Path, split: bool = False) -> None:
     beside ``path`` (each made new): only its folder is checked."""
     check_output(path, what="capture")
     if split:
+        _note_interrupted_parts(path)
         return
     part = part_path(path)
     if path.exists():
@@ -162,6 +164,21 @@ def _check_output(path: Path, split: bool = False) -> None:
               file=sys.stderr, flush=True)
         return
     raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
+
+
+def _note_interrupted_parts(path: Path) -> None:
+    """A split run writes new names, so a part an earlier run left unfinished (killed, power lost) does
+    not stand in its way: it is only named, for ``navhil recover``."""
+    pattern = drive.part_pattern(path)
+    try:
+        left = sorted(p for p in path.parent.iterdir()
+                      if p.name.endswith(PART_SUFFIX) and pattern.fullmatch(p.name[:-len(PART_SUFFIX)])
+                      and not is_locked(p))
+    except OSError:
+        return
+    for p in left:
+        print(f"navhil log: {p} is left from an interrupted run: complete it with navhil recover {p} -o "
+              f"{p.name[:-len(PART_SUFFIX)]}", file=sys.stderr, flush=True)
 
 
 class _Console:
