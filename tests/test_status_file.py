@@ -5,6 +5,7 @@ journal's, under systemd)."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import time
 
@@ -56,13 +57,21 @@ def test_the_status_file_is_always_one_whole_json_line_and_says_the_end(ports, t
 
 
 def test_status_lines_come_at_the_default_second_without_the_option(ports, tmp_path):  # noqa: F811
-    proc = start_logger(ports, tmp_path / "drive.mcap", "--method", "none", "--no-setup")
-    _, writers = write_streams(ports, {name: stream(name, 0.0, 3.0) for name in FLAGS})
-    for w in writers:
-        w.join(30)
-    rc, err = stop_logger(proc)
-    assert rc == 0, err
-    assert err.count(" Hz") >= 2 * len(FLAGS), err
+    args = [a for name, p in ports.items() for a in (FLAGS[name], str(p.link))]
+    log = tmp_path / "stderr.txt"
+    with open(log, "w") as f:
+        argv = [*NAVHIL, "log", *args, "-o", str(tmp_path / "drive.mcap"), "--method", "none", "--no-setup"]
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=f, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while log.read_text().count(" Hz") < 3 * len(FLAGS) and time.monotonic() < deadline:
+                assert proc.poll() is None, log.read_text()
+                time.sleep(0.1)
+        finally:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(30)
+    assert proc.returncode == 0, log.read_text()
+    assert log.read_text().count(" Hz") >= 3 * len(FLAGS)  # a line a second, each naming every device
 
 
 def test_a_status_file_in_a_missing_folder_is_one_line_before_any_port_is_opened(tmp_path):
@@ -72,3 +81,18 @@ def test_a_status_file_in_a_missing_folder_is_one_line_before_any_port_is_opened
                        timeout=60)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "gone" in r.stderr and "no-such-port" not in r.stderr, r.stderr
+
+
+def test_a_full_disk_leaves_the_status_saying_failed(ports, small_disk, tmp_path):  # noqa: F811
+    status = tmp_path / "status.json"
+    out = small_disk / "drive.mcap"
+    proc = start_logger(ports, out, "--method", "none", "--no-setup", "--quiet", "--status-file", str(status))
+    _, writers = write_streams(ports, {name: stream(name, 0.0, 30.0) for name in FLAGS})
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        for w in writers:
+            w.kill()
+    assert proc.returncode != 0 and "No space left on device" in err
+    final = json.loads(status.read_text())
+    assert final["state"] == "failed" and final["file"] == str(out) + ".part"

@@ -354,12 +354,12 @@ class _Live:
         """What the status file says beside the devices: the file, sizes, free space, uptime."""
         try:
             free: int | None = free_bytes(self.session.output.parent)
-            size = os.path.getsize(self.writer.part if not self.writer.closed else self.writer.path)
+            size = os.path.getsize(self.writer.path if state == "stopped" else self.writer.part)
         except OSError:
             free, size = None, 0
         return {"state": state, "time_utc": _utc_text(self.origin_ns / 1e9 + now),
-                "uptime_s": round(now - started, 3), "file": str(self.writer.part if state == "recording"
-                                                                 else self.writer.path),
+                "uptime_s": round(now - started, 3),
+                "file": str(self.writer.path if state == "stopped" else self.writer.part),
                 "part": self.index if self.session.split.on else None, "parts_written": len(self.written),
                 "file_bytes": size, "run_bytes": size + self.closed_bytes, "free_bytes": free,
                 "output": str(self.session.output), "ports": self.delivery,
@@ -572,6 +572,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
     except (CaptureError, ports.PortError):
         _stop(readers, stop)
         raise
+    status_file = None if session.status_file is None else _StatusFile(session.status_file, st_t0, report)
     try:
         for item in early:
             live.handle(item)
@@ -581,7 +582,6 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         next_flush = t_start + FLUSH_EVERY
         every = session.status_every
         next_status = t_start + every
-        status_file = None if session.status_file is None else _StatusFile(session.status_file, st_t0, report)
         next_file = t_start
         fusion_reported = False
         while not stop.is_set():
@@ -623,6 +623,8 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             live.writer.abandon()
         except OSError:  # closing flushes once more into the full disk; the file is closed all the same
             pass
+        if status_file is not None:  # a display shows that the logger stopped, and what it kept
+            status_file.write(live, time.monotonic(), st_t0, "failed")
         if live.can_out is not None:
             live.can_out.close()
         raise CaptureError(f"{e}: logging stopped; {live.writer.part} keeps everything up to the last "
