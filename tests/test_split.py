@@ -213,3 +213,19 @@ def test_a_part_left_by_a_killed_run_is_named_and_left_alone(ports, tmp_path):  
     assert PART.fullmatch(part.name)
     with Capture(folder) as c:  # the .part is not read as a part of the drive
         assert c.parts == [part]
+
+
+def test_a_replayed_drive_into_a_split_logger_loses_and_duplicates_nothing(tmp_path):
+    """The bench that replays a capture into the real logger (hil-test's), the logger splitting every
+    second: every frame sent is received once, across the parts."""
+    from tools.logger.bench import compare, replay_into_logger
+
+    plan = {d: list(zip(*stream(d, 0.0, 5.0), strict=True)) for d in FLAGS}
+    rates = {d: registry.get(d).baud for d in FLAGS}
+    result, got, _ = replay_into_logger(plan, rates, 1.0, tmp_path, ["--split-duration", "1"])
+    parts = sorted(tmp_path.glob("replayed-*.mcap"))
+    assert len(parts) >= 5 and not list(tmp_path.glob("*.part"))
+    report = compare(result, got, rates)
+    for d, r in report["devices"].items():
+        assert r["sent"] > 0 and r["received"] == r["sent"], (d, r)
+        assert r["lost"] == r["duplicated"] == r["altered"] == 0, (d, r)

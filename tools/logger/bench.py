@@ -65,11 +65,13 @@ def schedules(capture: Path, duration: float | None = None, damage: list | None 
 
 
 def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: Mapping[str, int],
-                       speed: float, workdir: Path) -> tuple[Any, dict[str, list[tuple[float, Any]]], str]:
+                       speed: float, workdir: Path, extra: Sequence[str] = ()
+                       ) -> tuple[Any, dict[str, list[tuple[float, Any]]], str]:
     """Replay ``plan`` (device -> schedule, as ``schedules`` gives) at ``speed`` onto ptys (and an slcan
-    hub) read by a ``navhil log`` subprocess; returns the replay's result (``hil.replay.ReplayResult``),
-    what the logger recorded per device (its capture's raw channels, ``(t, bytes)`` or ``(t,
-    can.Message)`` on the monotonic clock, the replay's) and the logger's stderr."""
+    hub) read by a ``navhil log`` subprocess (given ``extra`` options too: ``--split-duration 300`` records
+    parts, read back as one drive); returns the replay's result (``hil.replay.ReplayResult``), what the
+    logger recorded per device (its capture's raw channels, ``(t, bytes)`` or ``(t, can.Message)`` on the
+    monotonic clock, the replay's) and the logger's stderr."""
     from hil import replay
     from hil.canlink import SlcanHub
     from hil.vserial import PtyPair
@@ -85,7 +87,7 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: M
     try:
         with open(err_path, "w") as err:
             logger = Logger({d: p.path for d, p in ptys.items()}, rates, output,
-                            ["--no-setup", "--method", "none", "--quiet"], err,
+                            ["--no-setup", "--method", "none", "--quiet", *extra], err,
                             can=hub.paths[0] if hub else None, bitrate=rates.get(CAN_DEVICE, CAN_BITRATE))
             try:
                 logger.wait_recording()
@@ -110,7 +112,7 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: M
             p.close()
         if hub is not None:
             hub.close()
-    with Capture(output) as c:
+    with Capture(str(workdir / "replayed-*.mcap") if logger.split else output) as c:
         got = {d: list(c.raw(d)) for d in serial}
         if hub is not None:
             got[CAN_DEVICE] = [(t, can_message(t, data)) for t, data in c.raw(CAN_DEVICE)]

@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import IO
 
 from hil.vserial import open_paths, parent_death_signal
-from tools.capture.atomic import part_path
+from tools.capture import drive
+from tools.capture.atomic import PART_SUFFIX, part_path
 from tools.errors import UserError
 from tools.logger.config import FLAGS
 
@@ -38,6 +39,8 @@ class Logger:
     def __init__(self, ports: Mapping[str, str | Path], bauds: Mapping[str, int], output: Path,
                  extra: Sequence[str], stderr: IO[str], can: str | None = None,
                  bitrate: int = CAN_BITRATE) -> None:
+        self.output = output
+        self.split = any(a in ("--split-size", "--split-duration") for a in extra)
         args = [a for d, path in ports.items()
                 for a in (f"--{FLAGS[d]}", str(path), f"--{FLAGS[d]}-baud", str(bauds[d]))]
         if can is not None:
@@ -59,8 +62,15 @@ class Logger:
         it the start-up work that holds its interpreter just after it opened the ports, when its first
         reads come late (docs/architecture.md#real-time-budget)."""
         self.wait_open(timeout)
-        self._wait(self.part.exists, timeout, "open its capture")
+        self._wait(self._capture_open, timeout, "open its capture")
         time.sleep(RECORDING_SETTLE)
+
+    def _capture_open(self) -> bool:
+        """Whether the capture (a split run: its first part) is there, as a ``.part`` being written."""
+        if not self.split:
+            return self.part.exists()
+        return any(drive.part_pattern(self.output).fullmatch(p.name[:-len(PART_SUFFIX)])
+                   for p in self.output.parent.glob(f"*{PART_SUFFIX}"))
 
     def _wait(self, ready: Callable[[], bool], timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
