@@ -9,6 +9,8 @@ import signal
 import subprocess
 import time
 
+import pytest
+
 from tests.test_logger import (
     FLAGS,
     NAVHIL,
@@ -74,13 +76,15 @@ def test_status_lines_come_at_the_default_second_without_the_option(ports, tmp_p
     assert log.read_text().count(" Hz") >= 3 * len(FLAGS)  # a line a second, each naming every device
 
 
-def test_a_status_file_in_a_missing_folder_is_one_line_before_any_port_is_opened(tmp_path):
+@pytest.mark.parametrize("where, words", [("gone/s.json", "gone"), ("/dev/null", "not a regular file"),
+                                          (".", "is a directory")])
+def test_a_status_file_that_cannot_be_one_is_one_line_before_any_port_is_opened(tmp_path, where, words):
     r = subprocess.run([*NAVHIL, "log", "--imu", str(tmp_path / "no-such-port"), "-o",
                         str(tmp_path / "d.mcap"), "--method", "none", "--status-file",
-                        str(tmp_path / "gone" / "s.json")], cwd=ROOT, capture_output=True, text=True,
+                        str(tmp_path / where)], cwd=ROOT, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "gone" in r.stderr and "no-such-port" not in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and words in r.stderr and "no-such-port" not in r.stderr, r.stderr
 
 
 def test_a_full_disk_leaves_the_status_saying_failed(ports, small_disk, tmp_path):  # noqa: F811

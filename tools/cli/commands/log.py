@@ -130,6 +130,10 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
     if status_file is not None:
         status_file = Path(status_file)
         check_output(status_file, [output], what="status file")
+        if (status_file.exists() or status_file.is_symlink()) and (status_file.is_symlink()
+                                                                   or not status_file.is_file()):
+            # it is replaced by a rename each second: never over a device, a pipe or a link's target
+            raise UserError(f"status file {status_file} exists and is not a regular file: give another path")
     return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta, split=split,
                    keep_free=keep_free, status_every=status_every, status_file=status_file), method
 
