@@ -8,6 +8,7 @@ that stopped sending shows as a gap in the channels decoded from it."""
 
 from __future__ import annotations
 
+from collections import deque
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,8 @@ def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict[str, float]]:
 
 
 def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
-    """The report ``navhil info`` prints, as a dict (times in s on the capture clock)."""
+    """The report ``navhil info`` prints, as a dict (times in s on the capture clock). ``path`` is a
+    capture or a split drive's parts (a folder or a glob), read as one; ``parts`` lists the files."""
     with Capture(path) as c:
         topics = c.topics()
         times = c.times(topics)  # every topic: every chunk is opened, so all of the damage is found here
@@ -56,15 +58,21 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
         starts = [ch["start"] for ch in channels if ch["start"] is not None]
         ends = [ch["end"] for ch in channels if ch["end"] is not None]
         decoders = {d: c.decoder_stats(d) for d in c.raw_devices()}
+        gps_time = None
+        if "/time/gps" in topics:
+            tail = deque(c.decoded("/time/gps"), maxlen=1)  # the latest estimate
+            gps_time = tail[0][1] if tail and isinstance(tail[0][1], dict) else None
         damage = c.damage()
         t0 = min(starts) if starts else 0.0
         t1 = max(ends) if ends else 0.0
         return {
-            "file": str(path), "complete": c.complete, "origin_ns": c.origin_ns,
+            "file": str(path), "parts": [str(p) for p in c.parts], "complete": c.complete,
+            "origin_ns": c.origin_ns,
             "start_utc": _utc(c.origin_ns + round(t0 * 1e9)) if starts else None,
             "start": t0, "end": t1, "duration": t1 - t0, "messages": sum(ch["messages"] for ch in channels),
             "source": c.metadata.get("source", ""), "software": c.metadata.get("software", ""),
             "devices": c.devices, "channels": channels, "decoders": decoders, "damage": damage,
+            "gps_time": gps_time, "clock_sync": c.metadata.get("clock_sync"),
         }
 
 

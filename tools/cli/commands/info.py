@@ -1,4 +1,5 @@
-"""``navhil info FILE.mcap [--json]``: what a capture holds (``tools.capture.info``): channels, message
+"""``navhil info FILE.mcap [--json]``: what a capture (or a split drive's parts, a folder or a glob, read as
+one) holds (``tools.capture.info``): channels, message
 counts, rates, time span, the decoders' statistics on its raw channels, and the gaps in each decoded
 channel. A raw channel has no gaps of its own (``null`` in the JSON, ``-`` in the table). Exit 1 when the
 capture is truncated or damaged."""
@@ -18,11 +19,23 @@ EXIT_INCOMPLETE = 1
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="channels, counts, rates, span, decoder statistics and gaps of a capture")
-    p.add_argument("file", help="the capture (.mcap)")
+    p.add_argument("file", help="the capture (.mcap), or a split drive's parts: a folder or a glob")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--gap-factor", type=number_arg(above=1.0), default=GAP_FACTOR,
                    help=f"a gap is an interval over this many median intervals (default {GAP_FACTOR:g})")
     p.set_defaults(run=run)
+
+
+def gps_time_text(report: dict) -> str:
+    """The line on the host clock against GPS time (the last ``/time/gps`` estimate)."""
+    g = report.get("gps_time")
+    if not g:
+        return "gps time: no fix with a date (no /time/gps channel)"
+    sync = report.get("clock_sync") or {}
+    kept = [name for name, on in (("chrony", sync.get("chrony_running")), ("PPS", sync.get("pps"))) if on]
+    return (f"gps time: host clock - GPS = {g['offset_s']:+.6f} s, drift {g['drift_ppm']:+.2f} ppm, over "
+            f"{g['fixes']} fixes from {g['device']}"
+            + (f"; host clock kept by {' and '.join(kept)}" if kept else ""))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -31,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=1))
     else:
         print(info_text(report))
+        print(gps_time_text(report))
     if not report["complete"]:
         print(f"navhil info: {args.file} is truncated (no MCAP summary): read up to where it ends",
               file=sys.stderr)

@@ -3,6 +3,8 @@ the decoded frames into one capture (MCAP), fuses them live, and sends the solut
 
     navhil log --imu PORT --gps PORT --compass PORT [--can BUS] [--can-out BUS] -o drive.mcap
                [--config FILE.toml] [--duration S] [--method kf|none] [--no-setup]
+               [--split-size MB] [--split-duration S] [--keep-free GB]
+               [--status-every S] [--status-file PATH]
                [--live [HOST:PORT]] [--live-allow-remote]
 
 Each device is pinged and configured (IMU-440: S1 at 100 Hz; Superstar II: #20 at 1 Hz; KVH: NMEA HDM
@@ -11,6 +13,12 @@ a second. SIGINT, SIGTERM or SIGHUP (the SSH session it ran in was lost) finishe
 (``drive.mcap.part`` renamed to ``drive.mcap``); a port that goes away is reopened when it returns; a
 full disk stops the logger with one line, the ``.part`` file complete up to the last flush (``navhil
 recover``). ``--live`` serves the recording to Foxglove as it is written (docs/live-view.md).
+
+With ``--split-size`` / ``--split-duration`` the drive is written as parts
+``drive-YYYYmmddTHHMMSS-NNN.mcap``, each a whole capture, and ``--keep-free`` deletes the oldest of this
+output's complete parts before the disk falls below it (docs/logger.md). ``--status-every`` spaces the
+status lines (60 under systemd: one a minute in the journal); ``--status-file`` rewrites a file each
+second with the status as one JSON line.
 
 The options and the output are checked before any port is opened. A ``drive.mcap.part`` left by a
 logger stopped before it recorded anything (empty, or an MCAP without a message: nothing ``navhil
@@ -29,13 +37,15 @@ from typing import Any
 
 from drivers import registry
 from tools import __version__
-from tools.capture.atomic import check_output, is_locked, part_path
+from tools.capture import drive
+from tools.capture.atomic import PART_SUFFIX, check_output, is_locked, part_path
 from tools.capture.recover import holds_no_message
 from tools.cli.arguments import number_arg
 from tools.errors import UserError
 from tools.logger import config as log_config
 from tools.logger import live_view
-from tools.logger.recorder import PortSpec, Session, make_navigator, record
+from tools.logger.parts import GB, MB, Split, check_keep_free
+from tools.logger.recorder import STATUS_EVERY, PortSpec, Session, make_navigator, record
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -61,6 +71,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         f"{live_view.DEFAULT_ADDRESS}; docs/live-view.md)")
     p.add_argument("--live-allow-remote", action="store_true",
                    help="let --live serve beyond this machine (the view has no access control)")
+    p.add_argument("--split-size", metavar="MB", type=number_arg(),
+                   help="start a new part NAME-YYYYmmddTHHMMSS-NNN.mcap once a part holds this many MB")
+    p.add_argument("--split-duration", metavar="S", type=number_arg(),
+                   help="start a new part once a part spans this many seconds (with --split-size: "
+                        "whichever comes first)")
+    p.add_argument("--keep-free", metavar="GB", type=number_arg(),
+                   help="delete the oldest complete parts of this output (NAME-*-NNN.mcap) before the "
+                        "disk's free space falls below this many GB")
+    p.add_argument("--status-every", metavar="S", type=number_arg(),
+                   help="seconds between status lines (default 1; 60 for one line a minute in a journal)")
+    p.add_argument("--status-file", metavar="PATH", type=Path,
+                   help="rewrite PATH each second, atomically, with the status as one JSON line")
     p.set_defaults(run=run)
 
 
@@ -98,18 +120,48 @@ def session_from(args: argparse.Namespace, cfg: dict[str, Any]) -> tuple[Session
         raise UserError("no output: give -o FILE.mcap (or output = ... in --config)")
     method = _pick(args.method, cfg, "method", "kf")
     duration = _pick(args.duration, cfg, "duration")
-    _check_output(Path(output))
+    split = Split(_megabytes(_pick(args.split_size, cfg, "split_size")),
+                  _pick(args.split_duration, cfg, "split_duration"))
+    keep_free_gb = _pick(args.keep_free, cfg, "keep_free")
+    _check_output(Path(output), split.on)
+    keep_free = None
+    if keep_free_gb is not None:
+        check_keep_free(Path(output).parent, keep_free_gb)
+        keep_free = round(keep_free_gb * GB)
     fusion = {"method": method, "mounting": cfg.get("mounting"),
               "declination_deg": cfg.get("declination_deg", 0.0)}
     meta = {"fusion": fusion, "software": f"navhil {__version__}",
             "config": str(args.config) if args.config else None}
-    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta), method
+    status_every = _pick(args.status_every, cfg, "status_every", STATUS_EVERY)
+    status_file = _pick(args.status_file, cfg, "status_file")
+    if status_file is not None:
+        status_file = Path(status_file)
+        check_output(status_file, [output], what="status file")
+        if (status_file.exists() or status_file.is_symlink()) and (status_file.is_symlink()
+                                                                   or not status_file.is_file()):
+            # it is replaced by a rename each second: never over a device, a pipe or a link's target
+            raise UserError(f"status file {status_file} exists and is not a regular file: give another path")
+    return Session(Path(output), devices, bus, bus_out, duration, setup, None, meta, split=split,
+                   keep_free=keep_free, status_every=status_every, status_file=status_file), method
 
 
-def _check_output(path: Path) -> None:
+def _megabytes(mb: float | None) -> int | None:
+    if mb is None:
+        return None
+    size = mb * MB
+    if size < 1:
+        raise UserError(f"--split-size {mb:g} MB is less than one byte")
+    return round(min(size, 2.0**62))  # larger than any disk: never reached
+
+
+def _check_output(path: Path, split: bool = False) -> None:
     """Refuse, before any device is touched, an output that would overwrite a drive or cannot be made;
-    remove a ``.part`` that an earlier logger left with nothing in it."""
+    remove a ``.part`` that an earlier logger left with nothing in it. A split run writes new parts
+    beside ``path`` (each made new): only its folder is checked."""
     check_output(path, what="capture")
+    if split:
+        _note_interrupted_parts(path)
+        return
     part = part_path(path)
     if path.exists():
         raise UserError(f"{path} exists: give another name or remove it")
@@ -123,6 +175,21 @@ def _check_output(path: Path) -> None:
               file=sys.stderr, flush=True)
         return
     raise UserError(f"{part} is left from an interrupted run: complete it (navhil recover) or remove it")
+
+
+def _note_interrupted_parts(path: Path) -> None:
+    """A split run writes new names, so a part an earlier run left unfinished (killed, power lost) does
+    not stand in its way: it is only named, for ``navhil recover``."""
+    pattern = drive.part_pattern(path)
+    try:
+        left = sorted(p for p in path.parent.iterdir()
+                      if p.name.endswith(PART_SUFFIX) and pattern.fullmatch(p.name[:-len(PART_SUFFIX)])
+                      and not is_locked(p))
+    except OSError:
+        return
+    for p in left:
+        print(f"navhil log: {p} is left from an interrupted run: complete it with navhil recover {p} -o "
+              f"{p.name[:-len(PART_SUFFIX)]}", file=sys.stderr, flush=True)
 
 
 class _Console:
