@@ -112,3 +112,22 @@ def test_export_and_info_of_a_drive_as_the_whole(drive, tmp_path):
     counts["/imu440/raw"] += 1
     assert {c["topic"]: c["messages"] for c in rb["channels"]} == counts
     assert rb["parts"] == [str(p) for p in sorted(folder.iterdir())]
+
+
+def test_convert_of_a_drive_is_one_capture_with_every_frame(drive, tmp_path):
+    from tools.capture.reader import Capture
+
+    whole, folder = drive
+    one, parted = tmp_path / "one.mcap", tmp_path / "parted.mcap"
+    assert _run("convert", whole, "-o", one).returncode == 0
+    r = _run("convert", folder, "-o", parted)
+    assert r.returncode == 0, r.stderr
+    with Capture(one) as a, Capture(parted) as b:
+        assert [(type(f), f.t, getattr(f, "seq", None)) for f in a.frames()] == \
+            [(type(f), f.t, getattr(f, "seq", None)) for f in b.frames()]
+        assert b"".join(d for _, d in a.raw("imu440")) == b"".join(d for _, d in b.raw("imu440"))
+    # the output may not go among the parts it reads, and --device names a dump, not a drive
+    inside = _run("convert", folder, "-o", folder / "drive-20260101T000000-000.mcap")
+    assert inside.returncode == 2 and inside.stderr.count("\n") == 1, inside.stderr
+    named = _run("convert", "--device", f"imu440={folder}", "-o", tmp_path / "x.mcap")
+    assert named.returncode == 2 and "drive's parts" in named.stderr, named.stderr

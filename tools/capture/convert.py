@@ -24,7 +24,7 @@ from tqdm import tqdm
 from drivers import registry
 from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
-from tools.capture import CAN_DEVICE
+from tools.capture import CAN_DEVICE, drive
 from tools.capture.atomic import check_output
 from tools.capture.codecs import LOG_LEVELS, can_message
 from tools.capture.dumps import InputError
@@ -65,7 +65,8 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     for path, device in files:  # a file named with --device and also listed is one input
         if by_path.get(path) is None:
             by_path[path] = device
-    check_output(output, by_path, "capture")
+    parts = [q for p in by_path if drive.is_drive(p) for q in drive.parts(p)]  # a drive's parts: inputs
+    check_output(output, [*by_path, *parts], "capture")
     sources = [classify(p, d) for p, d in by_path.items()]
     _check_devices(sources)
     origin_ns, utc_origin = _origin(sources, bauds)

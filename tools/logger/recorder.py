@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from drivers import j1939, ports, registry
-from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
+from drivers.frames import Frame, GpsFrame, ImuFrame, MessageFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError, drive
 from tools.capture.atomic import write_atomic
 from tools.capture.writer import CaptureWriter
@@ -135,6 +135,7 @@ class Recorder:
         self.frames: dict[str, int] = {}
         self.solutions = 0
         self.last_fix: GpsFrame | None = None
+        self.t_last = 0.0  # s: the latest frame's first byte
         # One IMU drives the INS: the IMU-440 when it is logged, else a J1939 IMU on the CAN bus. The
         # bus's other frames (another gateway's VP1, wheel speed) are logged, not fused.
         self.can_imu = "imu440" not in self.decoders
@@ -158,6 +159,8 @@ class Recorder:
         """A decoded frame from port ``source``, already in the capture: counted, sent on, queued for
         fusion."""
         self.frames[source] = self.frames.get(source, 0) + 1
+        if f.t is not None and f.t > self.t_last:
+            self.t_last = f.t
         from_can = source == CAN_DEVICE
         if isinstance(f, GpsFrame) and not from_can:
             self.last_fix = f
@@ -166,7 +169,12 @@ class Recorder:
                 self.writer.json_message(gps_time.TOPIC, f.t, msg, gps_time.SCHEMA_NAME, gps_time.SCHEMA)
         if self.can_out is not None and isinstance(f, ImuFrame) and not from_can:
             self.can_out.imu(f)
-        if self.navigator is None or (from_can and not (self.can_imu and isinstance(f, ImuFrame))):
+        if self.navigator is None:
+            return
+        # from the bus the navigator takes a J1939 IMU (when no IMU-440 is logged) and the vehicle's wheel
+        # speed (CCVS1: a method with the odo aid fuses it, the others pass it by)
+        wheel_speed = isinstance(f, MessageFrame) and f.kind == "CCVS1"
+        if from_can and not (self.can_imu and isinstance(f, ImuFrame)) and not wheel_speed:
             return
         heapq.heappush(self._to_fuse, (f.t, self._n_fused, f))
         self._n_fused += 1
@@ -204,6 +212,12 @@ class Recorder:
         if self.navigator is not None:
             for s in _solutions(self.navigator.finish()):
                 self._solution(s)
+            aid = getattr(getattr(self.navigator.parts, "corrector", None), "odometer", None)
+            if aid is not None:
+                self.writer.log(self.t_last, "info", json.dumps({
+                    "accepted": aid.accepted, "rejected": aid.rejected,
+                    "scale_factor": aid.estimator.scale_factor, "latency_s": aid.estimator.latency}),
+                    "fusion/odometer")
 
     def stats(self) -> dict[str, dict[str, Any]]:
         out = {d: dec.stats.as_dict() for d, dec in self.decoders.items()}

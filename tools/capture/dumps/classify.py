@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers import registry
+from tools.capture import drive
 from tools.capture.dumps import InputError
 from tools.capture.dumps.canlog import CAN_SUFFIXES, is_can_log
 from tools.capture.dumps.raw import OFFSET_BAUD
@@ -53,7 +54,12 @@ def guess_device(data: bytes) -> tuple[str | None, dict[str, dict[str, int]]]:
 
 
 def classify(path: Path, device: str | None = None) -> Source:
-    """What ``path`` is, and (for a dump) which decoder reads it. ``device`` names it (``--device``)."""
+    """What ``path`` is, and (for a dump) which decoder reads it. ``device`` names it (``--device``). A
+    folder or a glob is a drive's parts, read as one capture."""
+    if drive.is_drive(path):
+        if device is not None:
+            raise InputError(f"{path} is a drive's parts: --device names the decoder of a dump")
+        return Source(Path(path), "capture", size=sum(p.stat().st_size for p in drive.parts(path)))
     try:
         size = path.stat().st_size
     except OSError as e:
