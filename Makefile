@@ -14,6 +14,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	# compile the fusion's numba kernels into their cache once, here, not in the logger's first minute
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from fusion.navigator import warm; warm('kf')"
+	# and the batch decoders' kernels, over three seconds of the simulated rig's bytes, so that a first
+	# convert (or several Dask workers at once) does not compile them
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from firmware_sim.streams import drive; from drivers import \
+	registry; d = drive('suburban', duration=3.0); [registry.get(n).batch_decoder(d.devices[n]['baud']) \
+	.feed(b''.join(x for _, x in s), 0.0) for n, s in d.streams.items()]"
 	touch $(STAMP)
 
 # Each target's `## text` is its line in `make help`, which reads this file and needs nothing installed.

@@ -71,7 +71,7 @@ def test_batch_convert_then_info_with_a_broken_input(inputs: Path, tmp_path: Pat
 def test_batch_on_its_own_local_cluster(inputs: Path, tmp_path: Path) -> None:
     files = sorted(inputs.iterdir())
     rows = batch(files, "convert", {"out_dir": str(tmp_path / "o")}, workers=2)
-    assert [r["ok"] for r in rows] == [False, True, True, True]  # broken.bin sorts first
+    assert [r["ok"] for r in rows] == [False, True, True, True], rows  # broken.bin sorts first
     assert [Path(r["file"]).name for r in rows] == [f.name for f in files]
 
 

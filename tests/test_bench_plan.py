@@ -23,7 +23,9 @@ SCENARIO = scenario_from_dict({
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
-    return write_capture(drive(SCENARIO, seed=1, duration=2.0), tmp_path_factory.mktemp("plan") / "c.mcap")
+    # the three serial devices only: a simulated drive's vehicle bus would ask for a CAN unit as well
+    return write_capture(drive(SCENARIO, seed=1, duration=2.0, odometer=None),
+                         tmp_path_factory.mktemp("plan") / "c.mcap")
 
 
 BAD_PLANS = {

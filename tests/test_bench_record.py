@@ -85,7 +85,7 @@ baud = 9600
 
 
 def test_what_was_sent_is_the_plan_byte_for_byte(tmp_path: Path) -> None:
-    capture = write_capture(drive(SCENARIO, seed=5, duration=4.0), tmp_path / "c.mcap")
+    capture = write_capture(drive(SCENARIO, seed=5, duration=4.0, odometer=None), tmp_path / "c.mcap")
     plan_path = tmp_path / "plan.toml"
     plan_path.write_text(PLAN)
     plan = plans.load(plan_path)

@@ -68,7 +68,8 @@ def with_fix(data: bytes) -> bytes:
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
-    d = drive(SCENARIO, seed=3, duration=SECONDS)
+    # the serial devices only: the units under test here read no vehicle bus (the CAN test makes its own)
+    d = drive(SCENARIO, seed=3, duration=SECONDS, odometer=None)
     d.streams["superstar2"] = [(t, with_fix(b)) for t, b in d.streams["superstar2"]]
     return write_capture(d, tmp_path_factory.mktemp("bench") / "c.mcap")
 
@@ -289,7 +290,7 @@ def test_can_frames_reach_the_units_slcan_end_with_the_can_faults(tmp_path: Path
     import can
     import serial
 
-    d = drive(SCENARIO, seed=3, duration=3.0)
+    d = drive(SCENARIO, seed=3, duration=3.0, odometer=None)
     path = tmp_path / "can.mcap"
     meta = {"devices": {"imu440": d.devices["imu440"], "can": {"bus": "slcan:/dev/ttyACM0@250000"}}}
     with CaptureWriter(path, meta) as w:
