@@ -299,3 +299,25 @@ def test_bad_outputs_are_one_line(tmp_path, argv, words):
     assert r.stderr.count("\n") == 1 and words.format(tmp=tmp_path, file=file) in r.stderr, r.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["a-file"]  # no port folder, no capture, no temporary
     assert r.stdout == ""
+
+
+def test_a_stop_whose_interrupt_was_swallowed_still_leaves_no_output(tmp_path):
+    """Python drops an exception raised inside ``__del__`` (numba's compiler has such finalizers): a
+    SIGTERM landing there must still stop the command before its output gets its final name."""
+    from tools.capture.writer import CaptureWriter
+    from tools.cli import interrupt_on_stop_signals
+
+    out = tmp_path / "c.mcap"
+    with interrupt_on_stop_signals():
+        w = CaptureWriter(out, {"source": "test"})
+        w.raw("imu440", 0.0, b"\x55\x55")
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)  # the handler runs here, in the main thread
+        except KeyboardInterrupt:
+            pass  # swallowed, as a finalizer would
+        with pytest.raises(KeyboardInterrupt):
+            w.close()
+    assert list(tmp_path.iterdir()) == []
+    w2 = CaptureWriter(out, {"source": "test"})  # the stop is forgotten once the command is over
+    assert w2.close() == out and out.exists()

@@ -20,7 +20,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from tools.errors import UserError
+from tools.errors import UserError, check_stop
 
 PART_SUFFIX = ".part"
 
@@ -132,6 +132,7 @@ def replacing(path: str | Path, inputs: Iterable[str | Path] = ()) -> Iterator[P
     tmp = temporary(path)
     try:
         yield tmp
+        check_stop()  # a stop whose KeyboardInterrupt was swallowed still leaves no output
         commit(tmp, path, inputs)
     except RenameRefused:
         raise

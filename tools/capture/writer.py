@@ -45,6 +45,7 @@ from tools.capture.codecs import (
     solution_pose,
     stamp,
 )
+from tools.errors import check_stop
 
 CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
 
@@ -385,6 +386,12 @@ class CaptureWriter:
                 raise CaptureError(f"finishing {self.part} failed: {e.strerror}") from None
             self._file.close()
             self.closed = True
+            if not self.recoverable:
+                try:
+                    check_stop()  # a stop whose KeyboardInterrupt was swallowed still leaves no output
+                except KeyboardInterrupt:
+                    self.part.unlink(missing_ok=True)
+                    raise
             commit(self.part, self.path, self.inputs)
         return self.path
 

@@ -20,6 +20,7 @@ from collections.abc import Iterator, Sequence
 from typing import NoReturn
 
 from drivers.errors import DriverError
+from tools import errors
 from tools.errors import UserError
 
 EXIT_USAGE = 2
@@ -70,15 +71,17 @@ def interrupt_on_stop_signals() -> Iterator[None]:
         yield
         return
     before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, *INTERRUPTS)}
-    for sig in INTERRUPTS:
-        if before[sig] == signal.SIG_DFL:
-            signal.signal(sig, signal.default_int_handler)
+    for sig, handler in before.items():
+        if handler in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(sig, errors.interrupt)
+    errors.clear_stop()
     try:
         yield
     finally:
         for sig, handler in before.items():
             if handler is not None:
                 signal.signal(sig, handler)
+        errors.clear_stop()
 
 
 def _say(text: str) -> None:
