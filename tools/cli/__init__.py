@@ -71,8 +71,8 @@ def interrupt_on_stop_signals() -> Iterator[None]:
         yield
         return
     before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, *INTERRUPTS)}
-    for sig, handler in before.items():
-        if handler in (signal.SIG_DFL, signal.default_int_handler):
+    for sig in INTERRUPTS:  # SIGINT keeps Python's own handler, which the replay's children rely on
+        if before[sig] == signal.SIG_DFL:
             signal.signal(sig, errors.interrupt)
     errors.clear_stop()
     try:
