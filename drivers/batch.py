@@ -104,8 +104,12 @@ class BatchMixin:
         del arr
         self.stats.frames += len(fast) + len(slow)
         frames = _merge(fast, slow)
+        # What is left goes into a new buffer rather than this one being resized: a view of it can
+        # outlive the call (a compiler's traceback that only the cyclic collector frees can hold the
+        # kernel's arguments), and a bytearray with a view cannot change size (BufferError, seen once
+        # in a Dask worker on a fresh machine). The rest is at most a packet's bytes.
+        self._buf = buf[i:]
         if i:
-            del buf[:i]
             self._base += i
             self._prune_chunks()
         return frames

@@ -133,6 +133,29 @@ def test_clean_traffic_same_frames_stats_and_times(device: str) -> None:
 
 
 @pytest.mark.parametrize("device", DEVICES)
+def test_a_view_the_kernel_call_leaves_behind_does_not_stop_the_next_feed(device: str) -> None:
+    """A kernel's arguments can outlive its call (a traceback caught inside a compiler, freed only by the
+    cyclic collector, holds them); a bytearray with a live view cannot change size. Seen once in a Dask
+    worker as ``BufferError: Existing exports of data``: the decoder must not resize a buffer it viewed."""
+    rng = random.Random(5)
+    data = b"".join(TRAFFIC[device](rng, 200))
+    cuts = sorted(rng.sample(range(1, len(data)), 25))
+    want, _ = run(stream(device), data, cuts, True)
+    dec = batch(device)
+    kept: list = []  # every array the kernel was given, held as the traceback would hold it
+    kernel = dec._kernel
+
+    def keeping(arr, *args):  # type: ignore[no-untyped-def]
+        kept.append(arr)
+        return kernel(arr, *args)
+
+    dec._kernel = keeping  # type: ignore[method-assign]
+    got, _ = run(dec, data, cuts, True)
+    assert len(kept) > len(cuts)
+    equal(got, want)
+
+
+@pytest.mark.parametrize("device", DEVICES)
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), rate=st.floats(0.05, 1.0), n_cuts=st.integers(0, 40))
 def test_property_corrupted_streams(device: str, seed: int, rate: float, n_cuts: int) -> None:
