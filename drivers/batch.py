@@ -57,16 +57,8 @@ class BatchMixin:
     def feed(self: Any, data: bytes, t_rx: float | None = None, t_end: float | None = None) -> list[Frame]:
         if not self._batch_ok:
             return StreamDecoder.feed(self, data, t_rx, t_end)
+        self._add_chunk(data, t_rx, t_end)
         buf = self._buf
-        if data:
-            byte_time = self._byte_time
-            if t_end is not None and t_rx is not None and t_rx + len(data) * byte_time > t_end:
-                byte_time = max(t_end - t_rx, 0.0) / len(data)
-            self._chunk_off.append(self._base + len(buf))
-            self._chunk_t.append(t_rx)
-            self._chunk_bt.append(byte_time)
-            buf += data
-            self.stats.bytes_in += len(data)
         if not buf:
             return []
         arr = np.frombuffer(buf, dtype=np.uint8)

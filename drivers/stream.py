@@ -79,16 +79,8 @@ class StreamDecoder:
     def feed(self, data: bytes, t_rx: float | None = None, t_end: float | None = None) -> list[Frame]:
         """Add bytes that arrived (first byte at gateway time ``t_rx`` s, all of them delivered by
         ``t_end`` s when given); return the frames completed."""
+        self._add_chunk(data, t_rx, t_end)
         buf = self._buf
-        if data:
-            byte_time = self._byte_time
-            if t_end is not None and t_rx is not None and t_rx + len(data) * byte_time > t_end:
-                byte_time = max(t_end - t_rx, 0.0) / len(data)
-            self._chunk_off.append(self._base + len(buf))
-            self._chunk_t.append(t_rx)
-            self._chunk_bt.append(byte_time)
-            buf += data
-            self.stats.bytes_in += len(data)
         frames: list[Frame] = []
         i = 0
         n_buf = len(buf)
@@ -141,6 +133,20 @@ class StreamDecoder:
     def pending(self) -> int:
         """Bytes held waiting for the rest of a packet."""
         return len(self._buf)
+
+    def _add_chunk(self, data: bytes, t_rx: float | None, t_end: float | None) -> None:
+        """Append a read to the buffer with its timing: first byte at ``t_rx``, one byte time apart,
+        squeezed so that the last byte is not later than ``t_end`` when that is given."""
+        if not data:
+            return
+        byte_time = self._byte_time
+        if t_end is not None and t_rx is not None and t_rx + len(data) * byte_time > t_end:
+            byte_time = max(t_end - t_rx, 0.0) / len(data)
+        self._chunk_off.append(self._base + len(self._buf))
+        self._chunk_t.append(t_rx)
+        self._chunk_bt.append(byte_time)
+        self._buf += data
+        self.stats.bytes_in += len(data)
 
     def _discard(self, n: int) -> None:
         if self._in_sync:

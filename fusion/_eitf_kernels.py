@@ -5,7 +5,7 @@ about 0.03 ms, and the numpy steps around it (Hurst fit, medians, thresholds, on
 several times that in interpreter overhead. So all steps of all channels of a window run here in one call.
 Every kernel is ``cache=True``; ``fusion._twin_kernels.interpreted`` runs the same code as plain Python.
 ``eitf_columns`` has ``_emd_kernels.emd`` compiled into it, so its cache is refreshed when that file
-changes (``fusion._cache_kernels``).
+changes (``drivers.numba_cache``).
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from drivers.numba_cache import refresh
 from fusion import _emd_kernels
-from fusion._cache_kernels import refresh
 
 FINE = 0
 NOT_FINITE = 1  # a channel holds NaN or infinite samples

@@ -12,8 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from drivers.numba_cache import refresh
 from fusion import _ins_kernels as ins
-from fusion._cache_kernels import refresh
 
 N = 15
 

@@ -23,9 +23,9 @@ import math
 import numpy as np
 from numba import njit
 
+from drivers.numba_cache import refresh
 from fusion import _ins_kernels as ins
 from fusion import _kf_kernels as kf
-from fusion._cache_kernels import refresh
 
 N = 15
 M = 2 * N + 1

@@ -181,7 +181,7 @@ def test_a_kernel_calling_a_changed_kernel_in_another_file_is_not_served_stale(t
     caller = textwrap.dedent("""
         from numba import njit
         import nbdep_callee as c
-        from fusion._cache_kernels import refresh
+        from drivers.numba_cache import refresh
 
 
         @njit(cache=True)

@@ -13,6 +13,7 @@ from itertools import repeat
 import numba
 import numpy as np
 
+from drivers import nmea_kernels
 from drivers.batch import (
     END,
     MORE,
@@ -28,6 +29,8 @@ from drivers.batch import (
 from drivers.frames import Frame, HeadingFrame
 from drivers.kvh import codec
 from drivers.kvh.sentences import SENTENCES
+from drivers.nmea_kernels import hex_digit, is_alpha
+from drivers.numba_cache import refresh
 
 COUNTERS = ("bad_fields",)
 _BAD_FIELDS = N_COMMON
@@ -35,22 +38,6 @@ _MAX = 100  # drivers.nmea.MAX_LENGTH
 # the sentence formatters (three letters) the compass decoder knows, as 24-bit numbers
 _KNOWN = np.array([int.from_bytes(k.encode(), "big") for k in SENTENCES], np.int64)
 _HDM = int.from_bytes(b"HDM", "big")
-
-
-@numba.njit(cache=True)
-def _hex(c):  # pragma: no cover - compiled
-    if 0x30 <= c <= 0x39:
-        return c - 0x30
-    if 0x41 <= c <= 0x46:
-        return c - 0x41 + 10
-    if 0x61 <= c <= 0x66:
-        return c - 0x61 + 10
-    return -1
-
-
-@numba.njit(cache=True)
-def _alpha(c):  # pragma: no cover - compiled
-    return (0x41 <= c <= 0x5A) or (0x61 <= c <= 0x7A)
 
 
 @numba.njit(cache=True)
@@ -102,8 +89,8 @@ def _scan(d, i, in_sync, k, pos, code, st, known, hdm):  # pragma: no cover - co
                     dollar = True
                 x ^= b
             if not bad:
-                h1 = _hex(d[star + 1])
-                h2 = _hex(d[star + 2])
+                h1 = hex_digit(d[star + 1])
+                h2 = hex_digit(d[star + 2])
                 if h1 < 0 or h2 < 0:
                     bad = True
                 elif h1 * 16 + h2 != x:
@@ -129,7 +116,7 @@ def _scan(d, i, in_sync, k, pos, code, st, known, hdm):  # pragma: no cover - co
         is_addr = comma - i - 1 == 5
         if is_addr:
             for p in range(i + 1, comma):
-                if not _alpha(d[p]):
+                if not is_alpha(d[p]):
                     is_addr = False
         fmt = (int(d[i + 3]) << 16 | int(d[i + 4]) << 8 | int(d[i + 5])) if is_addr else -1
         is_known = False
@@ -183,3 +170,6 @@ class Decoder(BatchMixin, codec.Decoder):
         heading = list(map(math.radians, (code / 10.0).tolist()))
         return build_frames(HeadingFrame, len(pos), {"device": repeat(codec.DEVICE), "kind": repeat("HDM"),
                                                      "t": self._times(pos), "heading": heading})
+
+
+refresh(globals(), nmea_kernels)

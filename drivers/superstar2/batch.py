@@ -16,7 +16,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from drivers import nmea
+from drivers import nmea, nmea_kernels
 from drivers.batch import (
     END,
     MORE,
@@ -30,6 +30,8 @@ from drivers.batch import (
     build_frames,
 )
 from drivers.frames import Frame, GpsFrame
+from drivers.nmea_kernels import hex_digit, is_alpha
+from drivers.numba_cache import refresh
 from drivers.superstar2 import codec, nmea_sentences
 from drivers.superstar2.messages import (
     DATA_LENGTH,
@@ -223,8 +225,8 @@ def _sentence(d, i, k, vals, st, formatters, pow10, deg_rad, knot):  # pragma: n
         if b < 0x20 or b > 0x7E:
             return _R_BAD, 0
         x ^= b
-    h1 = _hex(d[star + 1])
-    h2 = _hex(d[star + 2])
+    h1 = hex_digit(d[star + 1])
+    h2 = hex_digit(d[star + 2])
     if h1 < 0 or h2 < 0:
         return _R_BAD, 0
     if h1 * 16 + h2 != x:
@@ -249,7 +251,7 @@ def _sentence(d, i, k, vals, st, formatters, pow10, deg_rad, knot):  # pragma: n
             nf += 1
             a = p + 1
     a0 = starts[0]
-    if stops[0] - a0 != 5 or not (_alpha(d[a0]) and _alpha(d[a0 + 1])):
+    if stops[0] - a0 != 5 or not (is_alpha(d[a0]) and is_alpha(d[a0 + 1])):
         st[ST_UNKNOWN] += 1
         return _R_SKIP, end
     fmt = int(d[a0 + 2]) << 16 | int(d[a0 + 3]) << 8 | int(d[a0 + 4])
@@ -325,22 +327,6 @@ def _bad(st):  # pragma: no cover - compiled
     """A sentence whose fields do not parse (the streaming decoder's ValueError): counted, dropped."""
     st[_BAD_SENTENCE] += 1
     return _R_BAD, 0
-
-
-@numba.njit(cache=True)
-def _hex(c):  # pragma: no cover - compiled
-    if 0x30 <= c <= 0x39:
-        return c - 0x30
-    if 0x41 <= c <= 0x46:
-        return c - 0x41 + 10
-    if 0x61 <= c <= 0x66:
-        return c - 0x61 + 10
-    return -1
-
-
-@numba.njit(cache=True)
-def _alpha(c):  # pragma: no cover - compiled
-    return (0x41 <= c <= 0x5A) or (0x61 <= c <= 0x7A)
 
 
 @numba.njit(cache=True)
@@ -525,3 +511,6 @@ def _rmc(buf: bytearray, times: list[float | None], v: np.ndarray) -> list[GpsFr
         "lon": _column(v[:, 2]), "speed": _column(v[:, 3]), "track": _column(v[:, 4]),
         "mode": list(map(_rmc_mode, status, faa)), "utc": _column(v[:, 5]), "tod": _column(v[:, 0]),
         "extra": extras})
+
+
+refresh(globals(), nmea_kernels)
