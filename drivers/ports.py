@@ -12,6 +12,7 @@ from the line time alone would then run ahead of the clock without bound.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -215,7 +216,10 @@ def open_can(spec: str, receive_own_messages: bool = False) -> can.BusABC:
     """Open a python-can bus from ``INTERFACE:CHANNEL[@BITRATE]``: ``virtual:rig``,
     ``slcan:/dev/pts/3@500000``, ``socketcan:vcan0``, ``serial:/dev/ttyUSB1``.
 
-    python-can's ``udp_multicast`` is refused: it sends to multicast groups beyond this machine.
+    python-can's ``udp_multicast`` is refused: it sends to multicast groups beyond this machine. An slcan
+    channel that is a pseudo-terminal (a bench's or a simulated rig's end) is opened without python-can's
+    2 s wait after opening, which is there for adapters that reset when their port opens; a frame sent
+    in those 2 s would be lost to nobody's benefit.
     """
     interface, sep, rest = spec.partition(":")
     if not sep or not rest:
@@ -229,7 +233,14 @@ def open_can(spec: str, receive_own_messages: bool = False) -> can.BusABC:
             kwargs["bitrate"] = int(bitrate)
         except ValueError:
             raise PortError(f"bad CAN bitrate {bitrate!r} in {spec!r}") from None
+    if interface == "slcan" and _is_pty(channel):
+        kwargs["sleep_after_open"] = 0
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
         raise PortError(f"cannot open CAN bus {spec}: {_reason(e)}") from None
+
+
+def _is_pty(path: str) -> bool:
+    """``path`` (a device path, through any link) is a pseudo-terminal's end."""
+    return os.path.realpath(path).startswith("/dev/pts/")

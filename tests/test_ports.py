@@ -4,10 +4,12 @@ with the arrival time of their first byte."""
 from __future__ import annotations
 
 import os
+import select
 import socket
 import threading
 import time
 import tty
+from pathlib import Path
 
 import can
 import pytest
@@ -196,3 +198,29 @@ def test_socket_bytes_faster_than_the_baud_keep_their_span_and_contradict_it() -
     # 1050 bytes at 600 baud are 17.5 s of line: the stamps stay on the sender's 1.5 s
     assert stamps[-1] - stamps[0] == pytest.approx(sent[-1] - sent[0], abs=0.5)
     assert overruns and all(o.baud == 600 and o.n_bytes > 1.5 * o.capacity for o in overruns)
+
+
+def test_slcan_on_a_pty_is_ready_at_once(tmp_path: Path) -> None:
+    """python-can waits 2 s after opening an slcan port (for adapters that reset when opened); a pty end
+    (a bench's, a simulated rig's) needs no such wait, and the frames of those 2 s would be lost. The
+    bound is the wait itself, not a speed: opening a pty takes milliseconds."""
+    master, slave = os.openpty()
+    link = tmp_path / "can"
+    link.symlink_to(os.ttyname(slave))
+    t0 = time.monotonic()
+    bus = open_can(f"slcan:{link}@500000")
+    opened = time.monotonic() - t0
+    try:
+        bus.send(can.Message(arbitration_id=0x18F02A80, data=bytes(range(8)), is_extended_id=True))
+        got = b""
+        deadline = time.monotonic() + 5.0
+        while b"T18F02A80" not in got and time.monotonic() < deadline:
+            r, _, _ = select.select([master], [], [], 0.2)
+            if r:
+                got += os.read(master, 1024)
+        assert b"T18F02A8080001020304050607\r" in got
+        assert opened < 1.5
+    finally:
+        bus.shutdown()
+        os.close(master)
+        os.close(slave)
