@@ -48,6 +48,22 @@ def test_info_counts_rates_span_and_decoders(converted: Path, capsys: pytest.Cap
     assert "/imu440/raw" in text and "decoder superstar2: bytes_in 770, frames 10" in text
 
 
+def test_info_lists_a_raw_channel_it_has_no_decoder_for(converted: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A capture from a newer rig (a device this version does not know) is read, not refused: its raw
+    bytes are counted like any channel and named as not decoded."""
+    out = tmp_path / "newer.mcap"
+    with CaptureWriter(out, {"devices": {"sonar": {"baud": 9600}}}) as w:
+        for k in range(5):
+            w.raw("sonar", 0.1 * k, b"$SONAR,%d*00\r\n" % k)
+    assert main(["info", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["undecoded"] == ["sonar"] and r["decoders"] == {}
+    assert {c["topic"]: c["messages"] for c in r["channels"]}["/sonar/raw"] == 5
+    assert main(["info", str(out)]) == 0
+    assert "decoder sonar: none in this version" in capsys.readouterr().out
+
+
 def test_info_finds_the_packets_a_dump_lost(tmp_path: Path) -> None:
     seqs = [*range(0, 300), *range(500, 800)]  # 200 packets (2 s) never arrived
     dump = tmp_path / "imu.bin"

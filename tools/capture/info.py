@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from drivers import registry
 from tools.capture.reader import Capture
 
 GAP_FACTOR = 5.0  # an interval this many times the channel's median interval is a gap ...
@@ -57,7 +58,13 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
                 "longest_gaps": None if found is None else found[:GAPS_LISTED]})
         starts = [ch["start"] for ch in channels if ch["start"] is not None]
         ends = [ch["end"] for ch in channels if ch["end"] is not None]
-        decoders = {d: c.decoder_stats(d) for d in c.raw_devices()}
+        decoders: dict[str, Any] = {}
+        undecoded = []  # raw channels of devices this version has no decoder for: kept, listed as such
+        for d in c.raw_devices():
+            try:
+                decoders[d] = c.decoder_stats(d)
+            except registry.UnknownDevice:
+                undecoded.append(d)
         gps_time = None
         if "/time/gps" in topics:
             tail = deque(c.decoded("/time/gps"), maxlen=1)  # the latest estimate
@@ -71,7 +78,8 @@ def info(path: str | Path, gap_factor: float = GAP_FACTOR) -> dict[str, Any]:
             "start_utc": _utc(c.origin_ns + round(t0 * 1e9)) if starts else None,
             "start": t0, "end": t1, "duration": t1 - t0, "messages": sum(ch["messages"] for ch in channels),
             "source": c.metadata.get("source", ""), "software": c.metadata.get("software", ""),
-            "devices": c.devices, "channels": channels, "decoders": decoders, "damage": damage,
+            "devices": c.devices, "channels": channels, "decoders": decoders, "undecoded": undecoded,
+            "damage": damage,
             "gps_time": gps_time, "clock_sync": c.metadata.get("clock_sync"),
         }
 

@@ -54,6 +54,8 @@ def info_text(r: dict[str, Any]) -> str:
                      f"{n_gaps:>5}")
     for name, stats in sorted(r["decoders"].items()):
         lines.append(f"decoder {name}: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
+    for name in r.get("undecoded", ()):
+        lines.append(f"decoder {name}: none in this version (its raw bytes are kept, not decoded)")
     for ch in r["channels"]:
         if ch["gaps"]:
             longest = ", ".join(f"{g['length']:.3f} s at {g['t']:.3f}" for g in ch["longest_gaps"])
