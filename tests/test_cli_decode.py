@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import tty
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import pytest
 
 from drivers.imu440 import packet
 from tests.test_imu440 import S1_UPSIDE_DOWN
+from tests.test_logger import wait_open
 
 NAVHIL = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,14 +45,18 @@ def test_decode_from_a_port_carries_times() -> None:
     master, slave = os.openpty()
     tty.setraw(master)
     tty.setraw(slave)
-    writer = threading.Timer(1.5, os.write, (master, S1_UPSIDE_DOWN * 3))
-    writer.start()
-    r = _navhil("decode", "--device", "imu440", "--port", os.ttyname(slave), "--duration", "4")
-    writer.join()
-    os.close(master)
-    os.close(slave)
-    assert r.returncode == 0, r.stderr
-    lines = [json.loads(x) for x in r.stdout.decode().splitlines()]
+    proc = subprocess.Popen([*NAVHIL, "decode", "--device", "imu440", "--port", os.ttyname(slave),
+                             "--duration", "4"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        wait_open(proc, [os.ttyname(slave)])  # opening a port flushes what was written before
+        os.write(master, S1_UPSIDE_DOWN * 3)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0, err
+    lines = [json.loads(x) for x in out.decode().splitlines()]
     assert len(lines) == 3 and all(isinstance(x["t"], float) for x in lines)
     assert lines[0]["t"] < lines[1]["t"] < lines[2]["t"]
 
