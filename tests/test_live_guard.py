@@ -1,0 +1,86 @@
+"""The live view's front door (tools.logger.live_guard) in front of a real foxglove-sdk server, reached
+by real WebSocket clients: a client that sends garbage is closed, the others keep receiving."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from tests.live_client import Client
+from tools.logger.live_guard import POLICY_VIOLATION, Guard, is_protocol_message
+
+foxglove = pytest.importorskip("foxglove")
+
+
+@pytest.fixture
+def served() -> Iterator[tuple[Guard, object]]:
+    """An SDK server on a free loopback port with one JSON channel, and a guard in front of it."""
+    context = foxglove.Context()
+    server = foxglove.start_server(name="guard test", host="127.0.0.1", port=0, context=context)
+    channel = foxglove.Channel("/count", message_encoding="json", schema={"type": "object"}, context=context)
+    guard = Guard("127.0.0.1", 0, server.port)
+    try:
+        yield guard, channel
+    finally:
+        guard.close()
+        server.stop()
+
+
+def _receive_counts(client: Client, channel: object, n: int) -> list[int]:
+    got: list[int] = []
+    for k in range(n * 20):
+        channel.log({"k": k})  # type: ignore[attr-defined]
+        m = client.recv(0.05)
+        if m is not None:
+            got.append(json.loads(m.data)["k"])
+        if len(got) >= n:
+            break
+    return got
+
+
+@pytest.mark.parametrize("garbage", [b"\xff\x00 not an opcode", b"", "not json", "[1, 2]", '{"op": 7}'])
+def test_a_client_sending_garbage_is_closed_and_the_others_go_on(served: tuple[Guard, object],
+                                                                 garbage: str | bytes) -> None:
+    guard, channel = served
+    with Client(guard.port) as good, Client(guard.port) as bad:
+        good.wait_for_topics(["/count"], 10)
+        good.subscribe(["/count"])
+        assert len(_receive_counts(good, channel, 5)) == 5
+        bad.wait_for_topics(["/count"], 10)
+        bad.ws.send(garbage)
+        assert bad.closed(10)
+        assert bad.ws.close_code == POLICY_VIOLATION
+        assert guard.dropped == 1
+        assert len(_receive_counts(good, channel, 5)) == 5  # the well-behaved client is served on
+
+
+def test_a_well_formed_message_goes_to_the_sdk(served: tuple[Guard, object]) -> None:
+    """An op the view does not offer is the SDK's to answer (an error status), not a reason to close."""
+    guard, channel = served
+    with Client(guard.port) as c:
+        c.wait_for_topics(["/count"], 10)
+        c.ws.send(json.dumps({"op": "getParameters", "parameterNames": []}))
+        c.subscribe(["/count"])
+        assert len(_receive_counts(c, channel, 3)) == 3
+        assert guard.dropped == 0
+
+
+def test_the_address_in_use_is_an_error_and_close_frees_it(served: tuple[Guard, object]) -> None:
+    guard, _ = served
+    with pytest.raises(OSError):
+        Guard("127.0.0.1", guard.port, guard.upstream)
+    port = guard.port
+    guard.close()
+    time.sleep(0.1)
+    again = Guard("127.0.0.1", port, guard.upstream)
+    again.close()
+
+
+def test_protocol_message_forms() -> None:
+    assert is_protocol_message('{"op": "subscribe", "subscriptions": []}')
+    assert is_protocol_message(b"\x01\x00\x00\x00\x00")
+    assert not is_protocol_message(b"\x07")
+    assert not is_protocol_message("{}")
