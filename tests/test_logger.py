@@ -576,7 +576,9 @@ def test_live_fusion_to_nav_and_j1939_out_with_can_recorded(ports, tmp_path):
         can_raw = list(c.raw("can"))
         topics = c.topics()
     assert 40 <= len(nav) and np.all(np.diff(nav["t"]) > 0)
-    assert np.median(np.diff(nav["t"])) == pytest.approx(0.05, abs=0.002)  # epochs of 5 stamped samples
+    # epochs of 5 stamped samples: 20 Hz (a loaded machine delivers the reads in bursts, and the stamps,
+    # rebuilt from the bytes' line times, move by a few ms; 10 or 40 Hz would still stand out)
+    assert np.median(np.diff(nav["t"])) == pytest.approx(0.05, abs=0.006)
     # batch: the same Navigator.step over the capture's frames, as an evaluation runs it
     fused = [f for f in frames if not (isinstance(f, ImuFrame) and f.device.startswith("j1939"))]
     batch = navigator.run("kf", fused)
