@@ -9,6 +9,7 @@ an origin (the capture's first solution), the body x forward, y left, z up.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterable
 from typing import Any
 
@@ -50,6 +51,85 @@ def imu_message(f: ImuFrame, t_ns: int) -> Imu:
     if f.t_dev is not None:
         msg.t_dev = f.t_dev
     return msg
+
+
+_FULL_IMU = struct.Struct("<BBBdBdBdBBBdBdBd")  # accel and gyro, every component set: 2 x (tag, 27, 3 x)
+_TAG_DOUBLE = {1: b"\x09", 2: b"\x11", 3: b"\x19"}
+_U64 = 1 << 64
+
+
+_SMALL_VARINTS = [bytes((n,)) if n < 0x80 else bytes(((n & 0x7F) | 0x80, n >> 7)) for n in range(1 << 14)]
+
+
+def _varint(n: int) -> bytes:
+    """A protobuf varint of ``n`` (an int64 below zero as its 64-bit two's complement)."""
+    if n < 0:
+        n += _U64
+    if n < 0x4000:
+        return _SMALL_VARINTS[n]
+    if n < 1 << 35:  # a timestamp's nanoseconds, a 16-bit counter
+        if n < 1 << 21:
+            return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, n >> 14))
+        if n < 1 << 28:
+            return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, (n >> 14 & 0x7F) | 0x80, n >> 21))
+        return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, (n >> 14 & 0x7F) | 0x80,
+                      (n >> 21 & 0x7F) | 0x80, n >> 28))
+    out = bytearray()
+    while n >= 0x80:
+        out.append((n & 0x7F) | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+_seconds: list[Any] = [None, b""]  # the last timestamp's seconds and their field, reused within a second
+
+
+def _pb_string(tag: int, s: str) -> bytes:
+    b = s.encode()
+    return bytes((tag,)) + _varint(len(b)) + b if b else b""
+
+
+def _pb_vector(tag: int, v: Any) -> bytes:
+    # a proto3 double is left out when its bits are zero (0.0), so -0.0 is written
+    body = b"".join(_TAG_DOUBLE[i] + struct.pack("<d", c)
+                    for i, c in enumerate(v, 1) if c != 0.0 or math.copysign(1.0, c) < 0)
+    return bytes((tag,)) + _varint(len(body)) + body
+
+
+_imu_names: dict[tuple[str, str], bytes] = {}
+
+
+def imu_bytes(f: ImuFrame, t_ns: int) -> bytes:
+    """``imu_message(f, t_ns).SerializeToString()``, the same bytes, without building the message: the
+    fields in number order, each as protobuf writes it (tests/test_mcap_records.py holds the two
+    together)."""
+    status, seq = f.status, f.seq
+    if not 0 <= status < 1 << 32 or (seq is not None and not -(1 << 63) <= seq < 1 << 63):
+        return imu_message(f, t_ns).SerializeToString()  # out of range: protobuf's own error
+    sec, nanos = divmod(t_ns, 1_000_000_000)
+    if sec != _seconds[0]:
+        _seconds[0], _seconds[1] = sec, b"\x08" + _varint(sec) if sec else b""
+    ts = _seconds[1] + b"\x10" + _varint(nanos) if nanos else _seconds[1]
+    names = _imu_names.get((f.device, f.kind))
+    if names is None:
+        names = _imu_names[(f.device, f.kind)] = _pb_string(0x12, f.device) + _pb_string(0x1A, f.kind)
+    (ax, ay, az), (gx, gy, gz) = f.accel, f.gyro
+    if ax and ay and az and gx and gy and gz:
+        vectors = _FULL_IMU.pack(0x22, 27, 0x09, ax, 0x11, ay, 0x19, az,
+                                 0x2A, 27, 0x09, gx, 0x11, gy, 0x19, gz)
+    else:
+        vectors = _pb_vector(0x22, f.accel) + _pb_vector(0x2A, f.gyro)
+    out = [b"\x0a", _varint(len(ts)), ts, names, vectors]
+    if f.temperature is not None:
+        out.append(struct.pack("<Bd", 0x31, f.temperature))
+    if status:
+        out.append(b"\x38" + _varint(int(status)))
+    if seq is not None:
+        out.append(b"\x40" + _varint(int(seq)))
+    if f.t_dev is not None:
+        out.append(struct.pack("<Bd", 0x49, f.t_dev))
+    return b"".join(out)
 
 
 def heading_message(f: HeadingFrame, t_ns: int) -> Heading:

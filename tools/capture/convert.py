@@ -183,12 +183,8 @@ def _raw(job: _Job, s: Source) -> dict[str, Any]:
     retimer = Retimer(device, job.baud(device), utc_origin=job.utc_origin, rate=job.rates.get(device))
     t_end = 0.0
     for chunk in chunks(s.path, job.bar):
-        for t, data, frames in retimer.feed(chunk):
-            w.decoded(device, t, data, frames)
-            t_end = t
-    for t, data, frames in retimer.finish():
-        w.decoded(device, t, data, frames)
-        t_end = t
+        t_end = _or(w.decoded_many(device, retimer.feed(chunk)), t_end)
+    t_end = _or(w.decoded_many(device, retimer.finish()), t_end)
     stats = retimer.stats
     if not stats["frames"]:
         raise InputError(f"{s.path}: nothing decodes as {device} ({stats['bytes_in']} bytes, 0 frames, "
@@ -200,6 +196,10 @@ def _raw(job: _Job, s: Source) -> dict[str, Any]:
         w.log(t_end, "warning", f"{device}: {place['clamped']} times raised to the line's pace, "
               f"{place['counter_resets']} counter resets", name=f"convert/{device}")
     return _entry(s, stats, time=place)
+
+
+def _or(t: float | None, before: float) -> float:
+    return before if t is None else t
 
 
 def _timed(job: _Job, s: Source) -> dict[str, Any]:

@@ -25,10 +25,6 @@ import can
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message_factory import GetMessageClass
-from mcap.data_stream import RecordBuilder
-from mcap.records import Channel as McapChannel
-from mcap.records import Schema as McapSchema
-from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame, frame_to_dict
@@ -40,14 +36,18 @@ from tools.capture.codecs import (
     can_text,
     gps_message,
     heading_message,
+    imu_bytes,
     imu_message,
     solution_fix,
     solution_pose,
     stamp,
 )
+from tools.capture.mcap_records import ENGINES, channel_record, schema_record
 from tools.errors import check_stop
 
 CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
+_CHUNK_SPAN_NS = round(CHUNK_SECONDS * 1e9)
+_BATCH = 4096  # messages handed to the record builder at once
 
 
 class Tap(Protocol):
@@ -62,48 +62,42 @@ class Tap(Protocol):
 
 
 class ChunkedWriter:
-    """An ``mcap`` writer whose chunks hold about ``CHUNK_SECONDS`` of log time, and whose schema and
-    channel records are also written once outside any chunk: a chunk lost to damage then never hides
-    what the messages of later chunks are."""
+    """MCAP records (``mcap_records``) whose chunks hold about ``CHUNK_SECONDS`` of log time, and whose
+    schema and channel records are also written once outside any chunk: a chunk lost to damage then
+    never hides what the messages of later chunks are.
 
-    def __init__(self, file: IO[bytes], library: str, chunk_size: int = 1 << 20) -> None:
+    ``engine`` picks who builds the records: ``navhil`` (``mcap_records.RecordWriter``, the default) or
+    ``mcap`` (the ``mcap`` package's writer, the same bytes, slower); the environment variable
+    ``NAVHIL_MCAP_WRITER`` sets it for a whole process (tests compare the two on real commands)."""
+
+    def __init__(self, file: IO[bytes], library: str, chunk_size: int = 1 << 20, compression: str = "zstd",
+                 engine: str | None = None) -> None:
         self.file = file
-        self.mcap = Writer(file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        engine = engine or os.environ.get("NAVHIL_MCAP_WRITER") or "navhil"
+        if engine not in ENGINES:
+            raise CaptureError(f"NAVHIL_MCAP_WRITER={engine!r}: one of {', '.join(ENGINES)}")
+        self.mcap = ENGINES[engine](file, chunk_size, compression)
         self.mcap.start(library=library)
-        self._t0 = self._t1 = 0
-        self._empty = True  # no message in the chunk being built
-
-    def _outside(self, record: Any) -> None:
-        builder = RecordBuilder()
-        record.write(builder)
-        self.file.write(builder.end())
 
     def schema(self, name: str, encoding: str, data: bytes) -> int:
         self.flush()
         sid = self.mcap.register_schema(name, encoding, data)
-        self._outside(McapSchema(id=sid, name=name, encoding=encoding, data=data))
+        self.mcap.write_raw(schema_record(sid, name, encoding, data))
         return sid
 
     def channel(self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
         self.flush()
         cid = self.mcap.register_channel(topic, encoding, schema_id, dict(metadata))
-        self._outside(McapChannel(id=cid, topic=topic, message_encoding=encoding, schema_id=schema_id,
-                                  metadata=dict(metadata)))
+        self.mcap.write_raw(channel_record(cid, topic, encoding, schema_id, metadata))
         return cid
 
     def message(self, channel: int, log_time: int, publish_time: int, data: bytes, sequence: int) -> None:
-        if self._empty:
-            self._t0 = self._t1 = log_time
-            self._empty = False
-        else:
-            lo, hi = min(self._t0, log_time), max(self._t1, log_time)
-            if hi - lo > CHUNK_SECONDS * 1e9:
-                self.flush()
-                lo = hi = log_time
-                self._empty = False
-            self._t0, self._t1 = lo, hi
-        self.mcap.add_message(channel, log_time=log_time, data=data, publish_time=publish_time,
-                              sequence=sequence)
+        self.mcap.add_messages(((channel, log_time, publish_time, data, sequence),), _CHUNK_SPAN_NS)
+
+    def messages(self, messages: Iterable[tuple[int, int, int, bytes, int]]) -> None:
+        """Many ``(channel, log_time, publish_time, data, sequence)``: the same bytes as ``message`` for
+        each in turn."""
+        self.mcap.add_messages(messages, _CHUNK_SPAN_NS)
 
     def metadata(self, name: str, data: Mapping[str, str]) -> None:
         self.mcap.add_metadata(name, dict(data))
@@ -111,7 +105,6 @@ class ChunkedWriter:
     def flush(self) -> None:
         """End the chunk being built and hand everything to the file."""
         self.mcap.flush()
-        self._empty = True
 
     def finish(self) -> None:
         self.mcap.finish()
@@ -164,6 +157,9 @@ class CaptureWriter:
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
+        # messages not yet handed to the record builder: handed over in one call (at most _BATCH, and
+        # before anything that ends a chunk or writes outside one), the same bytes as one by one
+        self._pending: list[tuple[int, int, int, bytes, int]] = []
         self._origin_llh: tuple[float, float, float] | None = enu_origin
         self._json_schema_id: int | None = None
         meta = {"software": f"navhil {__version__}", **(metadata or {}), "origin_ns": self.origin_ns}
@@ -195,6 +191,7 @@ class CaptureWriter:
         return self._schemas[name]
 
     def _new_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._drain()
         try:
             sid = self._out.schema(name, encoding, data)
         except OSError as e:
@@ -205,6 +202,7 @@ class CaptureWriter:
     def _channel(self, topic: str, encoding: str, schema_id: int = 0,
                  metadata: Mapping[str, str] | None = None) -> int:
         if topic not in self._channels:
+            self._drain()
             try:
                 self._channels[topic] = self._out.channel(topic, encoding, schema_id, metadata or {})
             except OSError as e:
@@ -222,12 +220,21 @@ class CaptureWriter:
     def _add(self, channel: int, t_ns: int, data: bytes, publish_ns: int | None = None) -> None:
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
-        try:
-            self._out.message(channel, t_ns, t_ns if publish_ns is None else publish_ns, data, seq)
-        except OSError as e:
-            raise self._failed(e) from None
+        pending = self._pending
+        pending.append((channel, t_ns, t_ns if publish_ns is None else publish_ns, data, seq))
+        if len(pending) >= _BATCH:
+            self._drain()
         if self.tap is not None:
             self.tap.message(channel, t_ns, data)
+
+    def _drain(self) -> None:
+        """Hand the pending messages to the record builder."""
+        if self._pending:
+            pending, self._pending = self._pending, []
+            try:
+                self._out.messages(pending)
+            except OSError as e:
+                raise self._failed(e) from None
 
     def _proto(self, topic: str, msg: Any, t_ns: int, metadata: Mapping[str, str] | None = None) -> None:
         channel = self._channel(topic, "protobuf", self._schema(msg.DESCRIPTOR), metadata)
@@ -298,6 +305,30 @@ class CaptureWriter:
         self.frames(out)
         return out
 
+    def decoded_many(self, device: str, reads: Iterable[tuple[float, bytes, Iterable[Frame]]]
+                     ) -> float | None:
+        """Many reads of ``device`` whose frames their source decoded already (first-byte time, bytes,
+        frames): the same messages as ``decoded`` for each in turn, at less cost per message (the IMU
+        samples serialised without building their protobuf messages). Returns the last read's time
+        (None: there was none)."""
+        raw_channel = None
+        imu_channel = self._channels.get("/imu")
+        add, ns = self._add, self._ns
+        t = None
+        for t, data, frames in reads:
+            t_raw = ns(t)
+            if raw_channel is None:
+                raw_channel = self._channel(raw_topic(device), RAW_ENCODING, metadata={"device": device})
+            add(raw_channel, t_raw, bytes(data))
+            for f in frames:
+                if imu_channel is not None and type(f) is ImuFrame:
+                    t_ns = ns(f.t)
+                    add(imu_channel, t_ns, imu_bytes(f, t_ns))
+                else:
+                    self.frame(f)
+                    imu_channel = self._channels.get("/imu")
+        return t
+
     def can_read(self, decoder: Any, t: float, msg: can.Message) -> list[Frame]:
         """One CAN frame received at ``t`` onto ``/can/raw`` and through the J1939 ``decoder``
         (``feed_message``); returns the frames it completes."""
@@ -359,6 +390,7 @@ class CaptureWriter:
         self._proto("/diagnostics", msg, t_ns)
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        self._drain()
         try:
             self._out.metadata(name, data)
         except OSError as e:
@@ -366,6 +398,7 @@ class CaptureWriter:
 
     def flush(self) -> None:
         """Everything written so far is on disk, readable by ``recover`` after a crash."""
+        self._drain()
         try:
             self._out.flush()
             os.fsync(self._file.fileno())
@@ -376,6 +409,8 @@ class CaptureWriter:
         """Finish the file (summary, indexes) and give it its final name."""
         if not self.closed:
             try:
+                pending, self._pending = self._pending, []
+                self._out.messages(pending)
                 self._out.finish()
                 os.fsync(self._file.fileno())
             except OSError as e:
