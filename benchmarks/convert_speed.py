@@ -1,18 +1,20 @@
 """navhil convert on a one-hour three-device capture, against decoding the same bytes alone, run side by side.
 
-    python benchmarks/convert_speed.py [--minutes 60] [--scenario urban-ring] [--keep DIR]
+    python benchmarks/convert_speed.py [--minutes 60] [--scenario urban-ring] [--keep DIR] [--profile]
 
 The input is the raw dumps (no times) of firmware_sim's drive: IMU-440 S1 at 100 Hz, Superstar II #20 at
 1 Hz, KVH $HCHDM at 10 Hz, each device's bytes as its port delivered them. Prints the conversion time
-(and real-time factor), two baselines that decode the same bytes in the same 64 KiB pieces and write
-nothing (the registry's batch decoders, which convert uses, and its streaming decoders, which the
-logger uses), convert's ratio to the first, the size of the capture, and how far the rebuilt times are
-from the simulator's send times (after the constant offset each device's placement has).
+(and real-time factor, wall and CPU), the same conversion with the `mcap` package's writer building the
+records (which must give the same bytes), two baselines that decode the same bytes in the same 64 KiB
+pieces and write nothing (the registry's batch decoders, which convert uses, and its streaming decoders,
+which the logger uses), convert's ratio to the first, the size of the capture, and how far the rebuilt
+times are from the simulator's send times (after the constant offset each device's placement has).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -46,6 +48,7 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--scenario", default="urban-ring", help="a shipped scenario at least that long")
     ap.add_argument("--keep", type=Path, default=None, help="keep the dumps and the capture here")
+    ap.add_argument("--profile", action="store_true", help="profile a third conversion (cProfile, top 25)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     d = drive(args.scenario, seed=1, duration=args.minutes * 60.0)
@@ -60,9 +63,21 @@ def main() -> None:
         out = where / "capture.mcap"
         base, base_frames = decode_only(paths)  # warms the decoders' imports too
         streaming, _ = decode_only(paths, batch=False)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         summary = convert(list(paths.values()), out)
-        conv = time.perf_counter() - start
+        conv, conv_cpu = time.perf_counter() - start, time.process_time() - cpu
+        # the same conversion with the mcap package's writer building the records: same bytes, its time
+        out_mcap = where / "capture-mcap-writer.mcap"
+        os.environ["NAVHIL_MCAP_WRITER"] = "mcap"
+        try:
+            start, cpu = time.perf_counter(), time.process_time()
+            convert(list(paths.values()), out_mcap)
+            with_mcap, with_mcap_cpu = time.perf_counter() - start, time.process_time() - cpu
+        finally:
+            del os.environ["NAVHIL_MCAP_WRITER"]
+        same = out.read_bytes() == out_mcap.read_bytes()
+        if args.profile:
+            profile(paths, where / "profiled.mcap")
         base2, _ = decode_only(paths)
         base = min(base, base2)
         streaming = min(streaming, decode_only(paths, batch=False)[0])
@@ -73,12 +88,25 @@ def main() -> None:
         print(f"baseline, decoding the same bytes only: {base:.2f} s with the batch decoders ({base_frames} "
               f"frames), {streaming:.2f} s with the streaming ones")
         print(f"ratio convert / decode-only (batch): {conv / base:.2f}")
+        print(f"CPU: convert {conv_cpu:.1f} s; with the mcap package's writer {with_mcap_cpu:.1f} s "
+              f"({with_mcap:.1f} s wall), {'the same bytes' if same else 'OTHER BYTES'}")
         print("rebuilt times against the simulator's send times (each device's constant offset removed):")
         report_times(out, d.streams)
         by_rate = where / "kvh-by-rate.mcap"
         convert([paths["kvh"]], by_rate, rates={"kvh": 10.0})
         print("the KVH dump again with --rate kvh=10 (the rig's 600 sentences a minute):")
         report_times(by_rate, {"kvh": d.streams["kvh"]})
+
+
+def profile(paths: dict[str, Path], out: Path) -> None:
+    import cProfile
+    import pstats
+
+    pr = cProfile.Profile()
+    pr.enable()
+    convert(list(paths.values()), out)
+    pr.disable()
+    pstats.Stats(pr).sort_stats("tottime").print_stats(25)
 
 
 def report_times(path: Path, streams: dict[str, list[tuple[float, bytes]]]) -> None:
