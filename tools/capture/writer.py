@@ -37,12 +37,12 @@ from tools.capture.codecs import (
     gps_message,
     heading_message,
     imu_bytes,
-    imu_message,
     solution_fix,
     solution_pose,
     stamp,
 )
 from tools.capture.mcap_records import ENGINES, channel_record, schema_record
+from tools.capture.schemas import Imu
 from tools.errors import check_stop
 
 CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
@@ -258,8 +258,9 @@ class CaptureWriter:
     def frame(self, frame: Frame) -> None:
         """A decoded frame onto its channel (docs/capture-format.md#channels)."""
         t_ns = self._ns(frame.t)
-        if isinstance(frame, ImuFrame):
-            self._proto("/imu", imu_message(frame, t_ns), t_ns)
+        if isinstance(frame, ImuFrame):  # protobuf's bytes without building the message (codecs.imu_bytes)
+            channel = self._channel("/imu", "protobuf", self._schema(Imu.DESCRIPTOR))
+            self._add(channel, t_ns, imu_bytes(frame, t_ns))
         elif isinstance(frame, HeadingFrame):
             self._proto("/compass/heading", heading_message(frame, t_ns), t_ns)
         elif (isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None
