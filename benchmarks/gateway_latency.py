@@ -36,6 +36,7 @@ START = 50.0  # s into the drive: after the Superstar II's time to first fix (45
 PLAN = """
 description = "benchmark"
 open_timeout = 180
+devices = ["imu440", "superstar2", "kvh"]  # the units here read no vehicle bus
 {unit}
 [[checks]]
 name = "ARI"

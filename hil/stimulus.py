@@ -329,11 +329,27 @@ def _run(port_list: list[Port], ends: list[Any], origin: float, speed: float, lo
                 end.send(payload)
             except can.CanError:
                 skipped[k] += 1
+            _drain(end)
     # answer what is still being said, briefly: the last command of a unit gets its reply
     t_end = time.monotonic() + 0.05
     while time.monotonic() < t_end and not stop.is_set():
         serve(0.01)
     return _played(port_list, ends, record, host, replies, skipped)
+
+
+def _drain(bus: Any) -> None:
+    """Throw away what an slcan adapter said back (its transmit acknowledgements): python-can reads them
+    only in ``recv``, which the bench never calls on a bus it plays onto, and an adapter that finds its
+    host not reading stops taking frames (the kernel holds about 20 KB of them for a pty: under 10 s of
+    a babbling node's). Other frames on the bus are not the bench's to record."""
+    port = getattr(bus, "serialPortOrig", None)  # python-can's slcan bus: its serial port
+    if port is None:
+        return
+    try:
+        if port.in_waiting:
+            port.reset_input_buffer()
+    except (OSError, ValueError):
+        pass
 
 
 def _played(port_list: list[Port], ends: list[Any], record: list, host: dict, replies: dict,

@@ -6,9 +6,11 @@ each good one sends a J1939 ARI (PGN 0xF02A) from source address 0x99 carrying t
 payload bytes; and the Superstar II's message #20 (``01 14 EB len data sum16``): for each epoch with a
 fix (operating mode 3) a VP1 (PGN 0xFEF3) with its latitude and longitude (1e-7 deg, offset -210).
 SIGINT or SIGTERM ends it with exit 0, and so do its ports going away (the bench ended);
-``--die-after S`` makes it exit 3 after S seconds (a unit that dies mid-run).
+``--die-after S`` makes it exit 3 after S seconds (a unit that dies mid-run); ``--chatter N`` sends N
+more frames (id 0x7FF, no data) after each ARI, a busy output. Like most senders it never reads its CAN
+port.
 
-    python tests/foreign_unit.py DIR [--die-after S]
+    python tests/foreign_unit.py DIR [--die-after S] [--chatter N]
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import serial
 
 ARI_ID = (6 << 26) | (0xF02A << 8) | 0x99  # priority 6, PGN 0xF02A (ARI), source 0x99
 VP1_ID = (6 << 26) | (0xFEF3 << 8) | 0x99
+CHATTER_ID = 0x7FF
 HEADER = b"\x55\x55S1"
 NAV = b"\x01\x14\xeb"  # SOH, message 20, its complement
 
@@ -87,6 +90,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("ports")
     ap.add_argument("--die-after", type=float)
+    ap.add_argument("--chatter", type=int, default=0)
     args = ap.parse_args()
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -110,6 +114,8 @@ def main() -> int:
                 bus.send(can.Message(arbitration_id=VP1_ID, is_extended_id=True, data=vp1(lat, lon)))
             for payload in packets(buf):
                 bus.send(can.Message(arbitration_id=ARI_ID, is_extended_id=True, data=payload[:8]))
+                for _ in range(args.chatter):
+                    bus.send(can.Message(arbitration_id=CHATTER_ID, is_extended_id=False, data=b""))
     except (serial.SerialException, can.CanError, OSError):
         pass  # the bench has closed its ends: the run is over
     finally:

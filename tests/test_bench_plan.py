@@ -45,6 +45,9 @@ BAD_PLANS = {
     "wrong type": ('[[faults]]\nkind = "corrupt"\ndevice = "imu440"\nstart = 0\nduration = "long"\n',
                    "duration must be"),
     "not TOML": ('[[faults]\n', "is not valid TOML"),
+    "unknown device to play": ('devices = ["gps"]\n', "unknown device 'gps' in devices"),
+    "fault on a device not played": ('devices = ["imu440"]\n[[faults]]\nkind = "silence"\ndevice = "kvh"\n'
+                                     'start = 0\nduration = 1\n', "not among the devices played"),
 }
 
 
@@ -83,6 +86,8 @@ def test_bad_arguments_are_one_line_and_exit_2(capture: Path, tmp_path: Path) ->
         ([str(capture), "--imu", "/nonexistent/tty"], "no port for"),
         ([str(capture), "--imu", "/nonexistent/tty", "--gps", "/nonexistent/a",
           "--compass", "/nonexistent/b"], "cannot open the ports"),
+        ([str(capture), "--ports-dir", str(tmp_path / "p"), "--devices", "kvh,kvh"], "named twice"),
+        ([str(capture), "--ports-dir", str(tmp_path / "p"), "--devices", "imu440,can"], "has no can to play"),
     ]
     for args, expected in cases:
         r = navhil(*args)

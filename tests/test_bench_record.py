@@ -4,26 +4,15 @@ RESULT.mcap's raw channels hold exactly those bytes, in order."""
 
 from __future__ import annotations
 
-import os
-import select
-import subprocess
-import sys
-import time
 from pathlib import Path
 
-from firmware_sim.segments import scenario_from_dict
-from firmware_sim.streams import drive
 from hil.vserial import PtyPair
+from tests.benchkit import drain, replay, scenario, serial_capture
 from tools.bench import plan as plans
 from tools.bench import run as bench
 from tools.capture.reader import Capture
-from tools.capture.simulated import write_capture
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENARIO = scenario_from_dict({
-    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
-    "segments": [{"kind": "standstill", "duration": 1}, {"kind": "accelerate", "speed": 6.0},
-                 {"kind": "cruise", "duration": 5}]})
+SCENARIO = scenario(1, 6.0, 5)
 PLAN = """
 [[faults]]
 kind = "gps-outage"
@@ -85,7 +74,7 @@ baud = 9600
 
 
 def test_what_was_sent_is_the_plan_byte_for_byte(tmp_path: Path) -> None:
-    capture = write_capture(drive(SCENARIO, seed=5, duration=4.0, odometer=None), tmp_path / "c.mcap")
+    capture = serial_capture(tmp_path / "c.mcap", SCENARIO, 5, 4.0)
     plan_path = tmp_path / "plan.toml"
     plan_path.write_text(PLAN)
     plan = plans.load(plan_path)
@@ -93,18 +82,10 @@ def test_what_was_sent_is_the_plan_byte_for_byte(tmp_path: Path) -> None:
     assert len(plan.faults) == 8
     ptys = {d: PtyPair() for d in ("imu440", "superstar2", "kvh")}
     try:
-        proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", str(capture), "--plan",
-                                 str(plan_path), "--imu", ptys["imu440"].path,
-                                 "--gps", ptys["superstar2"].path, "--compass", ptys["kvh"].path,
-                                 "-o", str(tmp_path / "r.mcap")],
-                                cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        got = {d: b"" for d in ptys}
-        deadline = time.monotonic() + 120
-        while proc.poll() is None and time.monotonic() < deadline:
-            ready, _, _ = select.select([p.master for p in ptys.values()], [], [], 0.1)
-            for d, p in ptys.items():
-                if p.master in ready:
-                    got[d] += os.read(p.master, 4096)
+        proc = replay([str(capture), "--plan", str(plan_path), "--imu", ptys["imu440"].path,
+                       "--gps", ptys["superstar2"].path, "--compass", ptys["kvh"].path,
+                       "-o", str(tmp_path / "r.mcap")])
+        got = drain(proc, {d: p.master for d, p in ptys.items()})
         out, err = proc.communicate(timeout=30)
     finally:
         for p in ptys.values():

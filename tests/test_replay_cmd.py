@@ -6,7 +6,6 @@ is shared): these tests catch a lost frame, a wrong match or a fault not applied
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import signal
 import subprocess
@@ -17,21 +16,22 @@ from pathlib import Path
 
 import pytest
 
-from drivers import superstar2
 from drivers.frames import NO_FIX, GpsFrame
-from drivers.superstar2.messages import OP_MODE_NAVIGATION
-from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
+from tests.benchkit import (
+    ROOT,
+    foreign,
+    replay,
+    run_with_foreign,
+    s1_packets,
+    scenario,
+    serial_capture,
+    wait_links,
+)
 from tools.capture.reader import Capture
-from tools.capture.simulated import write_capture
 from tools.capture.writer import CaptureWriter
 
-ROOT = Path(__file__).resolve().parent.parent
-FOREIGN = ROOT / "tests" / "foreign_unit.py"
-SCENARIO = scenario_from_dict({
-    "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
-    "segments": [{"kind": "standstill", "duration": 2}, {"kind": "accelerate", "speed": 8.0},
-                 {"kind": "cruise", "duration": 10}]})
+SCENARIO = scenario(2, 8.0, 10)
 SECONDS = 5.0
 WIDE_MS = 2000.0  # p99 latency any unit stays under even on this shared machine: catches a stuck unit
 MATCH_S = 5.0  # an output this late still matches its stimulus: losses counted are real ones, not load
@@ -56,65 +56,10 @@ within_m = 0.05
 """
 
 
-def with_fix(data: bytes) -> bytes:
-    """A #20 epoch as the receiver sends it with a 3-D fix (the simulated one has none before its time to
-    first fix, 45 s in): so that a GPS outage has fixes to take away."""
-    frames = superstar2.Decoder().feed(data, 0.0)
-    return b"".join(superstar2.encode(dataclasses.replace(
-        f, mode="3d", sats=8, hfom=3.0, vfom=5.0, hdop=1.2, vdop=1.8, vel_enu=(0.0, 0.0, 0.0), speed=0.0,
-        extra={k: v for k, v in f.extra.items() if k != "nav_mode"} | {"op_mode": OP_MODE_NAVIGATION}))
-        if isinstance(f, GpsFrame) else superstar2.encode(f) for f in frames)
-
-
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
     # the serial devices only: the units under test here read no vehicle bus (the CAN test makes its own)
-    d = drive(SCENARIO, seed=3, duration=SECONDS, odometer=None)
-    d.streams["superstar2"] = [(t, with_fix(b)) for t, b in d.streams["superstar2"]]
-    return write_capture(d, tmp_path_factory.mktemp("bench") / "c.mcap")
-
-
-def replay(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "tools.cli", "replay", *args], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-
-
-def wait_links(ports: Path, proc: subprocess.Popen, names=("imu440", "superstar2", "kvh", "out-can")) -> None:
-    deadline = time.monotonic() + 60
-    while not all((ports / n).is_symlink() for n in names):
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "the bench never made its ports"
-        time.sleep(0.05)
-
-
-def foreign(ports: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(FOREIGN), str(ports), *extra], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
-def run_with_foreign(capture: Path, tmp_path: Path, plan: str, *extra: str, unit_args: tuple[str, ...] = ()
-                     ) -> tuple[int, dict, str, subprocess.Popen]:
-    plan_path = tmp_path / "plan.toml"
-    plan_path.write_text(plan)
-    ports = tmp_path / "ports"
-    proc = replay([str(capture), "--ports-dir", str(ports), "--plan", str(plan_path), "--json",
-                   "-o", str(tmp_path / "result.mcap"), "--junit", str(tmp_path / "junit.xml"), *extra])
-    wait_links(ports, proc)
-    unit = foreign(ports, *unit_args)
-    try:
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if unit.poll() is None:
-            unit.send_signal(signal.SIGINT)
-        unit.wait(10)
-    return proc.returncode, json.loads(out), err, unit
-
-
-def s1_packets(capture: Path, start: float = 0.0, end: float = 1e9) -> int:
-    with Capture(capture) as c:
-        raw = list(c.raw("imu440"))
-    first = raw[0][0]
-    return sum(1 for t, _ in raw if start <= t - first < end)
+    return serial_capture(tmp_path_factory.mktemp("bench") / "c.mcap", SCENARIO, 3, SECONDS, fixes=True)
 
 
 def test_a_foreign_unit_answering_every_imu_sample_passes(capture: Path, tmp_path: Path) -> None:
@@ -358,22 +303,14 @@ seed = 4
 def test_device_paths_play_at_once_and_loop(capture: Path) -> None:
     """``--imu/--gps/--compass`` paths (here pty slaves the test holds the other ends of): the replay
     starts without waiting for anyone, and ``--loop 2`` plays the window twice, byte for byte."""
-    import os
-    import select
-
     from hil.vserial import PtyPair
+    from tests.benchkit import drain
 
     ptys = {d: PtyPair() for d in ("imu440", "superstar2", "kvh")}
     try:
         proc = replay([str(capture), "--imu", ptys["imu440"].path, "--gps", ptys["superstar2"].path,
                        "--compass", ptys["kvh"].path, "--json", "--loop", "2", "--to", "1"])
-        got = {d: b"" for d in ptys}
-        deadline = time.monotonic() + 120
-        while proc.poll() is None and time.monotonic() < deadline:
-            ready, _, _ = select.select([p.master for p in ptys.values()], [], [], 0.1)
-            for d, p in ptys.items():
-                if p.master in ready:
-                    got[d] += os.read(p.master, 4096)
+        got = drain(proc, {d: p.master for d, p in ptys.items()})
         out, err = proc.communicate(timeout=30)
     finally:
         for p in ptys.values():
@@ -386,3 +323,17 @@ def test_device_paths_play_at_once_and_loop(capture: Path) -> None:
             once = b"".join(b for t, b in c.raw(d) if t < first + 1.0)
             assert got[d] == once * 2, d
             assert rep["sent"][d]["sent"] == 2 * rep["sent"][d]["scheduled"]
+
+
+def test_devices_plays_the_serial_devices_of_a_capture_with_a_vehicle_bus(tmp_path: Path) -> None:
+    """A simulated drive carries the wheel speed on /can/raw; ``--devices`` leaves it out, so a unit
+    reading only the serial devices is all the run waits for, and DIR/can is never made."""
+    from tools.capture.simulated import write_capture
+
+    path = write_capture(drive(SCENARIO, seed=3, duration=2.0), tmp_path / "c.mcap")
+    with Capture(path) as c:
+        assert "can" in c.raw_devices()
+    rc, rep, err, _ = run_with_foreign(path, tmp_path, ARI_CHECK, "--devices", "imu440,superstar2,kvh")
+    assert rc == 0, (rep, err)
+    assert sorted(rep["sent"]) == ["imu440", "kvh", "superstar2"] and "replay: can " not in err
+    assert rep["checks"][0]["matched"] == s1_packets(path) > 100

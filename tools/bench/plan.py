@@ -52,6 +52,7 @@ UNIT_KEYS: dict[str, tuple[type, ...]] = {"command": (list,), "stop_timeout": NU
 TOP_KEYS: dict[str, tuple[type, ...]] = {
     "capture": (str,), "ports_dir": (str,), "speed": NUM, "from": NUM, "to": NUM, "loop": (int,),
     "open_timeout": NUM, "faults": (list,), "checks": (list,), "unit": (dict,), "description": (str,),
+    "devices": (list,),
 }
 
 
@@ -105,6 +106,7 @@ class Plan:
     stop: float | None = None  # "to"
     loop: int | None = None
     open_timeout: float | None = None
+    devices: tuple[str, ...] | None = None  # the capture's devices to play (None: all it has)
     faults: tuple[Fault, ...] = ()
     checks: tuple[Check, ...] = ()
     unit: Unit | None = None
@@ -156,6 +158,12 @@ def parse(data: Mapping[str, Any], path: Path | None = None) -> Plan:
         raise UserError(f"{where}: to must be after from")
     if "loop" in top and top["loop"] < 1:
         raise UserError(f"{where}: loop must be at least 1")
+    devices = None
+    if "devices" in top:
+        devices = tuple(top["devices"])
+        if not devices or not all(isinstance(d, str) for d in devices):
+            raise UserError(f"{where}: devices must be a non-empty list of device names")
+        devices = check_devices(devices, where)
     faults = tuple(_fault(f, f"{where}: faults[{i}]") for i, f in enumerate(top.get("faults", [])))
     checks = tuple(_check(c, f"{where}: checks[{i}]", i) for i, c in enumerate(top.get("checks", [])))
     names = [c.name for c in checks]
@@ -176,7 +184,19 @@ def parse(data: Mapping[str, Any], path: Path | None = None) -> Plan:
                 capture=(base / top["capture"]) if "capture" in top else None,
                 ports_dir=(base / top["ports_dir"]) if "ports_dir" in top else None,
                 speed=top.get("speed"), start=top.get("from"), stop=top.get("to"), loop=top.get("loop"),
-                open_timeout=top.get("open_timeout"), faults=faults, checks=checks, unit=unit)
+                open_timeout=top.get("open_timeout"), devices=devices, faults=faults, checks=checks,
+                unit=unit)
+
+
+def check_devices(names: Any, where: str) -> tuple[str, ...]:
+    """A list of devices to play, each a device the bench knows, none twice."""
+    known = (*SERIAL_DEVICES, CAN)
+    for d in names:
+        if d not in known:
+            raise UserError(f"{where}: unknown device {d!r} in devices (known: {', '.join(known)})")
+    if len(set(names)) != len(names):
+        raise UserError(f"{where}: a device is named twice in devices")
+    return tuple(names)
 
 
 def _fault(table: Any, where: str) -> Fault:

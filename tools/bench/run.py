@@ -50,6 +50,7 @@ class Options:
     stop: float | None = None
     loop: int = 1
     open_timeout: float = 30.0
+    devices: tuple[str, ...] | None = None  # the capture's devices to play (None: all it has)
     plan: Plan = field(default_factory=Plan)
     status: IO[str] | None = None  # the status line's stream (None: none)
 
@@ -86,6 +87,16 @@ def prepare(o: Options) -> Prepared:
     first = min(s[0][0] for s in plans.values())
     last = max(s[-1][0] for s in plans.values())
     length = last - first
+    if o.devices is not None:
+        lacking = [d for d in o.devices if d not in plans]
+        if lacking:
+            raise UserError(f"{o.capture} has no {', '.join(lacking)} to play (it has "
+                            f"{', '.join(sorted(plans))})")
+        for i, f in enumerate(o.plan.faults):
+            if f.device not in o.devices:
+                raise UserError(f"faults[{i}] ({f.kind}) is on {f.device}, which is not among the devices "
+                                f"played ({', '.join(o.devices)})")
+        plans = {d: s for d, s in plans.items() if d in o.devices}
     check_capture(o.plan, set(plans), (0.0, length))
     a = 0.0 if o.start is None else o.start
     b = length + 1.0 if o.stop is None else o.stop
@@ -211,6 +222,11 @@ class _Reader(threading.Thread):
             if m is not None:
                 self.got.append((time.monotonic(), m))
 
+    def close(self) -> None:
+        self.halt.set()
+        self.join(2.0)
+        self.bus.shutdown()
+
 
 def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[str, str]], None]) -> Outcome:
     """Play ``prepared`` onto the ports, with the unit of the plan if it has one; ``announce`` gets the
@@ -219,8 +235,8 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
 
     from hil import stimulus
     from hil.canlink import SlcanHub
-    from hil.replay import open_bus
     from hil.vserial import PtyPair
+    from tools.bench.outcan import OutCan
 
     ptys: dict[str, PtyPair] = {}
     hubs: list[SlcanHub] = []
@@ -230,7 +246,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
     watch: dict[str, str] = {}  # name -> the pty slave to see opened
     channel_open: dict[str, Callable[[], bool]] = {}  # name -> whether the unit opened its slcan channel
     unit_proc: subprocess.Popen | None = None
-    readers: dict[str, _Reader] = {}
+    readers: dict[str, _Reader | OutCan] = {}
     sim = None
     t0 = None
     interrupted = False
@@ -257,17 +273,16 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
                 ptys[d] = PtyPair()
             if CAN in prepared.schedules:
                 hubs.append(SlcanHub(2))
-            out_hub = SlcanHub(2)
-            hubs.append(out_hub)
+            out_end = OutCan()
             for d, p in ptys.items():
                 watch[d] = p.path
             if CAN in prepared.schedules:
                 watch[CAN] = hubs[0].paths[0]
                 channel_open[CAN] = lambda: hubs[0].is_open(0)
             if reads_out:
-                watch["out-can"] = out_hub.paths[0]
-                channel_open["out-can"] = lambda: out_hub.is_open(0)
-            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_hub.paths[0]}
+                watch["out-can"] = out_end.path
+                channel_open["out-can"] = out_end.is_open
+            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_end.path}
             if CAN in prepared.schedules:
                 slaves[CAN] = hubs[0].paths[0]
             for name in slaves:
@@ -303,17 +318,14 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         mine = {os.getpid(), *(p.pid for p in mp.active_children() if p.pid)}
         out_spec = o.out_can
         if o.ports_dir is not None:
-            out_bus = open_bus(hubs[-1].bus_kwargs(1, CAN_BITRATE))
+            readers["out-can"] = out_end
         elif out_spec is not None:
             from drivers import ports as dports
 
-            out_bus = dports.open_can(out_spec)
+            readers["out-can"] = _Reader(dports.open_can(out_spec))
             ports["out-can"] = out_spec
-        else:
-            out_bus = None
-        if out_bus is not None:
-            readers["out-can"] = _Reader(out_bus)
-            readers["out-can"].start()
+        for r in readers.values():
+            r.start()
         if o.ports_dir is not None:  # the names appear only once the bench is ready to see them opened
             try:
                 for name, slave in slaves.items():
@@ -375,9 +387,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             unit_exit = _stop_unit(unit_proc, plan, notes, workdir)
             time.sleep(0.1 if readers else 0.0)
             for r in readers.values():
-                r.halt.set()
-                r.join(2.0)
-                r.bus.shutdown()
+                r.close()
                 if r.error:
                     notes.append(f"reading the unit's output failed: {r.error}")
         finally:
@@ -394,7 +404,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
 
 
 def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_proc: subprocess.Popen | None,
-            readers: Mapping[str, _Reader], notes: list[str], status: IO[str] | None, t0: float) -> None:
+            readers: Mapping[str, Any], notes: list[str], status: IO[str] | None, t0: float) -> None:
     """Until the last item is off and the unit has had time to answer: status line every second, the
     run ended early when the unit dies."""
     end = (sim.end or t0) + END_SETTLE

@@ -37,6 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compass", help="the KVH C100's serial port")
     p.add_argument("--can", help="the bus the capture's CAN frames go onto (python-can spec)")
     p.add_argument("--out-can", help="the bus the unit writes (python-can spec), recorded and checked")
+    p.add_argument("--devices", type=_device_list,
+                   help="play only these of the capture's devices (imu440,superstar2,kvh,can)")
     p.add_argument("--plan", type=Path, help="a test plan (TOML): faults, unit, checks")
     p.add_argument("--speed", type=number_arg(), help="replay speed factor (default 1)")
     p.add_argument("--from", dest="start", type=number_arg(above=-1e-12),
@@ -82,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
     options = bench.Options(
         capture=Path(capture), ports_dir=ports_dir, targets=targets, can_bus=args.can, out_can=args.out_can,
         speed=args.speed or plan.speed or 1.0, start=start, stop=stop, loop=args.loop or plan.loop or 1,
-        open_timeout=args.open_timeout or plan.open_timeout or DEFAULT_OPEN_TIMEOUT, plan=plan,
-        status=sys.stderr)
+        open_timeout=args.open_timeout or plan.open_timeout or DEFAULT_OPEN_TIMEOUT,
+        devices=args.devices or plan.devices, plan=plan, status=sys.stderr)
     prepared = bench.prepare(options)
     for d, s in prepared.schedules.items():
         if d == "can" or len(s) < 2:
@@ -115,6 +117,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(report.table(rep))
     return 0 if rep["passed"] else 1
+
+
+def _device_list(text: str) -> tuple[str, ...]:
+    from tools.bench.plan import check_devices
+
+    try:
+        return check_devices([d.strip() for d in text.split(",") if d.strip()] or [""], "--devices")
+    except UserError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--devices: ")) from None
 
 
 def _plain(v: object) -> object:

@@ -1,0 +1,106 @@
+"""The unit's CAN output end with ``--ports-dir``: the bench itself plays the slcan adapter the unit writes
+to at ``DIR/out-can``, and reads its frames off the pty in whole reads.
+
+The unit's adapter commands are answered as ``hil.canlink`` answers them (open, bit rate, version,
+status, ...). Each frame line is stamped with the time its last bit would leave a bus of the unit's bit
+rate (frames one after the other, as ``hil.canlink.SlcanHub`` delivers them), from the moment the read
+returned it. An answer the unit does not read is dropped, as an adapter whose buffer is full drops it:
+python-can's ``slcan`` bus reads its port only in ``recv``, so a unit that only sends never reads the
+transmit acknowledgements (``z``/``Z``), and an adapter end that waited for room for them would stop
+taking the unit's frames once about 20 KB of them had piled up (under a minute of a 100 Hz ARI + ACCS
+output), and the unit's next send would wait for ever.
+
+Reading the pty here, instead of through a second slcan end of a hub and python-can (which reads a byte
+a call and polls every millisecond), also leaves more of the machine to the unit and the ports.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+
+import can
+
+from hil import canlink
+from hil.vserial import PtyPair
+
+POLL = 0.05  # s: longest wait between looks at the halt flag
+
+
+def message(line: bytes, t: float) -> can.Message:
+    """A frame line (``hil.canlink.reply`` checked it) as a ``can.Message`` stamped ``t``."""
+    kind = line[:1]
+    extended = kind in b"TRDB"
+    n = 8 if extended else 3
+    ident = int(line[1:1 + n], 16)
+    code = int(line[1 + n:2 + n], 16)
+    fd = kind in b"dDbB"
+    remote = kind in b"rR"
+    length = can.util.dlc2len(code) if fd else code
+    data = b"" if remote else bytes.fromhex(line[2 + n:2 + n + 2 * length].decode())
+    return can.Message(timestamp=t, arbitration_id=ident, is_extended_id=extended, is_remote_frame=remote,
+                       is_fd=fd, bitrate_switch=kind in b"bB", dlc=length, data=data)
+
+
+class OutCan(threading.Thread):
+    """A pty the unit opens at ``path`` as an slcan adapter; ``got`` is what it sent, ``(monotonic s,
+    can.Message)``; ``is_open()`` whether it has opened its channel."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True, name="navhil-bench-out")
+        self.pty = PtyPair()
+        self.path = self.pty.path
+        os.set_blocking(self.pty.master, False)
+        self.channel = canlink._Channel(self.pty.master)
+        self.got: list[tuple[float, can.Message]] = []
+        self.dropped_answers = 0
+        self.halt = threading.Event()
+        self.error = ""
+
+    def is_open(self) -> bool:
+        return self.channel.mode != "closed"
+
+    def _answer(self, data: bytes) -> None:
+        fd = self.pty.master
+        try:
+            if select.select([], [fd], [], 0)[1] and os.write(fd, data) == len(data):
+                return
+        except BlockingIOError:
+            pass
+        self.dropped_answers += 1
+
+    def run(self) -> None:
+        fd = self.pty.master
+        buf = bytearray()
+        bus_free = 0.0
+        while not self.halt.is_set():
+            if not select.select([fd], [], [], POLL)[0]:
+                continue
+            try:
+                data = os.read(fd, 65536)
+            except BlockingIOError:
+                continue
+            except OSError as e:  # the bench holds the slave open, so this is not the unit closing it
+                self.error = e.strerror or type(e).__name__
+                return
+            now = time.monotonic()
+            buf += data
+            while (end := buf.find(canlink.OK)) >= 0:
+                line = bytes(buf[:end])
+                del buf[:end + 1]
+                answer, frame = canlink.reply(self.channel, line)
+                self._answer(answer)
+                if frame is not None:
+                    bus_free = max(bus_free, now) + canlink.frame_bits(frame) / self.channel.bitrate
+                    self.got.append((bus_free, message(frame, bus_free)))
+            if len(buf) > canlink.MAX_LINE:  # garbage without a CR: an adapter drops it too
+                buf.clear()
+                self._answer(canlink.ERROR)
+
+    def close(self) -> None:
+        self.halt.set()
+        if self.is_alive():
+            self.join(2.0)
+        self.pty.close()
