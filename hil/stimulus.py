@@ -38,6 +38,12 @@ from hil.vserial import SLICE, SPIN
 STOP_POLL = 0.05  # s: longest wait between looks at the stop flag
 QUIET_BYTES = 4  # byte times without a host byte that end a command burst
 QUIET_MIN = 0.002  # s
+# lateness histogram: log-spaced bins from LATE_LOW, LATE_PER_DECADE a decade (12 % wide), over
+# LATE_DECADES; bin 0 holds everything earlier than LATE_LOW, the last everything beyond the top
+LATE_LOW = 1e-6  # s
+LATE_PER_DECADE = 20
+LATE_DECADES = 7
+LATE_BINS = LATE_PER_DECADE * LATE_DECADES + 2
 
 
 class StimulusError(Exception):
@@ -91,7 +97,8 @@ class Stimulus:
     """The ports of a run in their own forked process (start it from the main thread before other
     threads). ``go(t0)`` starts the schedules at monotonic ``t0``; ``stop()`` ends early; ``result()``
     waits for what was played. ``progress`` is shared: per port the items sent so far and the worst
-    lateness (s) since a reader last set it to 0 (``worst_lateness``), for a status line."""
+    lateness (s) since a reader last set it to 0 (``worst_lateness``), for a status line; so is
+    ``histogram``, each port's lateness so far in ``LATE_BINS`` counts (``lateness_quantile``)."""
 
     def __init__(self, port_list: Sequence[Port], speed: float = 1.0, loops: int = 1,
                  span: float | None = None) -> None:
@@ -108,9 +115,10 @@ class Stimulus:
         self.speed, self.loops = speed, loops
         ctx = mp.get_context("fork")
         self.progress = ctx.Array("d", 2 * len(self.ports), lock=False)
+        self.histogram = ctx.Array("q", LATE_BINS * len(self.ports), lock=False)
         self.t0: float | None = None
-        self._workers = Workers(_child, [(self.ports, self.origin, speed, loops, self.span, self.progress)],
-                                "navhil-bench-ports", StimulusError)
+        self._workers = Workers(_child, [(self.ports, self.origin, speed, loops, self.span, self.progress,
+                                          self.histogram)], "navhil-bench-ports", StimulusError)
 
     @property
     def end(self) -> float | None:
@@ -125,6 +133,11 @@ class Stimulus:
         late = self.progress[2 * k + 1]
         self.progress[2 * k + 1] = 0.0
         return late
+
+    def lateness_quantile(self, k: int, q: float) -> float | None:
+        """Port ``k``'s lateness (s) at quantile ``q`` of every item sent so far, to the top of its bin
+        (None before the first)."""
+        return late_quantile(self.histogram[k * LATE_BINS:(k + 1) * LATE_BINS], q)
 
     def go(self, t0: float) -> None:
         self.t0 = t0
@@ -206,8 +219,31 @@ class _Line:
             self.t_last = now
 
 
+def late_bin(late: float) -> int:
+    """The histogram bin of a lateness (s)."""
+    if not late >= LATE_LOW:
+        return 0
+    return min(LATE_BINS - 1, 1 + int(math.log10(late / LATE_LOW) * LATE_PER_DECADE))
+
+
+def late_quantile(counts: Sequence[int], q: float) -> float | None:
+    """The lateness (s) at quantile ``q`` of a histogram: the top of the bin that holds the
+    ``ceil(q * n)``-th smallest (so never below the true figure, and at most one bin above it); the last
+    bin has no top and reads as infinity."""
+    n = sum(counts)
+    if n == 0:
+        return None
+    rank = max(1, math.ceil(q * n - 1e-9))
+    seen = 0
+    for k, c in enumerate(counts):
+        seen += c
+        if seen >= rank:
+            return math.inf if k == LATE_BINS - 1 else LATE_LOW * 10 ** (k / LATE_PER_DECADE)
+    return math.inf
+
+
 def _child(port_list: list[Port], origin: float, speed: float, loops: int, span: float, progress: Any,
-           stop: Any, conn: Any) -> None:
+           histogram: Any, stop: Any, conn: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # stop() ends the run, with its record
 
     def open_all(opened: list[Any]) -> list[Any]:
@@ -222,7 +258,7 @@ def _child(port_list: list[Port], origin: float, speed: float, loops: int, span:
         return out
 
     work_in_child(conn, open_all, lambda ends: _run(port_list, ends, origin, speed, loops, span, progress,
-                                                      stop, conn))
+                                                      histogram, stop, conn))
 
 
 # an event: (due, port number, payload, wire start or None, loop, index, last piece of its item)
@@ -251,7 +287,7 @@ def _events(k: int, port: Port, line: Any, t0: float, origin: float, speed: floa
 
 
 def _run(port_list: list[Port], ends: list[Any], origin: float, speed: float, loops: int, span: float,
-         progress: Any, stop: Any, conn: Any) -> dict[str, Played]:
+         progress: Any, histogram: Any, stop: Any, conn: Any) -> dict[str, Played]:
     lines = {e.fd: e for e in ends if isinstance(e, _Line) and e.responder is not None}
     for fd in lines:
         os.set_blocking(fd, False)
@@ -313,6 +349,7 @@ def _run(port_list: list[Port], ends: list[Any], origin: float, speed: float, lo
             rec[3].append(wire_start + late)
             progress[2 * k] += 1
             progress[2 * k + 1] = max(progress[2 * k + 1], late)  # the status line takes and resets it
+            histogram[k * LATE_BINS + late_bin(late)] += 1
         if isinstance(end, _Line):
             end.mid_write = not last
             end.write(payload)

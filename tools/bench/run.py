@@ -409,7 +409,6 @@ def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_pro
     run ended early when the unit dies."""
     end = (sim.end or t0) + END_SETTLE
     next_status = time.monotonic() + STATUS_EVERY
-    names = [p.name for p in sim.ports]
     total = sum(len(p.schedule) for p in sim.ports) * sim.loops
     while time.monotonic() < end:
         if unit_proc is not None and unit_proc.poll() is not None:
@@ -427,14 +426,29 @@ def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_pro
         now = time.monotonic()
         if status is not None and now >= next_status:
             next_status += STATUS_EVERY
-            sent = [int(sim.progress[2 * k]) for k in range(len(names))]
-            parts = [f"{n} {c} (late <= {sim.worst_lateness(k) * 1e3:.2f} ms)" for k, (n, c)
-                     in enumerate(zip(names, sent, strict=True))]
-            parts += [f"{n} {len(r.got)} received" for n, r in readers.items()]
-            done = sum(sent) / total if total else 1.0
-            print(f"replay: {max(0.0, now - t0):.0f} s, {done:.0%}: " + ", ".join(parts), file=status,
-                  flush=True)
+            print(status_line(sim, readers, now - t0, end - END_SETTLE - t0, total), file=status, flush=True)
         time.sleep(0.05)
+    if status is not None:  # the run's totals
+        print(status_line(sim, readers, time.monotonic() - t0, end - END_SETTLE - t0, total), file=status,
+              flush=True)
+
+
+def status_line(sim: Any, readers: Mapping[str, Any], elapsed: float, length: float, total: int) -> str:
+    """``replay: 12 s of 60 s, 20%: imu440 1200 sent, late p99 0.31 ms (last 1 s <= 0.52 ms); ...;
+    out-can 2400 received``: per port the items sent, their lateness p99 over the run so far (from the
+    stimulus's histogram: to the top of its bin, 12 % wide) and the worst since the last line."""
+    parts = []
+    sent_all = 0
+    for k, p in enumerate(sim.ports):
+        sent = int(sim.progress[2 * k])
+        sent_all += sent
+        p99 = sim.lateness_quantile(k, 0.99)
+        figure = "-" if p99 is None else f"{p99 * 1e3:.2f} ms"
+        worst = sim.worst_lateness(k) * 1e3
+        parts.append(f"{p.name} {sent} sent, late p99 {figure} (last 1 s <= {worst:.2f} ms)")
+    parts += [f"{n} {len(r.got)} received" for n, r in readers.items()]
+    done = sent_all / total if total else 1.0
+    return f"replay: {max(0.0, elapsed):.0f} s of {max(0.0, length):.0f} s, {done:.0%}: " + "; ".join(parts)
 
 
 def _start_unit(plan: Plan, ports: Mapping[str, str], ports_dir: Path | None, workdir: Path
