@@ -4,7 +4,8 @@ dropped: the bench starts once a unit holds every port) and ``DIR/out-can`` (an 
 python-can). It finds the IMU-440's S1 packets itself (``55 55 'S1' len payload CRC-16/AUG-CCITT``) and for
 each good one sends a J1939 ARI (PGN 0xF02A) from source address 0x99 carrying the packet's first eight
 payload bytes; and the Superstar II's message #20 (``01 14 EB len data sum16``): for each epoch with a
-fix (operating mode 3) a VP1 (PGN 0xFEF3) with its latitude and longitude (1e-7 deg, offset -210).
+fix (operating mode 3) a VP1 (PGN 0xFEF3) with its latitude and longitude (1e-7 deg, offset -210), and,
+where ``DIR/out-gga`` exists, an NMEA GGA sentence of the same fix on it (19200 baud).
 SIGINT or SIGTERM ends it with exit 0, and so do its ports going away (the bench ended);
 ``--die-after S`` makes it exit 3 after S seconds (a unit that dies mid-run); ``--chatter N`` sends N
 more frames (id 0x7FF, no data) after each ARI, a busy output. Like most senders it never reads its CAN
@@ -57,6 +58,19 @@ def fixes(buf: bytearray) -> list[tuple[float, float]]:
             out.append((math.degrees(lat), math.degrees(lon)))
 
 
+def gga(lat: float, lon: float) -> bytes:
+    """``$GPGGA`` of a fix: degrees and minutes to 1e-5, quality 1, no time or altitude."""
+    def angle(v: float, width: int, signs: str) -> str:
+        a = abs(v)
+        return f"{int(a):0{width}d}{(a - int(a)) * 60:08.5f},{signs[v < 0]}"
+
+    body = f"GPGGA,,{angle(lat, 2, 'NS')},{angle(lon, 3, 'EW')},1,08,1.0,,M,,M,,"
+    check = 0
+    for c in body.encode():
+        check ^= c
+    return f"${body}*{check:02X}\r\n".encode()
+
+
 def vp1(lat: float, lon: float) -> bytes:
     return struct.pack("<II", round((lat + 210) / 1e-7), round((lon + 210) / 1e-7))
 
@@ -98,6 +112,8 @@ def main() -> int:
     port = serial.Serial(os.path.join(args.ports, "imu440"), 115200, timeout=0.05)
     others = [serial.Serial(os.path.join(args.ports, name), baud, timeout=0)
               for name, baud in (("superstar2", 19200), ("kvh", 4800))]
+    out_gga = os.path.join(args.ports, "out-gga")
+    gga_port = serial.Serial(out_gga, 19200, timeout=0) if os.path.exists(out_gga) else None
     bus = can.Bus(interface="slcan", channel=os.path.join(args.ports, "out-can"), bitrate=500000,
                   sleep_after_open=0)
     start = time.monotonic()
@@ -112,6 +128,8 @@ def main() -> int:
             others[1].read(others[1].in_waiting)
             for lat, lon in fixes(gps):
                 bus.send(can.Message(arbitration_id=VP1_ID, is_extended_id=True, data=vp1(lat, lon)))
+                if gga_port is not None:
+                    gga_port.write(gga(lat, lon))
             for payload in packets(buf):
                 bus.send(can.Message(arbitration_id=ARI_ID, is_extended_id=True, data=payload[:8]))
                 for _ in range(args.chatter):
@@ -119,7 +137,7 @@ def main() -> int:
     except (serial.SerialException, can.CanError, OSError):
         pass  # the bench has closed its ends: the run is over
     finally:
-        for p in (port, *others):
+        for p in (port, *others, *([gga_port] if gga_port is not None else [])):
             p.close()
         try:
             bus.shutdown()

@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import can
 import numpy as np
 
 from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame
@@ -60,8 +61,20 @@ def message_name(msg: Any) -> str | None:
         return None
 
 
+def kind_of(msg: Any) -> str | None:
+    """What a check's ``message`` names: a CAN message's parameter group, a serial output frame's type."""
+    if isinstance(msg, can.Message):
+        return message_name(msg)
+    return type(msg).__name__
+
+
 def _position(msg: Any) -> tuple[float, float] | None:
     from drivers.j1939.codec import DB
+
+    if isinstance(msg, GpsFrame):  # a serial output's fix (radians)
+        if msg.mode in NO_FIX or msg.lat is None or msg.lon is None:
+            return None
+        return msg.lat, msg.lon
 
     try:
         v = DB.get_message_by_frame_id(msg.arbitration_id).decode(bytes(msg.data), decode_choices=False)
@@ -148,7 +161,7 @@ def evaluate(outcome: Outcome, checks: Sequence[Check]) -> list[Result]:
         windows = _windows(outcome, c, run)
         seconds = sum(b - a for a, b in windows)
         outs = [(t, m) for t, m in outcome.outputs.get(c.output, [])
-                if c.message == "any" or message_name(m) == c.message]
+                if c.message == "any" or kind_of(m) == c.message]
         # a unit answers the run's last stimuli after them: the window that ends with the run counts
         # its messages up to TAIL s later (the rate is still over the window's own seconds)
         counted = [(a, b + TAIL if b >= run[1] else b) for a, b in windows]

@@ -19,7 +19,10 @@ from tools.errors import UserError
 
 SERIAL_DEVICES = ("imu440", "superstar2", "kvh")
 CAN = "can"
-OUTPUTS = ("out-can",)  # the unit's outputs the bench makes with --ports-dir
+OUTPUTS = ("out-can",)  # the unit's outputs the bench makes with --ports-dir (and out-NAME of [outputs])
+# what a check on a serial output counts: its decoded frames of one type, or any
+FRAME_TYPES = ("ImuFrame", "ImuDeltaFrame", "GpsFrame", "HeadingFrame", "MessageFrame")
+OUTPUT_KEYS: dict[str, tuple[type, ...]] = {"device": (str,), "baud": (int,), "port": (str,)}
 NUM = (int, float)
 
 # fault kind -> (devices it applies to, its own keys and their types)
@@ -52,7 +55,7 @@ UNIT_KEYS: dict[str, tuple[type, ...]] = {"command": (list,), "stop_timeout": NU
 TOP_KEYS: dict[str, tuple[type, ...]] = {
     "capture": (str,), "ports_dir": (str,), "speed": NUM, "from": NUM, "to": NUM, "loop": (int,),
     "open_timeout": NUM, "faults": (list,), "checks": (list,), "unit": (dict,), "description": (str,),
-    "devices": (list,),
+    "devices": (list,), "outputs": (dict,),
 }
 
 
@@ -89,6 +92,21 @@ class Check:
 
 
 @dataclass(frozen=True)
+class SerialOutput:
+    """A serial port the unit writes: ``DIR/out-NAME`` with --ports-dir, else ``port``; recorded as
+    ``out-NAME``, decoded by ``device``'s decoder when given, at ``baud``."""
+
+    name: str
+    device: str | None = None
+    baud: int = 115200
+    port: str | None = None
+
+    @property
+    def output(self) -> str:
+        return f"out-{self.name}"
+
+
+@dataclass(frozen=True)
 class Unit:
     command: tuple[str, ...]
     stop_timeout: float = 30.0
@@ -110,6 +128,7 @@ class Plan:
     faults: tuple[Fault, ...] = ()
     checks: tuple[Check, ...] = ()
     unit: Unit | None = None
+    outputs: tuple[SerialOutput, ...] = ()
 
 
 def _where(path: Path | None) -> str:
@@ -165,7 +184,10 @@ def parse(data: Mapping[str, Any], path: Path | None = None) -> Plan:
             raise UserError(f"{where}: devices must be a non-empty list of device names")
         devices = check_devices(devices, where)
     faults = tuple(_fault(f, f"{where}: faults[{i}]") for i, f in enumerate(top.get("faults", [])))
-    checks = tuple(_check(c, f"{where}: checks[{i}]", i) for i, c in enumerate(top.get("checks", [])))
+    outputs = tuple(_output(name, t, f"{where}: outputs.{name}")
+                    for name, t in top.get("outputs", {}).items())
+    checks = tuple(_check(c, f"{where}: checks[{i}]", i, outputs)
+                   for i, c in enumerate(top.get("checks", [])))
     names = [c.name for c in checks]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: two checks have the same name")
@@ -185,7 +207,31 @@ def parse(data: Mapping[str, Any], path: Path | None = None) -> Plan:
                 ports_dir=(base / top["ports_dir"]) if "ports_dir" in top else None,
                 speed=top.get("speed"), start=top.get("from"), stop=top.get("to"), loop=top.get("loop"),
                 open_timeout=top.get("open_timeout"), devices=devices, faults=faults, checks=checks,
-                unit=unit)
+                unit=unit, outputs=outputs)
+
+
+def _output(name: str, table: Any, where: str) -> SerialOutput:
+    if not isinstance(table, dict):
+        raise UserError(f"{where} must be a table ([outputs.{name}])")
+    output_name(name, where)
+    t = _typed(table, OUTPUT_KEYS, where)
+    device = t.get("device")
+    if device is not None and device not in SERIAL_DEVICES:
+        raise UserError(f"{where}: unknown device {device!r} to decode it (known: "
+                        f"{', '.join(SERIAL_DEVICES)})")
+    from drivers import registry
+
+    baud = int(t.get("baud", registry.get(device).baud if device else 115200))
+    if not 300 <= baud <= 4_000_000:
+        raise UserError(f"{where}: baud must be 300 to 4000000")
+    return SerialOutput(name, device, baud, t.get("port"))
+
+
+def output_name(name: str, where: str) -> str:
+    """A serial output's name: letters, digits, ``-`` and ``_``; not ``can``."""
+    if not name or name == "can" or not all(c.isalnum() or c in "-_" for c in name) or not name.isascii():
+        raise UserError(f"{where}: an output's name is letters, digits, - and _ (and not can), not {name!r}")
+    return name
 
 
 def check_devices(names: Any, where: str) -> tuple[str, ...]:
@@ -234,13 +280,14 @@ def _fault(table: Any, where: str) -> Fault:
     return Fault(kind, float(t["start"]), float(t["duration"]), device, int(t.get("seed", 0)), params)
 
 
-def _check(table: Any, where: str, i: int) -> Check:
+def _check(table: Any, where: str, i: int, outputs: tuple[SerialOutput, ...] = ()) -> Check:
     if not isinstance(table, dict):
         raise UserError(f"{where} must be a table ([[checks]])")
     t = _typed(table, CHECK_KEYS, where)
     output = t.get("output", "out-can")
-    if output not in OUTPUTS:
-        raise UserError(f"{where}: unknown output {output!r} (known: {', '.join(OUTPUTS)})")
+    known = (*OUTPUTS, *(o.output for o in outputs))
+    if output not in known:
+        raise UserError(f"{where}: unknown output {output!r} (known: {', '.join(known)})")
     after = t.get("after")
     if after is not None and after not in STIMULI:
         raise UserError(f"{where}: unknown stimulus {after!r} for after (known: {', '.join(STIMULI)})")
@@ -251,7 +298,14 @@ def _check(table: Any, where: str, i: int) -> Check:
         raise UserError(f"{where}: message (a J1939 parameter group name such as ARI, or any) is missing")
     from drivers.j1939.pgns import BY_NAME
 
-    if t["message"] != "any" and t["message"] not in BY_NAME:
+    serial = next((o for o in outputs if o.output == output), None)
+    if serial is not None:
+        if serial.device is None:
+            raise UserError(f"{where}: output {output} has no device to decode it: checks need its frames")
+        if t["message"] != "any" and t["message"] not in FRAME_TYPES:
+            raise UserError(f"{where}: unknown message {t['message']!r} for a serial output (known: any, "
+                            f"{', '.join(FRAME_TYPES)})")
+    elif t["message"] != "any" and t["message"] not in BY_NAME:
         raise UserError(f"{where}: unknown message {t['message']!r} (known: any, {', '.join(BY_NAME)})")
     needs_after = [k for k in ("latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_max", "within_m")
                    if k in t]

@@ -76,6 +76,8 @@ class Outcome:
     unit_exit: int | None = None
     speed: float = 1.0
     origin: float = 0.0
+    out_raw: dict[str, list[tuple[float, bytes]]] = field(default_factory=dict)  # serial outputs' reads
+    serial_outputs: tuple[Any, ...] = ()  # the plan's SerialOutput each
 
 
 def prepare(o: Options) -> Prepared:
@@ -236,7 +238,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
     from hil import stimulus
     from hil.canlink import SlcanHub
     from hil.vserial import PtyPair
-    from tools.bench.outcan import OutCan
+    from tools.bench.outputs import OutCan, SerialOut
 
     ptys: dict[str, PtyPair] = {}
     hubs: list[SlcanHub] = []
@@ -246,7 +248,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
     watch: dict[str, str] = {}  # name -> the pty slave to see opened
     channel_open: dict[str, Callable[[], bool]] = {}  # name -> whether the unit opened its slcan channel
     unit_proc: subprocess.Popen | None = None
-    readers: dict[str, _Reader | OutCan] = {}
+    readers: dict[str, _Reader | OutCan | SerialOut] = {}
     sim = None
     t0 = None
     interrupted = False
@@ -260,6 +262,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         if CAN in prepared.schedules and o.can_bus is None:
             raise UserError("the capture has /can/raw: give --ports-dir or --can BUS")
     reads_out = any(c.output == "out-can" for c in plan.checks)
+    serial_outs: dict[str, SerialOut] = {}
     try:
         tracks: list[Any] = []
         if o.ports_dir is not None:
@@ -274,6 +277,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             if CAN in prepared.schedules:
                 hubs.append(SlcanHub(2))
             out_end = OutCan()
+            serial_outs = {s.output: SerialOut(s.baud) for s in plan.outputs}
             for d, p in ptys.items():
                 watch[d] = p.path
             if CAN in prepared.schedules:
@@ -282,7 +286,11 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             if reads_out:
                 watch["out-can"] = out_end.path
                 channel_open["out-can"] = out_end.is_open
-            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_end.path}
+            for c in plan.checks:
+                if c.output in serial_outs:
+                    watch[c.output] = serial_outs[c.output].path
+            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_end.path,
+                      **{n: r.path for n, r in serial_outs.items()}}
             if CAN in prepared.schedules:
                 slaves[CAN] = hubs[0].paths[0]
             for name in slaves:
@@ -294,6 +302,15 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             if CAN in prepared.schedules:
                 ports[CAN] = str(o.ports_dir / CAN)
             ports["out-can"] = str(o.ports_dir / "out-can")
+            ports.update({n: str(o.ports_dir / n) for n in serial_outs})
+        else:
+            for s in plan.outputs:
+                assert s.port is not None
+                try:
+                    serial_outs[s.output] = SerialOut(s.baud, s.port)
+                except (OSError, ValueError) as e:
+                    raise UserError(f"cannot open {s.output}'s port {s.port}: {e}") from None
+                ports[s.output] = s.port
         for d in serial_devices:
             target: int | str = ptys[d].master if d in ptys else o.targets[d]
             tracks.append(stimulus.SerialPort(d, target, prepared.schedules[d], prepared.bauds[d],
@@ -324,6 +341,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
 
             readers["out-can"] = _Reader(dports.open_can(out_spec))
             ports["out-can"] = out_spec
+        readers.update(serial_outs)
         for r in readers.values():
             r.start()
         if o.ports_dir is not None:  # the names appear only once the bench is ready to see them opened
@@ -399,8 +417,25 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             for p in ptys.values():
                 p.close()
     origin = min(s[0][0] for s in prepared.schedules.values())
-    return Outcome(prepared, t0, played, {n: r.got for n, r in readers.items()}, ports, notes, interrupted,
-                   unit_exit, o.speed, origin)
+    outputs: dict[str, list[tuple[float, Any]]] = {n: r.got for n, r in readers.items()
+                                                   if n not in serial_outs}
+    for s in plan.outputs:
+        if s.output in serial_outs:
+            outputs[s.output] = decode_output(s, serial_outs[s.output].got)
+    return Outcome(prepared, t0, played, outputs, ports, notes, interrupted, unit_exit, o.speed, origin,
+                   {n: r.got for n, r in serial_outs.items()}, plan.outputs)
+
+
+def decode_output(s: Any, reads: list[tuple[float, bytes]]) -> list[tuple[float, Any]]:
+    """A serial output's frames, ``(first byte's time, frame)``, by its device's decoder (none without)."""
+    from drivers import registry
+
+    if s.device is None:
+        return []
+    dec = registry.get(s.device).decoder(s.baud)
+    frames = [f for t, data in reads for f in dec.feed(data, t)]
+    frames.extend(dec.finish())
+    return [(f.t, f) for f in frames if f.t is not None]
 
 
 def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_proc: subprocess.Popen | None,
@@ -533,7 +568,7 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
     import dataclasses
     import json
 
-    from drivers.frames import MessageFrame
+    from drivers.frames import MessageFrame, frame_to_dict
     from tools.bench.checks import message_name
     from tools.capture.codecs import can_text
     from tools.capture.writer import CaptureWriter
@@ -543,6 +578,8 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
     devices: dict[str, Any] = {d: {"baud": b} for d, b in p.bauds.items() if d != CAN}
     if CAN in p.bauds:
         devices[CAN] = {"bus": f"slcan:bench@{p.bauds[CAN]}"}
+    for s in outcome.serial_outputs:
+        devices[s.output] = {"baud": s.baud, "output": True, "decoded_as": s.device}
     bench = {"ports": outcome.ports, "faults": [f.as_dict() for f in p.faults]}
     meta = {"devices": devices, "source": "navhil replay", "bench": bench}
     entries: list[tuple[float, int, Callable[[CaptureWriter, float], None]]] = []  # monotonic s
@@ -566,9 +603,15 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
             add(t, lambda w, rel, f=f: w.frame(dataclasses.replace(f, t=rel)))
     for name, got in outcome.outputs.items():
         for t, m in got:
-            f = MessageFrame(name, message_name(m) or "can", None, {
-                "candump": can_text(m).decode(), "id": m.arbitration_id, "hex": bytes(m.data).hex()})
+            if isinstance(m, can.Message):
+                f = MessageFrame(name, message_name(m) or "can", None, {
+                    "candump": can_text(m).decode(), "id": m.arbitration_id, "hex": bytes(m.data).hex()})
+            else:  # a serial output's frame, decoded
+                f = MessageFrame(name, type(m).__name__, None, frame_to_dict(dataclasses.replace(m, t=None)))
             add(t, lambda w, rel, f=f: w.frame(dataclasses.replace(f, t=rel)))
+    for name, reads in outcome.out_raw.items():
+        for t, data in reads:
+            add(t, lambda w, rel, data=data, name=name: w.raw(name, rel, data))
     for f in p.faults:
         a, b = fault_span(outcome, f)
         frame = MessageFrame("faults", f.kind, None, {**f.as_dict(), "run_start": a - t0, "run_end": b - t0})

@@ -18,6 +18,7 @@ import math
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from tools.capture.atomic import check_output
 from tools.cli.arguments import number_arg
@@ -37,6 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compass", help="the KVH C100's serial port")
     p.add_argument("--can", help="the bus the capture's CAN frames go onto (python-can spec)")
     p.add_argument("--out-can", help="the bus the unit writes (python-can spec), recorded and checked")
+    p.add_argument("--out-serial", action="append", default=[], metavar="NAME=PORT", type=_out_serial,
+                   help="a serial port the unit writes, recorded as out-NAME (the plan's outputs.NAME)")
     p.add_argument("--devices", type=_device_list,
                    help="play only these of the capture's devices (imu440,superstar2,kvh,can)")
     p.add_argument("--plan", type=Path, help="a test plan (TOML): faults, unit, checks")
@@ -60,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.bench import run as bench
 
     plan = plans.load(args.plan) if args.plan is not None else plans.Plan()
+    plan = _with_outputs(plan, dict(args.out_serial))
     capture = args.capture or plan.capture
     if capture is None:
         raise UserError("no capture: give CAPTURE or capture in the plan")
@@ -67,8 +71,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"cannot read {capture}: no such file")
     ports_dir = args.ports_dir or plan.ports_dir
     targets = {d: v for d, v in (("imu440", args.imu), ("superstar2", args.gps), ("kvh", args.compass)) if v}
-    if ports_dir is not None and (targets or args.can or args.out_can):
-        raise UserError("give --ports-dir or the ports (--imu, --gps, --compass, --can, --out-can), not both")
+    if ports_dir is not None and (targets or args.can or args.out_can or args.out_serial):
+        raise UserError("give --ports-dir or the ports (--imu, --gps, --compass, --can, --out-can, "
+                        "--out-serial), not both")
+    if ports_dir is None and (targets or args.can):
+        lacking = [s.name for s in plan.outputs if s.port is None]
+        if lacking:
+            raise UserError(f"no port for the output {lacking[0]}: give --out-serial {lacking[0]}=PORT")
     if ports_dir is None and not targets and plan.unit is None:
         raise UserError("no ports: give --ports-dir DIR or --imu / --gps / --compass")
     outputs = [p for p in (args.output, args.junit, args.png) if p is not None]
@@ -117,6 +126,32 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(report.table(rep))
     return 0 if rep["passed"] else 1
+
+
+def _out_serial(text: str) -> tuple[str, str]:
+    from tools.bench.plan import output_name
+
+    name, eq, port = text.partition("=")
+    if not eq or not port:
+        raise argparse.ArgumentTypeError(f"must be NAME=PORT, not {text!r}")
+    try:
+        return output_name(name, "--out-serial"), port
+    except UserError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--out-serial: ")) from None
+
+
+def _with_outputs(plan: Any, ports: dict[str, str]) -> Any:
+    """The plan with ``--out-serial`` ports: an output of the plan takes its port, another is added
+    (recorded, not decoded)."""
+    import dataclasses
+
+    from tools.bench.plan import SerialOutput
+
+    if not ports:
+        return plan
+    outputs = [dataclasses.replace(s, port=ports.pop(s.name)) if s.name in ports else s for s in plan.outputs]
+    outputs += [SerialOutput(name, port=port) for name, port in ports.items()]
+    return dataclasses.replace(plan, outputs=tuple(outputs))
 
 
 def _device_list(text: str) -> tuple[str, ...]:

@@ -1,5 +1,7 @@
-"""The unit's CAN output end with ``--ports-dir``: the bench itself plays the slcan adapter the unit writes
-to at ``DIR/out-can``, and reads its frames off the pty in whole reads.
+"""The unit's outputs as the bench reads them: ``SerialOut``, a serial port it writes (a pty at
+``DIR/out-NAME`` with ``--ports-dir``, or a real port), and ``OutCan``, its CAN output end with
+``--ports-dir``: the bench itself plays the slcan adapter the unit writes to at ``DIR/out-can``, and
+reads its frames off the pty in whole reads.
 
 The unit's adapter commands are answered as ``hil.canlink`` answers them (open, bit rate, version,
 status, ...). Each frame line is stamped with the time its last bit would leave a bus of the unit's bit
@@ -104,3 +106,50 @@ class OutCan(threading.Thread):
         if self.is_alive():
             self.join(2.0)
         self.pty.close()
+
+
+class SerialOut(threading.Thread):
+    """A serial port the unit writes: a pty it opens at ``path`` (``target`` None), or a device path /
+    pyserial URL opened at ``baud``; ``got`` is every read, ``(monotonic s when it returned, bytes)``."""
+
+    def __init__(self, baud: int, target: str | None = None) -> None:
+        super().__init__(daemon=True, name="navhil-bench-out-serial")
+        self.pty = PtyPair() if target is None else None
+        self.serial = None
+        if self.pty is not None:
+            self.path = self.pty.path
+            self.fd = self.pty.master
+        else:
+            from drivers import ports
+
+            assert target is not None
+            self.serial = ports.open_serial(target, baud, timeout=POLL)
+            self.path = target
+            self.fd = -1
+        self.got: list[tuple[float, bytes]] = []
+        self.halt = threading.Event()
+        self.error = ""
+
+    def run(self) -> None:
+        while not self.halt.is_set():
+            try:
+                if self.serial is not None:
+                    data = self.serial.read(max(1, self.serial.in_waiting))
+                elif select.select([self.fd], [], [], POLL)[0]:
+                    data = os.read(self.fd, 65536)
+                else:
+                    continue
+            except (OSError, ValueError) as e:  # the serial port went away
+                self.error = str(e) or type(e).__name__
+                return
+            if data:
+                self.got.append((time.monotonic(), data))
+
+    def close(self) -> None:
+        self.halt.set()
+        if self.is_alive():
+            self.join(2.0)
+        if self.pty is not None:
+            self.pty.close()
+        if self.serial is not None:
+            self.serial.close()
