@@ -3,6 +3,7 @@ outputs recorded and checked (``navhil replay``, docs/bench.md).
 
 - ``plan``: the TOML test plan, checked with one-line errors;
 - ``run``: the ports, the devices answering, the unit's outputs recorded, ``RESULT.mcap``;
+- ``outputs``: the unit's outputs as the bench reads them (its CAN output's adapter, serial outputs);
 - ``checks``: rates, gaps, latency from the stimulus, values, behaviour around faults;
 - ``report``: the verdict as a table, JSON, JUnit XML and a PNG.
 

@@ -1,12 +1,13 @@
 """The plan's checks over a run: the unit's output messages against the stimulus as it was actually sent.
 
-Per check: the output messages of one kind (a J1939 parameter group by name, from the DBC, or ``any``) in
-its window (``all``, ``faults``: inside the spans of the faults (of kind ``fault`` if given), ``clean``:
-outside them; a window ending with the run takes the unit's messages up to ``TAIL`` s later, its answers
-to the last stimuli); their rate (messages / window seconds) against ``rate_hz`` +- ``rate_tolerance`` (a
-share), the longest gap between two of them; and with ``after`` (the stimulus: ``imu440`` every IMU
-sample, ``superstar2`` every GPS epoch, ``fix`` the epochs with a fix, ``kvh`` every heading) the
-latency from each stimulus's first byte on the wire to the output matched to it.
+Per check: the output messages of one kind (a J1939 parameter group by name, from the DBC, or ``any``; on
+a serial output its decoded frames of one type) in its window (``all``, ``faults``: inside the spans of
+the faults (of kind ``fault`` if given), ``clean``: outside them; a window ending with the run takes the
+unit's messages up to ``TAIL`` s later, its answers to the last stimuli); their rate (messages / window
+seconds) against ``rate_hz`` +- ``rate_tolerance`` (a share), the longest gap between two of them; and
+with ``after`` (the stimulus: ``imu440`` every IMU sample, ``superstar2`` every GPS epoch, ``fix`` the
+epochs with a fix, ``kvh`` every heading) the latency from each stimulus's first byte on the wire to the
+output matched to it.
 
 Matching rule: stimuli and outputs in time order, each stimulus takes the first output not yet taken
 that is not earlier than it; an output more than ``match_within`` s after it matches nothing and the
