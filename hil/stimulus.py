@@ -346,7 +346,9 @@ def _run(port_list: list[Port], ends: list[Any], origin: float, speed: float, lo
             rec[0].append(index)
             rec[1].append(loop)
             rec[2].append(wire_start)
-            rec[3].append(wire_start + late)
+            # never before the port's previous item: a late port writes items back to back, and a first
+            # piece shorter than the one before would otherwise date its item earlier
+            rec[3].append(max(wire_start + late, rec[3][-1] if rec[3] else -math.inf))
             progress[2 * k] += 1
             progress[2 * k + 1] = max(progress[2 * k + 1], late)  # the status line takes and resets it
             histogram[k * LATE_BINS + late_bin(late)] += 1

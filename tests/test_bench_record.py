@@ -99,3 +99,28 @@ def test_what_was_sent_is_the_plan_byte_for_byte(tmp_path: Path) -> None:
     with Capture(capture) as c:
         original = {d: b"".join(b for _, b in c.raw(d)) for d in expected}
     assert all(original[d] != b"".join(b for _, b in expected[d]) for d in expected)  # the faults did act
+
+
+def test_a_line_behind_its_schedule_is_sent_to_its_end(tmp_path: Path) -> None:
+    """Garbage bursts that need more than the compass's 4800 baud line carries: the line falls behind its
+    schedule and goes on sending after the schedule's end; the run waits for it, so every item goes out
+    whole (a run that stopped at the schedule's end cut the last second's sentences, one of them half)."""
+    import json
+
+    capture = serial_capture(tmp_path / "c.mcap", SCENARIO, 5, 3.0)
+    plan_path = tmp_path / "plan.toml"
+    # 0.6 s of 56-byte bursts every 50 ms near the end: about a second's backlog on the line when the
+    # schedule ends, while the whole still fits the line (the replay refuses a window that does not)
+    plan_path.write_text('devices = ["kvh"]\n[[faults]]\nkind = "garbage"\ndevice = "kvh"\nstart = 2.2\n'
+                         'duration = 0.6\nevery = 0.05\nlength = 56\nseed = 1\n')
+    plan = plans.load(plan_path)
+    expected = b"".join(b for _, b in bench.prepare(bench.Options(capture, plan=plan,
+                                                                  devices=plan.devices)).schedules["kvh"])
+    assert len(expected) > 19 * 30 + 500  # the sentences and the bursts
+    with PtyPair() as pty:
+        proc = replay([str(capture), "--plan", str(plan_path), "--compass", pty.path, "--json"])
+        got = drain(proc, {"kvh": pty.master})
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out + err
+    sent = json.loads(out)["sent"]["kvh"]
+    assert sent["sent"] == sent["scheduled"] and got["kvh"] == expected

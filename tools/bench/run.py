@@ -36,6 +36,7 @@ OPEN_POLL = 0.05  # s between looks for who holds the ports
 STATUS_EVERY = 1.0  # s
 CAN_BITRATE = 500_000
 END_SETTLE = 0.5  # s after the last item before the outputs are taken as complete
+BEHIND_MAX = 60.0  # s after the schedule's end a port still sending its backlog may take before it is cut
 
 
 @dataclass
@@ -440,12 +441,23 @@ def decode_output(s: Any, reads: list[tuple[float, bytes]]) -> list[tuple[float,
 
 def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_proc: subprocess.Popen | None,
             readers: Mapping[str, Any], notes: list[str], status: IO[str] | None, t0: float) -> None:
-    """Until the last item is off and the unit has had time to answer: status line every second, the
-    run ended early when the unit dies."""
+    """Until the last item is off (a line paced behind its schedule, e.g. garbage on a busy 4800 baud
+    line, sends after the schedule's end) and the unit has had time to answer: status line every second,
+    the run ended early when the unit dies."""
     end = (sim.end or t0) + END_SETTLE
     next_status = time.monotonic() + STATUS_EVERY
     total = sum(len(p.schedule) for p in sim.ports) * sim.loops
-    while time.monotonic() < end:
+    sendable = sum(1 for p in sim.ports for _, x in p.schedule if not isinstance(x, bytes) or x) * sim.loops
+    all_sent: float | None = None
+    while True:
+        now = time.monotonic()
+        if all_sent is None and sum(int(sim.progress[2 * k]) for k in range(len(sim.ports))) >= sendable:
+            all_sent = now
+        if now >= end and all_sent is not None and now >= all_sent + END_SETTLE:
+            break
+        if now >= end + BEHIND_MAX:
+            notes.append(f"the ports were still sending {BEHIND_MAX:g} s after the schedule's end: cut")
+            return
         if unit_proc is not None and unit_proc.poll() is not None:
             notes.append(f"the unit ended (exit {unit_proc.returncode}) {time.monotonic() - t0:.1f} s into "
                          "the run")
@@ -455,7 +467,7 @@ def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_pro
                 notes.append(f"the unit holding {name} (pid {', '.join(map(str, sorted(pids)))}) ended "
                              f"{time.monotonic() - t0:.1f} s into the run")
                 return
-        if not sim.running and sim.end is not None and time.monotonic() < sim.end - 0.5:
+        if not sim.running and sim.end is not None and (time.monotonic() < sim.end - 0.5 or all_sent is None):
             notes.append("the bench's port process ended early")
             return
         now = time.monotonic()
