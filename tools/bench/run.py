@@ -36,6 +36,7 @@ OPEN_POLL = 0.05  # s between looks for who holds the ports
 STATUS_EVERY = 1.0  # s
 CAN_BITRATE = 500_000
 END_SETTLE = 0.5  # s after the last item before the outputs are taken as complete
+BEHIND_MAX = 60.0  # s after the schedule's end a port still sending its backlog may take before it is cut
 
 
 @dataclass
@@ -50,6 +51,7 @@ class Options:
     stop: float | None = None
     loop: int = 1
     open_timeout: float = 30.0
+    devices: tuple[str, ...] | None = None  # the capture's devices to play (None: all it has)
     plan: Plan = field(default_factory=Plan)
     status: IO[str] | None = None  # the status line's stream (None: none)
 
@@ -75,6 +77,8 @@ class Outcome:
     unit_exit: int | None = None
     speed: float = 1.0
     origin: float = 0.0
+    out_raw: dict[str, list[tuple[float, bytes]]] = field(default_factory=dict)  # serial outputs' reads
+    serial_outputs: tuple[Any, ...] = ()  # the plan's SerialOutput each
 
 
 def prepare(o: Options) -> Prepared:
@@ -86,6 +90,16 @@ def prepare(o: Options) -> Prepared:
     first = min(s[0][0] for s in plans.values())
     last = max(s[-1][0] for s in plans.values())
     length = last - first
+    if o.devices is not None:
+        lacking = [d for d in o.devices if d not in plans]
+        if lacking:
+            raise UserError(f"{o.capture} has no {', '.join(lacking)} to play (it has "
+                            f"{', '.join(sorted(plans))})")
+        for i, f in enumerate(o.plan.faults):
+            if f.device not in o.devices:
+                raise UserError(f"faults[{i}] ({f.kind}) is on {f.device}, which is not among the devices "
+                                f"played ({', '.join(o.devices)})")
+        plans = {d: s for d, s in plans.items() if d in o.devices}
     check_capture(o.plan, set(plans), (0.0, length))
     a = 0.0 if o.start is None else o.start
     b = length + 1.0 if o.stop is None else o.stop
@@ -211,6 +225,11 @@ class _Reader(threading.Thread):
             if m is not None:
                 self.got.append((time.monotonic(), m))
 
+    def close(self) -> None:
+        self.halt.set()
+        self.join(2.0)
+        self.bus.shutdown()
+
 
 def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[str, str]], None]) -> Outcome:
     """Play ``prepared`` onto the ports, with the unit of the plan if it has one; ``announce`` gets the
@@ -219,8 +238,8 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
 
     from hil import stimulus
     from hil.canlink import SlcanHub
-    from hil.replay import open_bus
     from hil.vserial import PtyPair
+    from tools.bench.outputs import OutCan, SerialOut
 
     ptys: dict[str, PtyPair] = {}
     hubs: list[SlcanHub] = []
@@ -230,7 +249,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
     watch: dict[str, str] = {}  # name -> the pty slave to see opened
     channel_open: dict[str, Callable[[], bool]] = {}  # name -> whether the unit opened its slcan channel
     unit_proc: subprocess.Popen | None = None
-    readers: dict[str, _Reader] = {}
+    readers: dict[str, _Reader | OutCan | SerialOut] = {}
     sim = None
     t0 = None
     interrupted = False
@@ -244,6 +263,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         if CAN in prepared.schedules and o.can_bus is None:
             raise UserError("the capture has /can/raw: give --ports-dir or --can BUS")
     reads_out = any(c.output == "out-can" for c in plan.checks)
+    serial_outs: dict[str, SerialOut] = {}
     try:
         tracks: list[Any] = []
         if o.ports_dir is not None:
@@ -257,17 +277,21 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
                 ptys[d] = PtyPair()
             if CAN in prepared.schedules:
                 hubs.append(SlcanHub(2))
-            out_hub = SlcanHub(2)
-            hubs.append(out_hub)
+            out_end = OutCan()
+            serial_outs = {s.output: SerialOut(s.baud) for s in plan.outputs}
             for d, p in ptys.items():
                 watch[d] = p.path
             if CAN in prepared.schedules:
                 watch[CAN] = hubs[0].paths[0]
                 channel_open[CAN] = lambda: hubs[0].is_open(0)
             if reads_out:
-                watch["out-can"] = out_hub.paths[0]
-                channel_open["out-can"] = lambda: out_hub.is_open(0)
-            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_hub.paths[0]}
+                watch["out-can"] = out_end.path
+                channel_open["out-can"] = out_end.is_open
+            for c in plan.checks:
+                if c.output in serial_outs:
+                    watch[c.output] = serial_outs[c.output].path
+            slaves = {**{d: p.path for d, p in ptys.items()}, "out-can": out_end.path,
+                      **{n: r.path for n, r in serial_outs.items()}}
             if CAN in prepared.schedules:
                 slaves[CAN] = hubs[0].paths[0]
             for name in slaves:
@@ -279,6 +303,15 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             if CAN in prepared.schedules:
                 ports[CAN] = str(o.ports_dir / CAN)
             ports["out-can"] = str(o.ports_dir / "out-can")
+            ports.update({n: str(o.ports_dir / n) for n in serial_outs})
+        else:
+            for s in plan.outputs:
+                assert s.port is not None
+                try:
+                    serial_outs[s.output] = SerialOut(s.baud, s.port)
+                except (OSError, ValueError) as e:
+                    raise UserError(f"cannot open {s.output}'s port {s.port}: {e}") from None
+                ports[s.output] = s.port
         for d in serial_devices:
             target: int | str = ptys[d].master if d in ptys else o.targets[d]
             tracks.append(stimulus.SerialPort(d, target, prepared.schedules[d], prepared.bauds[d],
@@ -303,17 +336,15 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         mine = {os.getpid(), *(p.pid for p in mp.active_children() if p.pid)}
         out_spec = o.out_can
         if o.ports_dir is not None:
-            out_bus = open_bus(hubs[-1].bus_kwargs(1, CAN_BITRATE))
+            readers["out-can"] = out_end
         elif out_spec is not None:
             from drivers import ports as dports
 
-            out_bus = dports.open_can(out_spec)
+            readers["out-can"] = _Reader(dports.open_can(out_spec))
             ports["out-can"] = out_spec
-        else:
-            out_bus = None
-        if out_bus is not None:
-            readers["out-can"] = _Reader(out_bus)
-            readers["out-can"].start()
+        readers.update(serial_outs)
+        for r in readers.values():
+            r.start()
         if o.ports_dir is not None:  # the names appear only once the bench is ready to see them opened
             try:
                 for name, slave in slaves.items():
@@ -375,9 +406,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             unit_exit = _stop_unit(unit_proc, plan, notes, workdir)
             time.sleep(0.1 if readers else 0.0)
             for r in readers.values():
-                r.halt.set()
-                r.join(2.0)
-                r.bus.shutdown()
+                r.close()
                 if r.error:
                     notes.append(f"reading the unit's output failed: {r.error}")
         finally:
@@ -389,19 +418,46 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             for p in ptys.values():
                 p.close()
     origin = min(s[0][0] for s in prepared.schedules.values())
-    return Outcome(prepared, t0, played, {n: r.got for n, r in readers.items()}, ports, notes, interrupted,
-                   unit_exit, o.speed, origin)
+    outputs: dict[str, list[tuple[float, Any]]] = {n: r.got for n, r in readers.items()
+                                                   if n not in serial_outs}
+    for s in plan.outputs:
+        if s.output in serial_outs:
+            outputs[s.output] = decode_output(s, serial_outs[s.output].got)
+    return Outcome(prepared, t0, played, outputs, ports, notes, interrupted, unit_exit, o.speed, origin,
+                   {n: r.got for n, r in serial_outs.items()}, plan.outputs)
+
+
+def decode_output(s: Any, reads: list[tuple[float, bytes]]) -> list[tuple[float, Any]]:
+    """A serial output's frames, ``(first byte's time, frame)``, by its device's decoder (none without)."""
+    from drivers import registry
+
+    if s.device is None:
+        return []
+    dec = registry.get(s.device).decoder(s.baud)
+    frames = [f for t, data in reads for f in dec.feed(data, t)]
+    frames.extend(dec.finish())
+    return [(f.t, f) for f in frames if f.t is not None]
 
 
 def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_proc: subprocess.Popen | None,
-            readers: Mapping[str, _Reader], notes: list[str], status: IO[str] | None, t0: float) -> None:
-    """Until the last item is off and the unit has had time to answer: status line every second, the
-    run ended early when the unit dies."""
+            readers: Mapping[str, Any], notes: list[str], status: IO[str] | None, t0: float) -> None:
+    """Until the last item is off (a line paced behind its schedule, e.g. garbage on a busy 4800 baud
+    line, sends after the schedule's end) and the unit has had time to answer: status line every second,
+    the run ended early when the unit dies."""
     end = (sim.end or t0) + END_SETTLE
     next_status = time.monotonic() + STATUS_EVERY
-    names = [p.name for p in sim.ports]
     total = sum(len(p.schedule) for p in sim.ports) * sim.loops
-    while time.monotonic() < end:
+    sendable = sum(1 for p in sim.ports for _, x in p.schedule if not isinstance(x, bytes) or x) * sim.loops
+    all_sent: float | None = None
+    while True:
+        now = time.monotonic()
+        if all_sent is None and sum(int(sim.progress[2 * k]) for k in range(len(sim.ports))) >= sendable:
+            all_sent = now
+        if now >= end and all_sent is not None and now >= all_sent + END_SETTLE:
+            break
+        if now >= end + BEHIND_MAX:
+            notes.append(f"the ports were still sending {BEHIND_MAX:g} s after the schedule's end: cut")
+            return
         if unit_proc is not None and unit_proc.poll() is not None:
             notes.append(f"the unit ended (exit {unit_proc.returncode}) {time.monotonic() - t0:.1f} s into "
                          "the run")
@@ -411,20 +467,35 @@ def _follow(sim: Any, prepared: Prepared, held: Mapping[str, set[int]], unit_pro
                 notes.append(f"the unit holding {name} (pid {', '.join(map(str, sorted(pids)))}) ended "
                              f"{time.monotonic() - t0:.1f} s into the run")
                 return
-        if not sim.running and sim.end is not None and time.monotonic() < sim.end - 0.5:
+        if not sim.running and sim.end is not None and (time.monotonic() < sim.end - 0.5 or all_sent is None):
             notes.append("the bench's port process ended early")
             return
         now = time.monotonic()
         if status is not None and now >= next_status:
             next_status += STATUS_EVERY
-            sent = [int(sim.progress[2 * k]) for k in range(len(names))]
-            parts = [f"{n} {c} (late <= {sim.worst_lateness(k) * 1e3:.2f} ms)" for k, (n, c)
-                     in enumerate(zip(names, sent, strict=True))]
-            parts += [f"{n} {len(r.got)} received" for n, r in readers.items()]
-            done = sum(sent) / total if total else 1.0
-            print(f"replay: {max(0.0, now - t0):.0f} s, {done:.0%}: " + ", ".join(parts), file=status,
-                  flush=True)
+            print(status_line(sim, readers, now - t0, end - END_SETTLE - t0, total), file=status, flush=True)
         time.sleep(0.05)
+    if status is not None:  # the run's totals
+        print(status_line(sim, readers, time.monotonic() - t0, end - END_SETTLE - t0, total), file=status,
+              flush=True)
+
+
+def status_line(sim: Any, readers: Mapping[str, Any], elapsed: float, length: float, total: int) -> str:
+    """``replay: 12 s of 60 s, 20%: imu440 1200 sent, late p99 0.31 ms (last 1 s <= 0.52 ms); ...;
+    out-can 2400 received``: per port the items sent, their lateness p99 over the run so far (from the
+    stimulus's histogram: to the top of its bin, 12 % wide) and the worst since the last line."""
+    parts = []
+    sent_all = 0
+    for k, p in enumerate(sim.ports):
+        sent = int(sim.progress[2 * k])
+        sent_all += sent
+        p99 = sim.lateness_quantile(k, 0.99)
+        figure = "-" if p99 is None else f"{p99 * 1e3:.2f} ms"
+        worst = sim.worst_lateness(k) * 1e3
+        parts.append(f"{p.name} {sent} sent, late p99 {figure} (last 1 s <= {worst:.2f} ms)")
+    parts += [f"{n} {len(r.got)} received" for n, r in readers.items()]
+    done = sent_all / total if total else 1.0
+    return f"replay: {max(0.0, elapsed):.0f} s of {max(0.0, length):.0f} s, {done:.0%}: " + "; ".join(parts)
 
 
 def _start_unit(plan: Plan, ports: Mapping[str, str], ports_dir: Path | None, workdir: Path
@@ -509,7 +580,7 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
     import dataclasses
     import json
 
-    from drivers.frames import MessageFrame
+    from drivers.frames import MessageFrame, frame_to_dict
     from tools.bench.checks import message_name
     from tools.capture.codecs import can_text
     from tools.capture.writer import CaptureWriter
@@ -519,6 +590,8 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
     devices: dict[str, Any] = {d: {"baud": b} for d, b in p.bauds.items() if d != CAN}
     if CAN in p.bauds:
         devices[CAN] = {"bus": f"slcan:bench@{p.bauds[CAN]}"}
+    for s in outcome.serial_outputs:
+        devices[s.output] = {"baud": s.baud, "output": True, "decoded_as": s.device}
     bench = {"ports": outcome.ports, "faults": [f.as_dict() for f in p.faults]}
     meta = {"devices": devices, "source": "navhil replay", "bench": bench}
     entries: list[tuple[float, int, Callable[[CaptureWriter, float], None]]] = []  # monotonic s
@@ -542,9 +615,15 @@ def write_result(outcome: Outcome, path: Path, report: Mapping[str, Any] | None)
             add(t, lambda w, rel, f=f: w.frame(dataclasses.replace(f, t=rel)))
     for name, got in outcome.outputs.items():
         for t, m in got:
-            f = MessageFrame(name, message_name(m) or "can", None, {
-                "candump": can_text(m).decode(), "id": m.arbitration_id, "hex": bytes(m.data).hex()})
+            if isinstance(m, can.Message):
+                f = MessageFrame(name, message_name(m) or "can", None, {
+                    "candump": can_text(m).decode(), "id": m.arbitration_id, "hex": bytes(m.data).hex()})
+            else:  # a serial output's frame, decoded
+                f = MessageFrame(name, type(m).__name__, None, frame_to_dict(dataclasses.replace(m, t=None)))
             add(t, lambda w, rel, f=f: w.frame(dataclasses.replace(f, t=rel)))
+    for name, reads in outcome.out_raw.items():
+        for t, data in reads:
+            add(t, lambda w, rel, data=data, name=name: w.raw(name, rel, data))
     for f in p.faults:
         a, b = fault_span(outcome, f)
         frame = MessageFrame("faults", f.kind, None, {**f.as_dict(), "run_start": a - t0, "run_end": b - t0})
