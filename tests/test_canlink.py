@@ -180,6 +180,33 @@ def test_a_host_that_stops_reading_does_not_stall_the_bus() -> None:
             idle.close()
 
 
+def test_a_host_that_only_sends_and_never_reads_its_answers_keeps_the_bus_going() -> None:
+    """python-can's slcan bus reads its port only in ``recv``: a unit that only sends (a gateway's CAN
+    output) leaves every acknowledgement unread. Its pty fills after some kB; the hub must drop the
+    answers then (as an adapter's full buffer does), not block on them and stop the bus."""
+    with SlcanHub(2) as hub:
+        sender = ports.open_serial(hub.paths[0], 115200, timeout=2.0)  # a host that never reads
+        sender.write_timeout = 10.0  # a hub that stops reading it fails the test instead of hanging it
+        listener = ports.open_serial(hub.paths[1], 115200, timeout=0.5)  # counts the frames it gets
+        try:
+            listener.write(b"S8\rO\rV\r")
+            assert listener.read_until(b"V1013\r").endswith(b"V1013\r")
+            sender.write(b"S8\rO\r")
+            n = 12000  # 2 bytes of acknowledgement each: 24 kB unread, more than the pty holds
+            line = b"T18F02A808" + bytes(range(8)).hex().upper().encode() + b"\r"
+            got = bytearray()
+            for _ in range(n // 200):
+                sender.write(line * 200)
+                got += listener.read(listener.in_waiting or 1)
+            deadline = time.monotonic() + 30.0
+            while got.count(b"T18F02A80") < n and time.monotonic() < deadline:
+                got += listener.read(max(listener.in_waiting, 1))
+            assert got.count(b"T18F02A80") == n
+        finally:
+            listener.close()
+            sender.close()
+
+
 def test_open_and_close_change_the_channel() -> None:
     ch = _Channel(-1)
     reply(ch, b"O")
