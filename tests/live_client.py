@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import base64
 import json
+import signal
 import struct
+import subprocess
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -142,3 +144,11 @@ class Client:
             except ConnectionClosed:
                 return True
         return False
+
+
+def interrupt(proc: subprocess.Popen, timeout: float) -> int:
+    """Ctrl-C to a navhil process (unless it has ended) and its exit code, waited for up to
+    ``timeout`` s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    return proc.wait(timeout)

@@ -24,7 +24,7 @@ from firmware_sim.rig import LiveSim
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from hil.vserial import PtyPair
-from tests.live_client import Client
+from tests.live_client import Client, interrupt
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
@@ -228,10 +228,8 @@ class LiveLogger:
             time.sleep(0.05)
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(2)
         try:
-            return self.proc.wait(TIMEOUT)
+            return interrupt(self.proc, TIMEOUT)
         finally:
             self.err.close()
 

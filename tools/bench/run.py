@@ -52,6 +52,9 @@ class Options:
     open_timeout: float = 30.0
     plan: Plan = field(default_factory=Plan)
     status: IO[str] | None = None  # the status line's stream (None: none)
+    # called as live(stimulus, prepared, readers, t0) once the stimulus starts: a live view of what is
+    # sent (navhil replay --live, tools.logger.live_feed.ReplayLive)
+    live: Callable[[Any, Prepared, Mapping[str, Any], float], None] | None = None
 
 
 @dataclass
@@ -358,6 +361,8 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             time.sleep(OPEN_SETTLE if watch else 0.0)
             t0 = time.monotonic() + LEAD
             sim.go(t0)
+            if o.live is not None:
+                o.live(sim, prepared, readers, t0)
             _follow(sim, prepared, held, unit_proc, readers, notes, o.status, t0)
     except KeyboardInterrupt:
         interrupted = True

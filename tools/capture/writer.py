@@ -435,3 +435,72 @@ class CaptureWriter:
             self.close()
         else:
             self.abandon()
+
+
+class _NoRecords:
+    """The record writer of a ``FeedWriter``: ids for schemas and channels, nothing written."""
+
+    def __init__(self) -> None:
+        self._ids = 0
+
+    def _next(self) -> int:
+        self._ids += 1
+        return self._ids
+
+    def schema(self, name: str, encoding: str, data: bytes) -> int:
+        return self._next()
+
+    def channel(self, topic: str, encoding: str, schema_id: int, metadata: Mapping[str, str]) -> int:
+        return self._next()
+
+    def message(self, channel: int, log_time: int, publish_time: int, data: bytes, sequence: int) -> None:
+        pass
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def finish(self) -> None:
+        pass
+
+
+class FeedWriter(CaptureWriter):
+    """A capture writer with no file, whose channels and messages go only to its ``tap``: a live view of
+    streams that are not being recorded (``navhil simulate --live --view``, ``navhil replay --live``).
+    The same step functions (``read``, ``can_read``, ``decoded``, ``frame``) decide what each channel
+    carries as for a capture, so the view's messages are byte for byte what a capture would hold."""
+
+    def __init__(self, tap: Tap, origin_ns: int = 0,
+                 enu_origin: tuple[float, float, float] | None = None) -> None:
+        # the state CaptureWriter.__init__ sets up, without its file
+        self.path = self.part = Path(os.devnull)
+        self.tap = tap
+        self.recoverable = False
+        self.inputs = []
+        self.origin_ns = int(origin_ns)
+        self.closed = False
+        self._schemas = {}
+        self._schema_records = {}
+        self._channels = {}
+        self._seq = {}
+        self._origin_llh = enu_origin
+        self._json_schema_id = None
+        self._out = _NoRecords()  # type: ignore[assignment]
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> Path:
+        self.closed = True
+        return self.path
+
+    def discard(self) -> None:
+        self.closed = True
+
+    def abandon(self) -> None:
+        self.closed = True

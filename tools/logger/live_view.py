@@ -77,10 +77,11 @@ STATUS_SCHEMA = {
 
 
 # --- the address ---------------------------------------------------------------------------------
-def parse_address(text: str) -> tuple[str, int]:
+def parse_address(text: str, flag: str = "--live") -> tuple[str, int]:
     """``HOST:PORT``, ``[IPV6]:PORT`` or ``PORT`` alone (on 127.0.0.1) as (host, port); port 0 asks for
-    any free port. UserError when it is none of these."""
-    bad = UserError(f"--live {text!r}: give HOST:PORT, e.g. {DEFAULT_ADDRESS}")
+    any free port. UserError (naming ``flag``, the option or key it came from) when it is none of
+    these."""
+    bad = UserError(f"{flag} {text!r}: give HOST:PORT, e.g. {DEFAULT_ADDRESS}")
     text = text.strip()
     if text.isdigit():
         host, port = DEFAULT_HOST, text
@@ -108,13 +109,15 @@ def is_local(host: str) -> bool:
         return False
 
 
-def check_address(text: str, allow_remote: bool) -> tuple[str, int]:
-    """The (host, port) of ``--live TEXT``; UserError for a host beyond this machine unless
+def check_address(text: str, allow_remote: bool, flag: str = "--live",
+                  allow_flag: str = "--live-allow-remote") -> tuple[str, int]:
+    """The (host, port) of ``--live TEXT`` (``flag``: the option or key it came from, ``allow_flag``
+    the one that allows a remote host); UserError for a host beyond this machine unless
     ``allow_remote``: the view has no access control, anyone who reaches the port sees the rig."""
-    host, port = parse_address(text)
+    host, port = parse_address(text, flag)
     if not is_local(host) and not allow_remote:
-        raise UserError(f"--live {text}: {host} is not this machine's loopback and the view has no access "
-                        "control; give --live-allow-remote to serve it beyond this machine")
+        raise UserError(f"{flag} {text}: {host} is not this machine's loopback and the view has no access "
+                        f"control; give {allow_flag} to serve it beyond this machine")
     return host, port
 
 
@@ -200,7 +203,8 @@ class LiveView:
     logger. ``tap()`` gives each capture writer its tap, ``status`` publishes the logger's state,
     ``close`` stops it. UserError when the port cannot be had (in use, not this machine's address)."""
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "navhil log") -> None:
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, name: str = "navhil log",
+                 flag: str = "--live") -> None:
         import foxglove  # loaded only by a logger that serves a view: every other command goes without
 
         self._fg = foxglove
@@ -219,7 +223,7 @@ class LiveView:
         except RuntimeError as e:
             sdk_logger.removeHandler(self._log)
             reason = str(e).split(": ", 1)[-1]
-            raise UserError(f"--live {host}:{port}: cannot serve the view there ({reason})") from None
+            raise UserError(f"{flag} {host}:{port}: cannot serve the view there ({reason})") from None
         self.port = self._server.port
         self.started = time.monotonic()
         self._lock = threading.Lock()
@@ -266,12 +270,14 @@ class LiveView:
         if wake:
             self._wake.set()
 
-    def status(self, t: float, file: str | Path, size: int, devices: Mapping[str, Any], fix: str,
+    def status(self, t: float, file: str | Path | None, size: int, devices: Mapping[str, Any], fix: str,
                solutions: int) -> dict[str, Any]:
         """Publish the logger's state at ``t`` (monotonic s) on ``/status``: the capture and its size
         (bytes), the free space beside it, per device (``tools.logger.status.DeviceState``) its state,
         frame rate since the last call, frames and decoder errors, the fix text and the solutions so
-        far, and the view's own counts. Returns what it published."""
+        far, and the view's own counts. With no capture (``file`` None: a view of streams that are not
+        recorded, ``tools.logger.live_feed``) ``file``, ``size_bytes`` and ``free_bytes`` are left out.
+        Returns what it published."""
         dt = max(t - (self.started if self._t_status is None else self._t_status), 1e-9)
         per_device = {}
         for name, d in devices.items():
@@ -280,14 +286,16 @@ class LiveView:
             per_device[name] = {"state": d.state, "rate_hz": round(rate, 2), "frames": d.frames,
                                 "errors": d.errors}
         self._t_status = t
-        try:
-            st = os.statvfs(Path(file).parent)
-            free = st.f_bavail * st.f_frsize
-        except OSError:
-            free = -1
-        out = {"uptime_s": round(t - self.started, 3), "file": str(file), "size_bytes": int(size),
-               "free_bytes": int(free), "fix": fix, "solutions": int(solutions), "devices": per_device,
-               "view": {**self.counts(), "sdk_last": self._log.last}}
+        out: dict[str, Any] = {"uptime_s": round(t - self.started, 3)}
+        if file is not None:
+            try:
+                st = os.statvfs(Path(file).parent)
+                free = st.f_bavail * st.f_frsize
+            except OSError:
+                free = -1
+            out.update({"file": str(file), "size_bytes": int(size), "free_bytes": int(free)})
+        out.update({"fix": fix, "solutions": int(solutions), "devices": per_device,
+                    "view": {**self.counts(), "sdk_last": self._log.last}})
         self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
         return out
 

@@ -1,18 +1,21 @@
 """``navhil replay CAPTURE [--ports-dir DIR | --imu PORT --gps PORT --compass PORT] [--can BUS]
 [--out-can BUS] [--plan PLAN.toml] [--speed X] [--from S] [--to S] [--loop N] [--open-timeout S] [--json]
-[--junit FILE] [--png FILE] [-o RESULT.mcap]``: the HIL bench (``tools.bench``, docs/bench.md).
+[--junit FILE] [--png FILE] [-o RESULT.mcap] [--live [HOST:PORT]]``: the HIL bench (``tools.bench``,
+docs/bench.md).
 
 The capture's raw channels play onto a unit's ports with their timing and the plan's faults, the
 devices answering the unit's commands; the unit's CAN output is recorded beside the stimulus as sent
 and checked. With ``--ports-dir`` the port names are printed on stderr and the replay starts once the
 unit holds every one; the status line goes to stderr every second. Exit 0 when every check passed, 1
 when one failed or the run could not finish (a port nobody opened within ``--open-timeout``, the unit
-died, Ctrl-C: the report and ``RESULT.mcap`` are written all the same), 2 for a user error.
+died, Ctrl-C: the report and ``RESULT.mcap`` are written all the same), 2 for a user error. ``--live``
+serves the stimulus to Foxglove as it is sent (``tools.logger.live_feed.ReplayLive``, docs/live-view.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -49,6 +52,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--junit", type=Path, help="write the checks as JUnit XML")
     p.add_argument("--png", type=Path, help="write the latency plot (default: beside -o, .png)")
     p.add_argument("-o", "--output", type=Path, help="RESULT.mcap: stimulus as sent, outputs, faults")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                   help="serve the stimulus as it is sent to Foxglove over a WebSocket (default "
+                        "127.0.0.1:8765; docs/live-view.md)")
+    p.add_argument("--live-allow-remote", action="store_true",
+                   help="let --live serve beyond this machine (the view has no access control)")
     p.set_defaults(run=run)
 
 
@@ -94,11 +102,16 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"at --speed {options.speed:g} {d} needs {load:.0%} of its {prepared.bauds[d]} "
                             "baud line")
 
+    from tools.logger.live_feed import ReplayLive
+
+    live = ReplayLive.serve(args.live, args.live_allow_remote)  # binds the port: before any port is made
+    options.live = live
+
     def announce(ports: dict[str, str]) -> None:
         for name, where in ports.items():
             print(f"replay: {name} {where}", file=sys.stderr, flush=True)
 
-    with tempfile.TemporaryDirectory(prefix="navhil-replay-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="navhil-replay-") as tmp, live or contextlib.nullcontext():
         if options.ports_dir is None and not targets:  # a plan's unit, no ports given: the bench's own
             options.ports_dir = Path(tmp) / "ports"
         outcome = bench.run(options, prepared, Path(tmp), announce)
