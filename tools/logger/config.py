@@ -11,6 +11,8 @@ split_duration = 300.0       # s: ... or spans this long, whichever comes first
 keep_free = 2.0              # GB: delete this output's oldest complete parts before the disk falls below
 status_every = 60.0          # s between status lines on stderr (the journal under systemd)
 status_file = "/run/navhil/status.json"   # rewritten each second with the status as one JSON line
+live = "127.0.0.1:8765"      # serve the recording to Foxglove while it records (--live)
+live_allow_remote = false    # let live serve beyond this machine (--live-allow-remote)
 
 [imu]                        # MEMSIC IMU-440
 port = "/dev/ttyUSB0"
@@ -31,7 +33,8 @@ out = "slcan:/dev/ttyACM1@500000"   # the gateway's J1939 output
 
 Every key is optional; command-line options override the file. A file that does not parse (or is not
 UTF-8), an unknown key, a value of the wrong type or out of range (a baud, rate or duration that is not
-a finite number above 0) is one line of ``ConfigError``.
+a finite number above 0, a ``live`` that is no ``HOST:PORT``) is one line of ``ConfigError``. ``live_address``
+merges the live view's flags with the file's keys and checks them as the flags are checked.
 
 ``number_arg`` is the same range check for numbers on the command line (an argparse ``type``), shared by
 the commands whose options are seconds, counts or factors.
@@ -48,6 +51,7 @@ import numpy as np
 
 from drivers import registry
 from tools.errors import UserError, in_range
+from tools.logger.live_view import check_address, parse_address
 
 
 class _Tables(Mapping[str, str]):
@@ -87,7 +91,8 @@ FLAGS: Mapping[str, str] = _Flags()
 NUMBER = (int, float)
 TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list,),
        "declination_deg": NUMBER, "setup": (bool,), "split_size": NUMBER, "split_duration": NUMBER,
-       "keep_free": NUMBER, "status_every": NUMBER, "status_file": (str,)}
+       "keep_free": NUMBER, "status_every": NUMBER, "status_file": (str,), "live": (str,),
+       "live_allow_remote": (bool,)}
 SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
 # keys whose value must be a finite number above 0
@@ -142,7 +147,38 @@ def load(path: str | Path) -> dict[str, Any]:
         cfg[name] = _check(table, CAN_KEYS if name == "can" else SENSOR_KEYS, f"{where}[{name}] ")
     if "mounting" in cfg:
         cfg["mounting"] = _rotation(cfg["mounting"], where)
+    if "live" in cfg:
+        _live_check(lambda: parse_address(cfg["live"], f"{where}live"))
     return cfg
+
+
+def _live_check(check: Any) -> Any:
+    try:
+        return check()
+    except ConfigError:
+        raise
+    except UserError as e:
+        raise ConfigError(str(e)) from None
+
+
+def live_address(flag: str | None, allow_remote: bool, cfg: Mapping[str, Any],
+                 config: str | Path | None = None) -> tuple[str, int] | None:
+    """The live view's (host, port) from ``--live`` (``flag``; None when not given) and
+    ``--live-allow-remote``, else from the file's ``live`` and ``live_allow_remote`` (the command line
+    wins); None when neither asks for a view. UserError as for the flags: allowing a remote host
+    without a view, a host beyond this machine without allowing it."""
+    where = f"{config}: " if config is not None else ""
+    allow = allow_remote or bool(cfg.get("live_allow_remote", False))
+    if flag is None and "live" not in cfg:
+        if allow_remote:
+            raise UserError("--live-allow-remote needs --live")
+        if allow:
+            raise ConfigError(f"{where}live_allow_remote needs live (or --live)")
+        return None
+    if flag is not None:
+        return check_address(flag, allow)
+    return _live_check(lambda: check_address(cfg["live"], allow, f"{where}live",
+                                             "live_allow_remote = true (or --live-allow-remote)"))
 
 
 def _rotation(rows: list, where: str) -> list[list[float]]:
