@@ -9,15 +9,8 @@ import subprocess
 
 import pytest
 
-from tests.test_logger import (
-    FLAGS,
-    ports,  # noqa: F401  (a fixture)
-    start_logger,
-    stop_logger,
-    stream,
-    wait_drained,
-    write_streams,
-)
+from tests.logger_parts import record
+from tests.test_logger import ports  # noqa: F401  (a fixture)
 from tools.capture.reader import Capture
 
 MiB = 1 << 20
@@ -60,17 +53,7 @@ def _others(disk) -> dict:
 
 
 def _run(ports, disk, seconds: float, keep_free_gb: float, *extra: str) -> str:  # noqa: F811
-    streams = {name: stream(name, 0.0, seconds) for name in FLAGS}
-    proc = start_logger(ports, disk / "drive.mcap", "--method", "none", "--no-setup", "--keep-free",
-                        repr(keep_free_gb), *extra)
-    _, writers = write_streams(ports, streams)
-    for w in writers:
-        w.join(seconds + 30)
-    for p in ports.values():
-        wait_drained(p)
-    rc, err = stop_logger(proc)
-    assert rc == 0, err
-    return err
+    return record(ports, disk / "drive.mcap", seconds, "--keep-free", repr(keep_free_gb), *extra)[1]
 
 
 def test_the_oldest_earlier_part_goes_first_and_only_as_much_as_needed(ports, disk):  # noqa: F811

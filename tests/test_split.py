@@ -12,6 +12,7 @@ import pytest
 
 from drivers import registry
 from drivers.frames import ImuFrame
+from tests.logger_parts import record
 from tests.test_logger import (
     FLAGS,
     NAVHIL,
@@ -19,10 +20,7 @@ from tests.test_logger import (
     decoded_frames,
     ports,  # noqa: F401  (a fixture)
     start_logger,
-    stop_logger,
     stream,
-    wait_drained,
-    write_streams,
 )
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
@@ -34,16 +32,7 @@ IMU = "imu440"
 def _record_split(ports, tmp_path, seconds: float, *split: str) -> tuple[dict, str]:  # noqa: F811
     folder = tmp_path / "day"
     folder.mkdir()
-    streams = {name: stream(name, 0.0, seconds) for name in FLAGS}
-    proc = start_logger(ports, folder / "drive.mcap", "--method", "none", "--no-setup", *split)
-    _, writers = write_streams(ports, streams)
-    for w in writers:
-        w.join(seconds + 30)
-    for p in ports.values():
-        wait_drained(p)
-    rc, err = stop_logger(proc)
-    assert rc == 0, err
-    return streams, err
+    return record(ports, folder / "drive.mcap", seconds, *split)
 
 
 def test_split_parts_are_whole_captures_and_read_as_one_drive_with_every_frame_once(ports, tmp_path):  # noqa: F811
