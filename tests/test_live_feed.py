@@ -144,6 +144,41 @@ def test_simulate_view_serves_the_rigs_streams_decoded(capture):
     assert status["view"]["clients"] >= 1 and status["view"]["subscriptions"] == 4
 
 
+def test_a_view_that_stops_reading_never_holds_up_the_devices(tmp_path):
+    """The simulated rig told to a consumer that blocks at its first item (a view that stopped): the
+    devices' pipes fill and what they say is lost to the view, while the IMU-440 streams on its pty
+    without a gap in its packet counter, at 2x so that the pipes fill within seconds."""
+    from drivers import registry
+    from firmware_sim.rig import LiveSim
+
+    d = drive(SCENARIO, seed=3)
+    stuck = threading.Event()
+    told = []
+
+    def on_sent(name: str, t: float, item: object) -> None:
+        told.append(name)
+        stuck.wait()  # blocks the relay's thread until the test ends
+
+    data = b""
+    with LiveSim(tmp_path / "ports") as sim:
+        fd = os.open(sim.paths["imu440"], os.O_RDONLY | os.O_NOCTTY)
+        try:
+            sim.run(d, speed=2.0, start=START, on_sent=on_sent)
+            deadline = time.monotonic() + 12.0  # 24 s of drive: the IMU pipe's 64 KiB are full after ~7 s
+            while time.monotonic() < deadline:
+                if select.select([fd], [], [], 0.5)[0]:
+                    data += os.read(fd, 1 << 16)
+            taken = len(told)
+        finally:
+            stuck.set()
+            os.close(fd)
+    assert taken == 1  # the consumer took one item and then nothing, all along
+    dec = registry.get("imu440").decoder(115200)
+    seqs = [f.seq for f in dec.feed(data) + dec.finish() if hasattr(f, "seq") and f.seq is not None]
+    assert len(seqs) > 2000, len(seqs)
+    assert all(b == (a + 1) % 65536 for a, b in itertools.pairwise(seqs))
+
+
 def run_fails(*args: str) -> str:
     r = subprocess.run([*NAVHIL, *args], cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT)
     assert r.returncode == 2, (r.returncode, r.stderr)

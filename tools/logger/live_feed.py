@@ -222,6 +222,8 @@ class ReplayLive:
             self._thread.join(5.0)
         if self.feed is not None:
             self.feed.close()
+            if self.feed.error:
+                print(f"replay: the live view met an error and went on: {self.feed.error}", file=sys.stderr)
         self.view.close()
 
     def __enter__(self) -> ReplayLive:

@@ -158,6 +158,8 @@ def run_live(d: Drive, speed: float, start: float, ports_dir: Path | None, can: 
     finally:
         if feed is not None:
             feed.close()
+            if feed.error:
+                print(f"simulate: the live view met an error and went on: {feed.error}", file=sys.stderr)
         if made:
             os.rmdir(folder)
     return 0
