@@ -108,23 +108,29 @@ def test_the_logger_refuses_a_bad_live_address_before_any_port(case, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_client_that_sends_garbage_is_answered_not_dropped(view):
-    """What the SDK (foxglove-sdk 0.30.3, the newest release; its Python API has no way for the view to
-    disconnect one client) does with a WebSocket client that sends what is no protocol message: an
-    error status back for each, counted by the view, and the connection kept. This holds the view's
-    documented behaviour (docs/live-view.md); an SDK that drops such a client fails it, and then the
-    view should say so."""
-    with Client(view.port) as bad:
-        bad.wait_for_topics([live_view.STATUS_TOPIC], TIMEOUT)
-        for junk in ["garbage{", '{"op": 7}']:
-            bad.ws.send(junk)
-        bad.ws.send(b"\xff\x00\x01")
-        deadline = time.monotonic() + TIMEOUT
-        while len(bad.statuses) < 3 and time.monotonic() < deadline:
-            bad.recv(0.5)
-        assert len(bad.statuses) == 3 and all(st["level"] == 2 for st in bad.statuses), bad.statuses
-        assert not bad.closed(2.0)
-        assert view.counts()["client_errors"] >= 3 and view.counts()["clients"] == 1
+def test_the_sdk_answers_a_clients_garbage_and_keeps_it():
+    """What the SDK's server itself (foxglove-sdk 0.30.3, the newest release; its Python API has no way
+    to disconnect one client) does with a WebSocket client that sends what is no protocol message: an
+    error status back for each, and the connection kept. Hence a view that must drop such a client
+    cannot leave it to the SDK; an SDK that drops it fails this test."""
+    import foxglove
+
+    context = foxglove.Context()
+    server = foxglove.start_server(name="sdk garbage", host="127.0.0.1", port=0, context=context)
+    try:
+        foxglove.Channel("/count", message_encoding="json", schema={"type": "object"}, context=context)
+        with Client(server.port) as bad:
+            bad.wait_for_topics(["/count"], TIMEOUT)
+            for junk in ["garbage{", '{"op": 7}']:
+                bad.ws.send(junk)
+            bad.ws.send(b"\xff\x00\x01")
+            deadline = time.monotonic() + TIMEOUT
+            while len(bad.statuses) < 3 and time.monotonic() < deadline:
+                bad.recv(0.5)
+            assert len(bad.statuses) == 3 and all(st["level"] == 2 for st in bad.statuses), bad.statuses
+            assert not bad.closed(2.0)
+    finally:
+        server.stop()
 
 
 # --- the tap, in this process --------------------------------------------------------------------
