@@ -207,11 +207,17 @@ class ReplayLive:
 
     def _output(self, name: str, t: float, m: Any) -> None:
         from drivers.frames import MessageFrame
-        from tools.bench.checks import message_name
+        from drivers.j1939.codec import DB
         from tools.capture.codecs import can_text
 
         assert self.feed is not None
-        f = MessageFrame(name, message_name(m) or "can", t, {
+        group = "can"  # the J1939 parameter group by the shipped DBC, when it has one
+        if not m.is_error_frame and m.is_extended_id:
+            try:
+                group = DB.get_message_by_frame_id(m.arbitration_id).name
+            except KeyError:
+                pass
+        f = MessageFrame(name, group, t, {
             "candump": can_text(m).decode(), "id": m.arbitration_id, "hex": bytes(m.data).hex()})
         self.feed.frame(f)
 
