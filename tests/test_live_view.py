@@ -320,29 +320,33 @@ def test_a_client_of_the_real_logger_gets_the_rig_decoded(rig, tmp_path):
 
 @pytest.mark.slow
 def test_garbage_from_a_client_does_not_stop_the_recording(rig, tmp_path):
-    """Clients that send what is no protocol message while the logger records: a WebSocket client's
-    JSON garbage and unknown binary opcodes are answered with an error status (the SDK's way) and
-    counted in /status, a connection whose bytes are no WebSocket at all is dropped; the recording goes
-    on, the capture is complete with no gap in its IMU counter, a well-behaved client still gets its
-    messages. The devices are not set up (``--no-setup``: a device answering commands leaves gaps in
-    its own stream), so every gap would be the logger's."""
+    """Clients that send what is no protocol message while the logger records: a well-formed message
+    the view cannot do is answered with an error status (the SDK's way), counted in /status; a client
+    whose frame is no protocol message at all (not JSON, an unknown binary opcode) is closed (1008) and
+    counted; a connection whose bytes are no WebSocket at all is dropped; the recording goes on, the
+    capture is complete with no gap in its IMU counter, a well-behaved client still gets its messages.
+    The devices are not set up (``--no-setup``: a device answering commands leaves gaps in its own
+    stream), so every gap would be the logger's."""
     sim, d = rig
     logger = LiveLogger(sim, tmp_path / "drive.mcap", free_port(), "--no-setup")
     try:
         sim.run(d, start=START)
         logger.wait_recording()
         port = int(logger.stderr().split("live view on ws://127.0.0.1:")[1].split()[0])
-        with Client(port) as good, Client(port) as bad:
+        with Client(port) as good, Client(port) as odd:
             good.wait_for_topics(["/imu", "/status"], TIMEOUT)
             good.subscribe(["/imu", "/status"])
-            for junk in ["garbage{", '{"op": "subscribe", "subscriptions": "x"}', '{"op": 7}']:
-                bad.ws.send(junk)
-            for junk in [b"\xff\x00\x01", b"\x01" + bytes(range(256))]:
-                bad.ws.send(junk)
+            odd.wait_for_topics(["/imu"], TIMEOUT)
+            odd.ws.send('{"op": "subscribe", "subscriptions": "x"}')  # well-formed, but wrong
             deadline = time.monotonic() + TIMEOUT
-            while len(bad.statuses) < 5 and time.monotonic() < deadline:
-                bad.recv(0.5)
-            assert len(bad.statuses) == 5 and all(st["level"] == 2 for st in bad.statuses), bad.statuses
+            while not odd.statuses and time.monotonic() < deadline:
+                odd.recv(0.5)
+            assert [st["level"] for st in odd.statuses] == [2], odd.statuses
+            for junk in ["garbage{", '{"op": 7}', b"\xff\x00\x01"]:
+                with Client(port) as bad:
+                    bad.wait_for_topics(["/imu"], TIMEOUT)
+                    bad.ws.send(junk)
+                    assert bad.closed(TIMEOUT) and bad.ws.close_code == 1008, junk
             with socket.create_connection(("127.0.0.1", port)) as raw:  # not a WebSocket at all
                 raw.sendall(b"\x16\x03\x01\x02\x00garbage\r\n\r\n" + bytes(range(256)))
                 raw.settimeout(TIMEOUT)
@@ -357,7 +361,8 @@ def test_garbage_from_a_client_does_not_stop_the_recording(rig, tmp_path):
                 if m is not None:
                     (imu if m.topic == "/imu" else status).append(m)
             assert len(imu) >= 50
-            assert good.decoder("/status")(status[-1].data)["view"]["client_errors"] >= 4
+            view = good.decoder("/status")(status[-1].data)["view"]
+            assert view["client_errors"] >= 1 and view["clients_dropped"] == 3, view
             assert logger.proc.poll() is None, logger.stderr()
     finally:
         rc = logger.stop()

@@ -153,15 +153,7 @@ class CaptureWriter:
         except OSError as e:
             self.part.unlink(missing_ok=True)
             raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
-        self._schemas: dict[str, int] = {}
-        self._schema_records: dict[int, tuple[str, str, bytes]] = {}
-        self._channels: dict[str, int] = {}
-        self._seq: dict[int, int] = {}
-        # messages not yet handed to the record builder: handed over in one call (at most _BATCH, and
-        # before anything that ends a chunk or writes outside one), the same bytes as one by one
-        self._pending: list[tuple[int, int, int, bytes, int]] = []
-        self._origin_llh: tuple[float, float, float] | None = enu_origin
-        self._json_schema_id: int | None = None
+        self._start_channels(enu_origin)
         meta = {"software": f"navhil {__version__}", **(metadata or {}), "origin_ns": self.origin_ns}
         try:
             self._out = ChunkedWriter(self._file, f"navhil/{__version__}", chunk_size)
@@ -172,6 +164,18 @@ class CaptureWriter:
         except OSError as e:
             self.discard()
             raise CaptureError(f"cannot write {self.part}: {e.strerror}") from None
+
+    def _start_channels(self, enu_origin: tuple[float, float, float] | None) -> None:
+        """The state of a writer with no schema, channel or message yet (every writer's, file or not)."""
+        self._schemas: dict[str, int] = {}
+        self._schema_records: dict[int, tuple[str, str, bytes]] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        # messages not yet handed to the record builder: handed over in one call (at most _BATCH, and
+        # before anything that ends a chunk or writes outside one), the same bytes as one by one
+        self._pending: list[tuple[int, int, int, bytes, int]] = []
+        self._origin_llh: tuple[float, float, float] | None = enu_origin
+        self._json_schema_id: int | None = None
 
     @property
     def enu_origin(self) -> tuple[float, float, float] | None:
@@ -492,6 +496,9 @@ class _NoRecords:
     def message(self, channel: int, log_time: int, publish_time: int, data: bytes, sequence: int) -> None:
         pass
 
+    def messages(self, messages: Iterable[tuple[int, int, int, bytes, int]]) -> None:
+        pass
+
     def metadata(self, name: str, data: Mapping[str, str]) -> None:
         pass
 
@@ -517,12 +524,7 @@ class FeedWriter(CaptureWriter):
         self.inputs = []
         self.origin_ns = int(origin_ns)
         self.closed = False
-        self._schemas = {}
-        self._schema_records = {}
-        self._channels = {}
-        self._seq = {}
-        self._origin_llh = enu_origin
-        self._json_schema_id = None
+        self._start_channels(enu_origin)
         self._out = _NoRecords()  # type: ignore[assignment]
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:

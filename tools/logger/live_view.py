@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.errors import UserError
+from tools.logger.live_guard import Guard
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -70,7 +71,10 @@ STATUS_SCHEMA = {
             "properties": {"clients": {"type": "integer"}, "subscriptions": {"type": "integer"},
                            "queued": {"type": "integer"}, "sent": {"type": "integer"},
                            "dropped": {"type": "integer"}, "outbox_full": {"type": "integer"},
-                           "client_errors": {"type": "integer"}, "publish_errors": {"type": "integer"},
+                           "client_errors": {"type": "integer"},
+                           "clients_dropped": {"type": "integer",
+                                               "description": "clients closed for sending garbage"},
+                           "publish_errors": {"type": "integer"},
                            "sdk_last": {"type": "string", "description": "the SDK's last warning"}}},
     },
 }
@@ -216,15 +220,24 @@ class LiveView:
         sdk_logger.addHandler(self._log)
         sdk_logger.setLevel(logging.INFO)  # the outbox-full line is at INFO
         sdk_logger.propagate = False
+        # the SDK's server on a loopback port of its own, behind the guard on the user's address
+        # (tools.logger.live_guard: it closes a client that sends garbage, which the SDK cannot)
         try:
-            self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context,
+            self._server = foxglove.start_server(name=name, host="127.0.0.1", port=0, context=self._context,
                                                  server_listener=self._listener,
                                                  message_backlog_size=CLIENT_BACKLOG)
         except RuntimeError as e:
             sdk_logger.removeHandler(self._log)
             reason = str(e).split(": ", 1)[-1]
+            raise UserError(f"{flag} {host}:{port}: cannot serve the view ({reason})") from None
+        try:
+            self._guard = Guard(host, port, self._server.port)
+        except OSError as e:
+            self._server.stop()
+            sdk_logger.removeHandler(self._log)
+            reason = e.strerror or str(e)
             raise UserError(f"{flag} {host}:{port}: cannot serve the view there ({reason})") from None
-        self.port = self._server.port
+        self.port = self._guard.port
         self.started = time.monotonic()
         self._lock = threading.Lock()
         self._queue: collections.deque[tuple[str, int, bytes]] = collections.deque(maxlen=QUEUE)
@@ -308,7 +321,8 @@ class LiveView:
             queued = len(self._queue)
         return {"clients": len(self._log.clients), "subscriptions": subscriptions, "queued": queued,
                 "sent": self.sent, "dropped": self.dropped, "outbox_full": self._log.outbox_full,
-                "client_errors": self._log.client_errors, "publish_errors": self.publish_errors}
+                "client_errors": self._log.client_errors, "clients_dropped": self._guard.dropped,
+                "publish_errors": self.publish_errors}
 
     def close(self) -> None:
         """Send what is queued (up to ``CLOSE_TIMEOUT``), then stop the server. Idempotent."""
@@ -318,6 +332,7 @@ class LiveView:
         self._wake.set()
         self._thread.join(CLOSE_TIMEOUT)
         try:
+            self._guard.close()
             self._server.stop()
         finally:
             logging.getLogger("foxglove").removeHandler(self._log)

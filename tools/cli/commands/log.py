@@ -233,9 +233,7 @@ class _Console:
 def run(args: argparse.Namespace) -> int:
     cfg = log_config.load(args.config) if args.config else {}
     session, method = session_from(args, cfg)
-    if args.live_allow_remote and args.live is None:
-        raise UserError("--live-allow-remote needs --live")
-    address = live_view.check_address(args.live, args.live_allow_remote) if args.live is not None else None
+    address = log_config.live_address(args.live, args.live_allow_remote, cfg, args.config)
     fusion = session.metadata["fusion"]
     imu = session.devices.get("imu440")
     session.navigator = make_navigator(method, fusion["mounting"], fusion["declination_deg"],
