@@ -64,15 +64,16 @@ class Identified:
                 "gyro_vibration_deg_s": [math.degrees(v) for v in self.gyro_vibration]}
 
 
-def still_span(t: Array, accel: Array, gyro: Array, at: float, rate: float, moving: float = math.inf
-               ) -> tuple[float, float] | None:
+def still_span(t: Array, accel: Array, gyro: Array, at: float, rate: float, moving: float = math.inf,
+               most: float | None = None) -> tuple[float, float] | None:
     """The standstill around ``at`` (s; the navigator's alignment at rest): the 0.25 s block means of the
     samples (``t`` (n,), ``accel`` and ``gyro`` (n, 3) at ``rate`` Hz) over the ``REFERENCE`` s before
     ``at`` (where the aligner found the accelerometers steady; the nearest blocks when the record begins
     later) set the stop's mean and spread (at least the floors), and the stop runs back and forward
     from ``at`` while every block mean stays within ``SPREADS`` spreads of that mean (a car setting off,
     turning or braking moves its block means by many spreads), and not past ``moving`` (s; when GPS
-    first saw the vehicle move). None when it is shorter than ``MIN_SECONDS``."""
+    first saw the vehicle move). None when it is shorter than ``MIN_SECONDS``, or (``most``) when the
+    reference blocks spread more than ``most`` times the floors: a vehicle that was not at rest there."""
     n = max(1, round(BLOCK * rate))
     blocks = len(t) // n
     if blocks < 4:
@@ -88,6 +89,8 @@ def still_span(t: Array, accel: Array, gyro: Array, at: float, rate: float, movi
     centre = x[ref].mean(axis=0)
     floor = np.r_[[ACCEL_FLOOR] * 3, [GYRO_FLOOR] * 3]
     spread = np.maximum(x[ref].std(axis=0, ddof=1) if len(ref) > 1 else floor, floor)
+    if most is not None and np.any(spread > most * floor):
+        return None
     still = np.all(np.abs(x - centre) < SPREADS * spread, axis=1) & (tb[:, -1] < moving)
     k = int(ref[-1])
     if not still[k]:
@@ -148,3 +151,83 @@ def identify(t: Array, accel: Array, gyro: Array, span: tuple[float, float], rat
 
 def _three(v: Array) -> tuple[float, float, float]:
     return float(v[0]), float(v[1]), float(v[2])
+
+
+MOVING = 0.5  # m/s: a GPS fix this fast ends a standstill
+KEEP = 120.0  # s of IMU samples kept for the next identification
+LONGEST = 60.0  # s: a stop this long is identified without waiting for its end
+# Where no fix says the vehicle is at rest (the logger's start, before the receiver's first fix), the IMU
+# alone must: its first seconds' block means may spread at most this many times the floors (an IMU-440 at
+# rest spreads about twice them, a car driving off many more)
+CALM = 10.0
+EDGE = 2.0  # s left out at each end of a stop: the last of a braking and the first of a setting off
+
+
+class StandstillNoise:
+    """The noise identified at every standstill of a drive, live: the IMU samples of the last ``KEEP`` s
+    are kept; a stop is what the GPS fixes say (horizontal speed at most ``MOVING``), and when it ends
+    (a fix that moves) or has lasted ``LONGEST`` s, its span is found in the samples (``still_span``
+    around its last still fix, not past the fix that moved) and identified (``identify`` over ``base``).
+    Each result is appended to ``found``; ``fix`` returns it so that its owner can set the filter's
+    process noise from it. A stop too short or too shaken (an engine revving, people getting in) gives
+    nothing, and the noise stays as it was."""
+
+    def __init__(self, rate: float, base: ImuNoise | None = None) -> None:
+        self.rate = rate
+        self.base = base or ImuNoise()
+        self.found: list[Identified] = []
+        self._t: list[float] = []
+        self._x: list[tuple[float, ...]] = []
+        self._stop: float | None = -math.inf  # the current stop's first still fix (-inf: the start)
+        self._last_still = -math.inf  # the current stop's latest (-inf: none yet)
+        self._done = False  # the current stop has been identified
+
+    def imu(self, t: float, accel: tuple[float, float, float], gyro: tuple[float, float, float]) -> None:
+        self._t.append(t)
+        self._x.append((*accel, *gyro))
+        if len(self._t) > 2 * KEEP * self.rate:  # trimmed in halves: amortised O(1) per sample
+            keep = int(KEEP * self.rate)
+            del self._t[:-keep], self._x[:-keep]
+
+    def fix(self, t: float, speed: float) -> Identified | None:
+        """A GPS fix at ``t`` (s) with horizontal ``speed`` (m/s); the noise of a stop it ends, or None."""
+        if speed <= MOVING:
+            if self._stop is None:
+                self._stop, self._done = t, False
+            elif self._stop == -math.inf and self._t:
+                self._stop = self._t[0]  # the start's stop runs from the first sample
+            self._last_still = t
+            if not self._done and t - self._stop >= LONGEST:
+                self._done = True
+                return self._identify(t, math.inf)
+            return None
+        found = None
+        if self._stop is not None and not self._done:
+            found = self._identify(self._last_still, t)
+        self._stop = None
+        return found
+
+    def finish(self) -> Identified | None:
+        """The end of the data: the stop in progress, if it has not been identified yet."""
+        if self._stop is None or self._done:
+            return None
+        self._done = True
+        return self._identify(self._last_still, math.inf)
+
+    def _identify(self, at: float, moving: float) -> Identified | None:
+        if len(self._t) < 4:
+            return None
+        t = np.array(self._t)
+        x = np.array(self._x)
+        most = None
+        if at == -math.inf:  # no fix at rest: the IMU's first seconds, if calm, are the reference
+            at, most = float(t[0]) + REFERENCE + BLOCK, CALM
+        span = still_span(t, x[:, :3], x[:, 3:], at, self.rate, moving, most)
+        if span is None:
+            return None
+        span = (span[0] + (EDGE if span[0] > t[0] else 0.0), span[1] - EDGE)
+        if span[1] - span[0] < MIN_SECONDS:
+            return None
+        found = identify(t, x[:, :3], x[:, 3:], span, self.rate, self.base)
+        self.found.append(found)
+        return found

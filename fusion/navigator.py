@@ -49,6 +49,7 @@ from drivers.frames import (
 )
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
+from fusion.imu_noise import Identified, StandstillNoise
 from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm
 from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
 
@@ -65,6 +66,8 @@ class Aid(IntEnum):
 
 
 WHEEL_SPEED = "CCVS1"  # the MessageFrame kind whose ``wheel_speed`` (m/s) the wheel-speed aid takes
+# ... and the kinds it takes beside it: a DBC signal's or OBD-II's speed (``drivers.speed.SPEED_KIND``)
+SPEED_KINDS = (WHEEL_SPEED, "vehicle-speed")
 
 
 class _Aiding(NamedTuple):
@@ -113,6 +116,7 @@ class NavConfig:
     gps_timeout: float = 1.5
     gps_latency: float = 0.0
     vehicle_mount: tuple[float, float] | None = None
+    imu_noise_auto: bool = False
     imu: ImuNoise = field(default_factory=ImuNoise)
     aiding: AidingNoise = field(default_factory=AidingNoise)
     align: AlignConfig = field(default_factory=AlignConfig)
@@ -204,6 +208,7 @@ class Navigator:
         self.outage = False
         self._buffer = EpochBuffer(config.imu_rate, config.epoch_samples)
         self._last_compass = -math.inf
+        self.noise_watch = StandstillNoise(config.imu_rate, config.imu) if config.imu_noise_auto else None
 
     # --- input ---------------------------------------------------------------------------------------
 
@@ -213,8 +218,11 @@ class Navigator:
         return self._take()
 
     def finish(self) -> list[SolutionFrame]:
-        """End of data: run what the IMU stage still holds; returns the last solutions."""
+        """End of data: run what the IMU stage still holds; returns the last solutions. A standstill in
+        progress is identified (``imu_noise_auto``), for the record."""
         self._flush()
+        if self.noise_watch is not None and (found := self.noise_watch.finish()) is not None:
+            self.set_imu_noise(found)
         return self._take()
 
     def _take(self) -> list[SolutionFrame]:
@@ -229,6 +237,8 @@ class Navigator:
         # the flow runs on the gateway clock: every frame it uses is timed (the logger stamps them all)
         if type(frame) is ImuFrame:
             assert frame.t is not None, "an IMU sample without a time"
+            if self.noise_watch is not None:
+                self.noise_watch.imu(frame.t, frame.accel, frame.gyro)
             stage = self.parts.imu_stage
             if stage is None:
                 self._imu(frame.t, frame.accel, frame.gyro)
@@ -244,6 +254,10 @@ class Navigator:
             sig_v = frame.vfom if aid.use_fom and frame.vfom else aid.gps_position
             sv = aid.gps_velocity
             fix = np.array([frame.lat, frame.lon, frame.height, *frame.vel_enu])
+            if self.noise_watch is not None:
+                found = self.noise_watch.fix(frame.t, math.hypot(frame.vel_enu[0], frame.vel_enu[1]))
+                if found is not None:
+                    self.set_imu_noise(found)
             self._aid.append(_Aiding(frame.t - self.config.gps_latency, Aid.GPS,
                                      (fix, np.array([sig_h, sig_h, sig_v, sv, sv, aid.gps_velocity_up]))))
         elif type(frame) is HeadingFrame:
@@ -253,11 +267,21 @@ class Navigator:
                 true += (frame.deviation or 0.0) + (
                     self.config.declination if frame.variation is None else frame.variation)
             self._aid.append(_Aiding(frame.t, Aid.COMPASS, (true,)))
-        elif type(frame) is MessageFrame and frame.kind == WHEEL_SPEED and self.parts.speeds:
+        elif type(frame) is MessageFrame and frame.kind in SPEED_KINDS and self.parts.speeds:
             speed = frame.fields.get("wheel_speed")
             if speed is None or frame.t is None or not math.isfinite(speed):
                 return  # not available (the sender's error indicator): nothing to measure
             self._aid.append(_Aiding(frame.t, Aid.SPEED, (float(speed),)))
+
+    def set_imu_noise(self, found: Identified) -> None:
+        """The IMU noise identified at a standstill into the filters' process noise: KF1 and the running
+        KF2 window now, and the settings every later filter (a new window's, KF1 if not yet made) takes."""
+        noise = found.noise
+        self.config = dataclasses.replace(self.config, imu=noise)
+        for kf in (self.kf1, self.window.kf):
+            if kf is not None:
+                kf.noise = noise
+                kf.qc = noise.qc()
 
     def _flush(self) -> None:
         if self.parts.imu_stage is not None:

@@ -215,6 +215,7 @@ class WheelSpeedAid:
         self._window_start: float | None = None
         self.accepted = {"kf1": 0, "kf2": 0}
         self.rejected = {"kf1": 0, "kf2": 0}
+        self.zero_while_moving = 0  # readings under min_speed while the INS drives: a stuck or dead sender
         self.last: tuple[float, float] | None = None  # (t, m/s) of the latest wheel speed
         # The update kernel is loaded as the navigator is made, not at the first wheel speed inside a live
         # loop (``fusion.navigator.warm`` runs three seconds at rest, with no wheel speed).
@@ -242,7 +243,11 @@ class WheelSpeedAid:
         for ts, wheel in speeds:
             self.last = (ts, wheel)
             self.estimator.add_wheel(ts, wheel)
-            if not self.estimator.ready or wheel < self.noise.min_speed:
+            if not self.estimator.ready:
+                continue
+            if wheel < self.noise.min_speed:
+                if v1 > self.noise.train_speed:  # not a stop (the ZUPT's): a fault, not measured
+                    self.zero_while_moving += 1
                 continue
             k, latency = self.estimator.scale_factor, self.estimator.latency
             measured = wheel / (1.0 + k)
