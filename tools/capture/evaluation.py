@@ -15,6 +15,7 @@ IMU noise is identified from the capture's standstill before the navigator align
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import itertools
 import math
 from collections.abc import Sequence
@@ -23,10 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from drivers import speed
 from drivers.frames import Frame, GpsFrame, ImuFrame, MessageFrame
 from fusion import imu_noise as identification
 from fusion import methods as registry
 from fusion import navigator, outages
+from tools.capture import CAN_DEVICE
+from tools.capture.codecs import can_message
 from tools.capture.reader import Capture
 from tools.errors import UserError
 
@@ -58,16 +62,30 @@ def check_starts(path: str | Path, starts: Sequence[float], length: float, span:
 
 def has_wheel_speed(frames: Sequence[Frame]) -> bool:
     """Some frame carries a wheel speed the navigator's wheel-speed aid takes (not "not available")."""
-    return any(type(f) is MessageFrame and f.kind == navigator.WHEEL_SPEED
+    return any(type(f) is MessageFrame and f.kind in navigator.SPEED_KINDS
                and f.fields.get("wheel_speed") is not None for f in frames)
 
 
-def check_wheel_speed(path: str | Path, methods: Sequence[str], frames: Sequence[Frame]) -> None:
+def check_wheel_speed(path: str | Path, methods: Sequence[str], frames: Sequence[Frame],
+                      source: speed.SpeedSource | None = None) -> None:
     """Refuse ``-odo`` methods for a capture without a wheel speed: one line naming them."""
     need = [m for m in methods if registry.uses_wheel_speed(m)]
     if need and not has_wheel_speed(frames):
-        raise UserError(f"{path} has no wheel speed (J1939 CCVS1 on /can/raw) for {', '.join(need)}: "
-                        "record the vehicle's CAN bus (navhil log --can), or leave out the -odo methods")
+        what = (source or speed.Ccvs1Speed()).describe()
+        raise UserError(f"{path} has no wheel speed ({what} on /can/raw) for {', '.join(need)}: "
+                        "record the vehicle's CAN bus (navhil log --can), name its speed source "
+                        "(--config with [odometer]), or leave out the -odo methods")
+
+
+def with_speed_source(path: str | Path, frames: list[Frame], source: speed.SpeedSource) -> list[Frame]:
+    """The capture's frames with the vehicle speed of ``source`` in place of CCVS1's: each message of
+    ``/can/raw`` through ``source.frames``, as the live recorder passes each one it receives."""
+    if isinstance(source, speed.Ccvs1Speed):
+        return frames
+    with Capture(path) as c:
+        found = [f for t, data in c.raw(CAN_DEVICE) for f in source.frames(can_message(t, data), ())]
+    kept = [f for f in frames if not (type(f) is MessageFrame and f.kind == navigator.WHEEL_SPEED)]
+    return list(heapq.merge(kept, found, key=lambda f: -math.inf if f.t is None else f.t))
 
 
 IMU_NOISE = ("imu440", "auto")  # the filters' IMU noise: the datasheet's, or identified at the standstill
@@ -147,18 +165,22 @@ def load(path: str | Path, damage: list[dict[str, Any]] | None = None
 
 def evaluate_capture(path: str | Path, methods: Sequence[str] = ("kf", "ukf"), length: float = 45.0,
                      starts: Sequence[float] | str = "auto", count: int = 8,
-                     keep_solutions: bool = False, imu_noise: str = "imu440") -> dict[str, Any]:
+                     keep_solutions: bool = False, imu_noise: str = "imu440",
+                     speed_source: speed.SpeedSource | None = None) -> dict[str, Any]:
     """The ``--json`` result for one capture (also what ``navhil batch --run evaluate`` gathers).
     ``starts``: outage starts (s from the capture's start), or "auto" (``count`` spread over the drive)
     or "real" (the capture's own GPS outages, each stretched to at least ``length`` s, those that then
     fit in the capture). Given starts that do not fit are refused (``check_starts``) before any method
     runs. ``imu_noise``: "imu440" (the datasheet's) or "auto" (identified at the capture's first
-    standstill, ``identified_noise``; the result's "imu_noise" says what was found)."""
+    standstill, ``identified_noise``; the result's "imu_noise" says what was found). ``speed_source``:
+    where the ``-odo`` methods' vehicle speed is on ``/can/raw`` (None: J1939 CCVS1)."""
     if imu_noise not in IMU_NOISE:
         raise UserError(f"--imu-noise must be one of {', '.join(IMU_NOISE)}, not {imu_noise!r}")
     damage: list[dict[str, Any]] = []
     frames, truth, config = load(path, damage)
-    check_wheel_speed(path, methods, frames)
+    if speed_source is not None:
+        frames = with_speed_source(path, frames, speed_source)
+    check_wheel_speed(path, methods, frames, speed_source)
     identified = None
     if imu_noise == "auto":
         config, identified = identified_noise(frames, config)

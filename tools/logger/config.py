@@ -29,6 +29,26 @@ bus = "slcan:/dev/ttyACM0@500000"   # recorded to /can/raw
 out = "slcan:/dev/ttyACM1@500000"   # the gateway's J1939 output
 ```
 
+Fusion settings beyond the method (docs/logger.md, "Wheel speed, IMU noise and mount"):
+
+```toml
+[imu]
+noise = "auto"               # identified at every standstill; "imu440" (the datasheet's, default), or
+# noise = {accel_vrw_m_s_sqrt_h = 0.3, gyro_arw_deg_sqrt_h = 1.0}   # the unit's own figures
+[odometer]                   # where an -odo method finds the vehicle's speed on the --can bus
+source = "ccvs1"             # J1939 CCVS1 (default); "dbc" (with dbc, message, signal) or "obd2"
+dbc = "car.dbc"              # relative to this file's folder
+message = "WheelSpeeds"
+signal = "VehicleSpeed"
+unit = "km/h"                # only when the DBC gives none (km/h, kph, m/s, mph)
+request = true               # obd2: send the PID 0x0D request on 0x7DF (false: another tester asks)
+request_hz = 5.0             # obd2: how often
+[mount]                      # the vehicle's forward axis in body axes (the NHC from the start)
+pitch_deg = 0.0
+yaw_deg = 0.0
+state = "drive.navhil-state.json"   # the estimate saved at the end of a run, used by the next
+```
+
 Every key is optional; command-line options override the file. A file that does not parse (or is not
 UTF-8), an unknown key, a value of the wrong type or out of range (a baud, rate or duration that is not
 a finite number above 0) is one line of ``ConfigError``.
@@ -46,7 +66,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers import registry
+from drivers import registry, speed
 from tools.errors import UserError, in_range
 
 
@@ -90,9 +110,19 @@ TOP = {"output": (str,), "duration": NUMBER, "method": (str,), "mounting": (list
        "keep_free": NUMBER, "status_every": NUMBER, "status_file": (str,)}
 SENSOR_KEYS = {"port": (str,), "baud": (int,), "rate_hz": NUMBER}
 CAN_KEYS = {"bus": (str,), "out": (str,)}
+IMU_KEYS = {**SENSOR_KEYS, "noise": (str, dict)}
+ODOMETER_KEYS = {"source": (str,), "dbc": (str,), "message": (str,), "signal": (str,), "unit": (str,),
+                 "request": (bool,), "request_hz": NUMBER}
+MOUNT_KEYS = {"pitch_deg": NUMBER, "yaw_deg": NUMBER, "state": (str,)}
+IMU_NOISE = ("auto", "imu440")
+# [imu] noise = {...}: the white noise (required) and the in-run bias (optional), in datasheet units
+NOISE_FIGURES = {"accel_vrw_m_s_sqrt_h": True, "gyro_arw_deg_sqrt_h": True, "accel_bias_mg": False,
+                 "gyro_bias_deg_h": False}
+FUSION_TABLES = {"odometer": ODOMETER_KEYS, "mount": MOUNT_KEYS}
 # keys whose value must be a finite number above 0
-POSITIVE = {"duration", "baud", "rate_hz", "split_size", "split_duration", "keep_free", "status_every"}
-FINITE = {"declination_deg"}
+POSITIVE = {"duration", "baud", "rate_hz", "split_size", "split_duration", "keep_free", "status_every",
+            "request_hz"}
+FINITE = {"declination_deg", "pitch_deg", "yaw_deg"}
 
 
 class ConfigError(UserError):
@@ -100,6 +130,8 @@ class ConfigError(UserError):
 
 
 def _type_name(types: tuple[type, ...]) -> str:
+    if types == (str, dict):
+        return "a string or a table"
     return {str: "a string", int: "an integer", bool: "true or false", list: "a list"}.get(
         types[0], "a number") if types != NUMBER else "a number"
 
@@ -134,15 +166,56 @@ def load(path: str | Path) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     where = f"{path}: "
-    tables = {k: raw.pop(k) for k in (*SENSORS, "can") if k in raw}
+    tables = {k: raw.pop(k) for k in (*SENSORS, "can", *FUSION_TABLES) if k in raw}
     cfg = _check(raw, TOP, where)
     for name, table in tables.items():
         if not isinstance(table, dict):
             raise ConfigError(f"{where}[{name}] must be a table")
-        cfg[name] = _check(table, CAN_KEYS if name == "can" else SENSOR_KEYS, f"{where}[{name}] ")
+        keys = {"can": CAN_KEYS, "imu": IMU_KEYS, **FUSION_TABLES}.get(name, SENSOR_KEYS)
+        cfg[name] = _check(table, keys, f"{where}[{name}] ")
     if "mounting" in cfg:
         cfg["mounting"] = _rotation(cfg["mounting"], where)
+    if "noise" in cfg.get("imu", {}):
+        cfg["imu"]["noise"] = _noise(cfg["imu"]["noise"], f"{where}[imu] ")
+    if "mount" in cfg and ("pitch_deg" in cfg["mount"]) != ("yaw_deg" in cfg["mount"]):
+        raise ConfigError(f"{where}[mount] needs both pitch_deg and yaw_deg (the vehicle's forward axis in "
+                          "body axes), or neither")
+    if "odometer" in cfg:
+        speed_source(cfg, path)  # a DBC that does not load, a message or signal not in it: refused now
     return cfg
+
+
+def speed_source(cfg: Mapping[str, Any], path: str | Path | None) -> speed.SpeedSource:
+    """The speed source of the file's ``[odometer]`` (CCVS1 without one); a DBC named relative to the
+    file's folder."""
+    where = f"{path}: [odometer] " if path is not None else "[odometer] "
+    table = cfg.get("odometer", {})
+    if table.get("source", "ccvs1") != "obd2" and ({"request", "request_hz"} & set(table)):
+        raise ConfigError(f"{where}request and request_hz are for source = \"obd2\"")
+    if table.get("source", "ccvs1") != "dbc" and ({"dbc", "message", "signal", "unit"} & set(table)):
+        raise ConfigError(f"{where}dbc, message, signal and unit are for source = \"dbc\"")
+    try:
+        return speed.make(table, Path(path).parent if path is not None else None)
+    except speed.SpeedSourceError as e:
+        raise ConfigError(f"{where}{e}") from None
+
+
+def _noise(value: Any, where: str) -> str | dict[str, float]:
+    """``[imu] noise``: "auto", "imu440" or a table of figures (``NOISE_FIGURES``, finite above 0)."""
+    if isinstance(value, str):
+        if value not in IMU_NOISE:
+            raise ConfigError(f"{where}noise must be one of {', '.join(IMU_NOISE)} or a table of figures "
+                              f"({', '.join(NOISE_FIGURES)}), not {value!r}")
+        return value
+    for k, v in value.items():
+        if k not in NOISE_FIGURES:
+            raise ConfigError(f"{where}noise: unknown figure {k!r} (known: {', '.join(NOISE_FIGURES)})")
+        if isinstance(v, bool) or not isinstance(v, NUMBER) or not in_range(v, 0.0):
+            raise ConfigError(f"{where}noise: {k} must be a finite number above 0, not {v!r}")
+    missing = [k for k, needed in NOISE_FIGURES.items() if needed and k not in value]
+    if missing:
+        raise ConfigError(f"{where}noise: missing {', '.join(missing)}")
+    return {k: float(v) for k, v in value.items()}
 
 
 def _rotation(rows: list, where: str) -> list[list[float]]:

@@ -30,13 +30,13 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from drivers import j1939, ports, registry
-from drivers.frames import Frame, GpsFrame, ImuFrame, MessageFrame, SolutionFrame
+from drivers import j1939, ports, registry, speed
+from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError, drive
 from tools.capture.atomic import write_atomic
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
-from tools.logger import gps_time
+from tools.logger import fusion_setup, gps_time
 from tools.logger.device_setup import SetupResult
 from tools.logger.gps_time import GpsTime
 from tools.logger.parts import KeepFree, Split, free_bytes
@@ -126,8 +126,14 @@ class Recorder:
     channel (the decoder spreads a read's bytes over their line time)."""
 
     def __init__(self, writer: CaptureWriter, bauds: Mapping[str, int], navigator: Any | None = None,
-                 can_out: CanOut | None = None) -> None:
+                 can_out: CanOut | None = None, speed_source: speed.SpeedSource | None = None) -> None:
         self.writer = writer
+        # where the navigator's vehicle speed comes from on the bus (CCVS1 unless the rig says otherwise)
+        self.speed = speed_source or speed.Ccvs1Speed()
+        self.noise_told = 0  # IMU noise identifications written so far
+        self._watch = getattr(navigator, "noise_watch", None)  # IMU noise identified at standstills
+        self._aid = getattr(getattr(getattr(navigator, "parts", None), "corrector", None), "odometer", None)
+        self._faults_told = (0, -math.inf)  # wheel speeds refused when last told, and when
         self.decoders = {d: registry.get(d).decoder(b) for d, b in bauds.items()}
         self.j1939 = j1939.Decoder()
         self.navigator = navigator
@@ -151,9 +157,14 @@ class Recorder:
             self._route(f, device)
 
     def can(self, t: float, msg: can.Message) -> None:
-        """One CAN frame received at ``t`` (s)."""
-        for f in self.writer.can_read(self.j1939, t, msg):
+        """One CAN frame received at ``t`` (s). Its speed, as the rig's speed source reads it, goes to
+        the navigator (a DBC signal's or OBD-II's is not a channel: ``/can/raw`` holds its bytes)."""
+        decoded = self.writer.can_read(self.j1939, t, msg)
+        for f in decoded:
             self._route(f, CAN_DEVICE)
+        if self.navigator is not None:
+            for f in self.speed.frames(msg, decoded):
+                self._queue(f)
 
     def _route(self, f: Frame, source: str) -> None:
         """A decoded frame from port ``source``, already in the capture: counted, sent on, queued for
@@ -171,11 +182,13 @@ class Recorder:
             self.can_out.imu(f)
         if self.navigator is None:
             return
-        # from the bus the navigator takes a J1939 IMU (when no IMU-440 is logged) and the vehicle's wheel
-        # speed (CCVS1: a method with the odo aid fuses it, the others pass it by)
-        wheel_speed = isinstance(f, MessageFrame) and f.kind == "CCVS1"
-        if from_can and not (self.can_imu and isinstance(f, ImuFrame)) and not wheel_speed:
+        # from the bus the navigator takes a J1939 IMU (when no IMU-440 is logged); the vehicle's speed
+        # comes from ``can`` through the speed source (a method with the odo aid fuses it)
+        if from_can and not (self.can_imu and isinstance(f, ImuFrame)):
             return
+        self._queue(f)
+
+    def _queue(self, f: Frame) -> None:
         heapq.heappush(self._to_fuse, (f.t, self._n_fused, f))
         self._n_fused += 1
 
@@ -194,6 +207,32 @@ class Recorder:
                 return
             for s in solutions:
                 self._solution(s)
+            if self._watch is not None and len(self._watch.found) > self.noise_told:
+                self._tell_noise(t)
+            if self._aid is not None:
+                self._tell_speed_faults(t)
+
+    def _tell_speed_faults(self, t: float, every: float = 10.0) -> None:
+        """Wheel speeds the filter refused (its gate, or zero while moving): a ``/diagnostics`` warning
+        with the counts when there are new ones, at most one every ``every`` s; navigation goes on."""
+        aid = self._aid
+        refused = aid.rejected["kf1"] + aid.zero_while_moving
+        told, when = self._faults_told
+        if refused > told and t - when >= every:
+            self._faults_told = (refused, t)
+            self.writer.log(t, "warning", json.dumps({
+                "source": self.speed.describe(), "refused": refused - told, "rejected": aid.rejected,
+                "zero_while_moving": aid.zero_while_moving, "accepted": aid.accepted}),
+                "fusion/odometer/faults")
+
+    def _tell_noise(self, t: float) -> None:
+        """Each IMU noise the navigator identified at a standstill: one line of ``/diagnostics`` and an
+        ``imu_noise`` metadata record (its figures, JSON)."""
+        for found in self._watch.found[self.noise_told:]:
+            self.noise_told += 1
+            figures = {"standstill": self.noise_told, **found.as_dict()}
+            self.writer.log(t, "info", json.dumps(figures), "fusion/imu_noise")
+            self.writer.add_metadata("imu_noise", {k: json.dumps(v) for k, v in figures.items()})
 
     def _solution(self, s: SolutionFrame) -> None:
         self.writer.solution(s)
@@ -215,7 +254,9 @@ class Recorder:
             aid = getattr(getattr(self.navigator.parts, "corrector", None), "odometer", None)
             if aid is not None:
                 self.writer.log(self.t_last, "info", json.dumps({
+                    "source": self.speed.describe(),
                     "accepted": aid.accepted, "rejected": aid.rejected,
+                    "zero_while_moving": aid.zero_while_moving,
                     "scale_factor": aid.estimator.scale_factor, "latency_s": aid.estimator.latency}),
                     "fusion/odometer")
 
@@ -258,6 +299,8 @@ class Session:
     keep_free: int | None = None  # bytes to keep free by deleting this output's oldest parts
     status_every: float = 1.0  # s between status lines (a minute under systemd: the journal)
     status_file: Path | None = None  # rewritten each second with the status as one JSON line
+    # speed source, IMU noise, mount (None: from the configuration file named in ``metadata["config"]``)
+    fusion: fusion_setup.FusionSetup | None = None
 
 
 @dataclass
@@ -303,7 +346,8 @@ class _Live:
             self.writer.discard()
             raise
         bauds = {d: self._baud(d) for d in session.devices}
-        self.recorder = Recorder(self.writer, bauds, session.navigator, self.can_out)
+        self.recorder = Recorder(self.writer, bauds, session.navigator, self.can_out,
+                                 session.fusion.speed if session.fusion is not None else None)
         self.keep_free = (KeepFree(session.output, session.keep_free, self._tell_disk)
                           if session.keep_free is not None else None)
 
@@ -488,6 +532,11 @@ class _Live:
     def close(self, t: float) -> Path:
         assert self.recorder is not None
         self.recorder.finish()
+        if self.session.fusion is not None and self.recorder.navigator is not None:
+            saved = fusion_setup.save_state(self.session.fusion, self.recorder.navigator, self.session.output)
+            if saved is not None:
+                self.writer.log(t, "info", saved, "fusion/mount")
+                self.report(saved)
         for g in self.gaps:
             if g.t_back is None:
                 self.writer.log(t, "warning", f"{g.device}: port still lost at the end", g.device)
@@ -560,15 +609,60 @@ class _StatusFile:
                             f"{getattr(e, 'strerror', None) or e}; recording goes on")
 
 
+def _configure_fusion(session: Session, report: Report) -> None:
+    """The configuration file's speed source, IMU noise and mount into the session: the navigator made
+    with them, the capture's metadata saying them."""
+    if session.fusion is None:
+        fusion = session.metadata.get("fusion") or {}
+        session.fusion = fusion_setup.from_config(session.metadata.get("config"), session.output,
+                                                  fusion.get("mounting"))
+    setup = session.fusion
+    if session.navigator is not None:
+        session.navigator = fusion_setup.navigator_with(session.navigator, setup)
+    meta = setup.metadata()
+    if "vehicle_mount_deg" in meta:
+        session.metadata["vehicle_mount_deg"] = meta.pop("vehicle_mount_deg")
+    session.metadata["fusion"] = {**(session.metadata.get("fusion") or {}), **meta}
+    for line in setup.notes:
+        report(line)
+
+
+class _Obd2Requests:
+    """The OBD-II vehicle speed request on the CAN input at the rate the rig says (a car's ECU answers
+    only when asked); a send that fails costs that request only."""
+
+    def __init__(self, session: Session, readers: list[SerialReader | CanReader]) -> None:
+        hz = session.fusion.obd2_request_hz if session.fusion is not None else None
+        self.reader = next((r for r in readers if isinstance(r, CanReader)), None) if hz else None
+        self.every = 1.0 / hz if hz else math.inf
+        self.next = time.monotonic()
+        self.sent = self.failed = 0
+
+    def send(self, now: float) -> None:
+        if self.reader is None or now < self.next:
+            return
+        self.next = max(self.next + self.every, now)
+        bus = self.reader.bus
+        try:
+            if bus is None:
+                raise OSError("the CAN port is being reopened")
+            bus.send(speed.Obd2Speed.request())
+            self.sent += 1
+        except (can.CanError, OSError, ValueError):
+            self.failed += 1
+
+
 def record(session: Session, stop: threading.Event, report: Report, status: Report | None = None) -> Path:
     """Run ``session`` until ``stop`` is set or its duration has passed; returns the capture's path.
     ``report`` gets the lines worth a user's eye (setup results, port events), ``status`` a status line
     every second. A failing write (a full disk) stops the session with CaptureError: the ``.part``
     file keeps everything up to the last flush."""
     q: queue.SimpleQueue = queue.SimpleQueue()
+    _configure_fusion(session, report)  # before any port is opened: a bad [odometer] is one line
     st_t0 = time.monotonic()
     st = Status(st_t0)  # the reads of the setup phase count in the first rates
     readers = _start_readers(session, q, stop)
+    obd2 = _Obd2Requests(session, readers)
     early: list[Item] = []
     results: dict[str, SetupResult | None] = {}
     waiting = set(session.devices) | ({CAN_DEVICE} if session.can else set())
@@ -612,6 +706,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 pass
             _drain(q, live.handle, BATCH)
             now = time.monotonic()
+            obd2.send(now)
             live.recorder.fuse(now)
             if live.recorder.fusion_failed and not fusion_reported:
                 report(live.recorder.fusion_failed)

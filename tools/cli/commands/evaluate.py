@@ -42,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--imu-noise", choices=IMU_NOISE, default="imu440",
                    help="the filters' IMU noise: imu440 (the datasheet's, default) or auto (identified "
                         "at the capture's standstill before alignment)")
+    p.add_argument("--config", metavar="RIG.toml",
+                   help="the rig's configuration file: its [odometer] names where the -odo methods find the "
+                        "vehicle's speed on /can/raw (ccvs1, a DBC signal or obd2; default J1939 CCVS1)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plots", metavar="DIR", help="write per-outage trajectory and error plots here")
     p.set_defaults(run=run)
@@ -77,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give the capture to evaluate (or --methods list for the method names)")
     chosen = parse_methods(args.methods)
     starts = parse_starts(args.outages)
+    source = None
+    if args.config is not None:  # a bad DBC, message or signal: one line, before the capture is read
+        from tools.logger import config as rig_config
+
+        source = rig_config.speed_source(rig_config.load(args.config), args.config)
     plots = None
     if args.plots:  # refused before the work, not after it
         from tools.cli.plots import check_folder, pyplot
@@ -84,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         pyplot("evaluate --plots")
         plots = check_folder(args.plots, "--plots")
     result = evaluate_capture(args.capture, chosen, args.outage_length, starts, args.count,
-                              keep_solutions=plots is not None, imu_noise=args.imu_noise)
+                              keep_solutions=plots is not None, imu_noise=args.imu_noise,
+                              speed_source=source)
     noise = result.get("imu_noise")
     if noise is not None:
         print("navhil evaluate: " + (
