@@ -9,6 +9,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import can
@@ -19,7 +20,9 @@ import pytest
 from drivers import j1939, speed
 from drivers.frames import MessageFrame
 from firmware_sim.streams import drive
+from hil.canlink import SlcanHub
 from tests.recorder_feed import play
+from tools.capture.codecs import can_message
 from tools.capture.reader import Capture
 from tools.capture.simulated import write_capture
 from tools.capture.writer import CaptureWriter
@@ -212,3 +215,40 @@ def test_a_speed_signal_that_jumps_or_stops_is_refused_counted_and_navigation_go
     rm, rn = radii(float(lat[0]))
     err = np.hypot((nav["lat"][after] - lat) * rm, (nav["lon"][after] - lon) * rn * np.cos(lat))
     assert err.max() < 15.0  # with GPS up: the receiver's own error, not a wheel speed's
+
+
+def test_the_logger_asks_for_the_obd2_speed_and_records_the_answers(tmp_path: Path) -> None:
+    """``source = "obd2"``: ``navhil log --can`` sends the PID 0x0D request on 0x7DF at ``request_hz`` from
+    its CAN port; an engine ECU on the same bus (an slcan hub) answers on 0x7E8, and the answers are on
+    ``/can/raw``, where the OBD-II source reads the speed back."""
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[odometer]\nsource = "obd2"\nrequest_hz = 10.0\n')
+    requests: list[bytes] = []
+    stop = threading.Event()
+    with SlcanHub(2) as hub:
+        ecu = can.Bus(**hub.bus_kwargs(1))
+
+        def answer() -> None:
+            while not stop.is_set():
+                m = ecu.recv(0.1)
+                if m is not None and m.arbitration_id == 0x7DF and not m.is_extended_id:
+                    requests.append(bytes(m.data))
+                    ecu.send(speed.response(40))
+
+        t = threading.Thread(target=answer, daemon=True)
+        t.start()
+        try:
+            r = cli("log", "--can", f"slcan:{hub.paths[0]}@500000", "--config", str(rig), "-o",
+                    str(tmp_path / "obd2.mcap"), "--method", "none", "--quiet", "--duration", "4",
+                    timeout=120)
+        finally:
+            stop.set()
+            t.join(5)
+            ecu.shutdown()
+    assert r.returncode == 0, r.stderr
+    assert 20 <= len(requests) <= 80  # 10 a second over the 4 s recorded, with set-up around them
+    assert set(requests) == {bytes.fromhex("02010D5555555555")}
+    with Capture(tmp_path / "obd2.mcap") as c:
+        found = [f for t, data in c.raw("can") for f in speed.Obd2Speed().frames(can_message(t, data), ())]
+        assert c.metadata["fusion"]["odometer"].startswith("OBD-II")
+    assert len(found) >= 20 and all(f.fields["wheel_speed"] == pytest.approx(40 / 3.6) for f in found)
