@@ -41,7 +41,7 @@ from hybrid_tables import method_list
 
 from firmware_sim.errors import IMU440, ImuModel
 from firmware_sim.streams import drive
-from fusion import earth, hybrid
+from fusion import constraints, earth, hybrid
 from fusion import methods as registry
 
 SYSTEMATIC = ("bias_instability", "gm_sigma", "turn_on_bias", "scale_factor", "misalignment", "temp_coeff")
@@ -100,6 +100,13 @@ def outage_parts(sol: np.ndarray, truth: np.ndarray, a: float, b: float) -> dict
             "distance": float(np.sum(moving[:-1] * np.diff(truth["t"][span])))}
 
 
+_estimate = constraints.MountEstimator.add
+
+
+def _held(self: constraints.MountEstimator, nav: np.ndarray) -> None:
+    """``MountEstimator.add`` for the variant whose mount is given and kept: nothing is learned."""
+
+
 def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> None:
     """The ``--wheel-speed`` table: module docstring; ``only``: comma-separated variant names to run."""
     from odometer_tables import frames_with_wheel_speed  # the benchmark beside this one
@@ -116,7 +123,9 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
                 "compass without magnetic disturbances": (IMU440, ODOMETER, "undisturbed"),
                 "compass left out inside the outages": (IMU440, ODOMETER, "not in outages"),
                 "perfect IMU": (perfect, ODOMETER, ""),
-                "exact wheel speed (no slip, scale, latency, noise)": (IMU440, exact, "")}
+                "exact wheel speed (no slip or scale or latency or noise)": (IMU440, exact, ""),
+                "the true mount held (not estimated)": (IMU440, ODOMETER, "true mount"),
+                "GPS fixes on the truth (position and velocity)": (IMU440, ODOMETER, "exact GPS")}
     chosen = [v.strip() for v in only.split(",")] if only else list(variants)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; {scenario} seed {seed}, "
           "its own outages stretched to 45 s, kf-nhc-odo; means over the outages (m)\n")
@@ -128,8 +137,19 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
             c = d.compass
             d = dataclasses.replace(d, compass=dataclasses.replace(
                 c, heading=np.mod(c.heading - c.disturbance, 2.0 * math.pi), disturbance=0.0 * c.disturbance))
+        if compass == "exact GPS":  # every valid fix at the truth of its time: no receiver error
+            g, tr = d.gps, d.truth
+            at = {k: np.interp(g.t, tr["t"], tr[k]) for k in ("lat", "lon", "height")}
+            vel = np.stack([np.interp(g.t, tr["t"], tr["vel_enu"][:, k]) for k in range(3)], axis=1)
+            ok = g.valid
+            d = dataclasses.replace(d, gps=dataclasses.replace(
+                g, lat=np.where(ok, at["lat"], g.lat), lon=np.where(ok, at["lon"], g.lon),
+                height=np.where(ok, at["height"], g.height), vel_enu=np.where(ok[:, None], vel, g.vel_enu)))
         frames = frames_with_wheel_speed(d)
-        config = navigator.NavConfig(declination=math.radians(d.metadata.get("declination_deg", 0.0)))
+        config = navigator.NavConfig(declination=math.radians(d.metadata.get("declination_deg", 0.0)),
+                                     vehicle_mount=(0.0, 0.0) if compass == "true mount" else None)
+        # the simulated IMU sits square in the car: its mount is (0, 0); held, not replaced by the estimate
+        constraints.MountEstimator.add = _held if compass == "true mount" else _estimate  # type: ignore
         t0 = frames[0].t
         span = min(frames[-1].t, float(d.truth["t"][-1])) - t0
         found = [(s, n) for s, n in outages.real_outages(outages.gps_fix_times(frames) - t0, 45.0)
