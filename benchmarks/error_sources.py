@@ -125,7 +125,8 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
                 "perfect IMU": (perfect, ODOMETER, ""),
                 "exact wheel speed (no slip or scale or latency or noise)": (IMU440, exact, ""),
                 "the true mount held (not estimated)": (IMU440, ODOMETER, "true mount"),
-                "GPS fixes on the truth (position and velocity)": (IMU440, ODOMETER, "exact GPS")}
+                "GPS fixes on the truth (position and velocity)": (IMU440, ODOMETER, "exact GPS"),
+                "GPS on the truth and no compass in the outages": (IMU440, ODOMETER, "exact GPS no compass")}
     chosen = [v.strip() for v in only.split(",")] if only else list(variants)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; {scenario} seed {seed}, "
           "its own outages stretched to 45 s, kf-nhc-odo; means over the outages (m)\n")
@@ -137,7 +138,7 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
             c = d.compass
             d = dataclasses.replace(d, compass=dataclasses.replace(
                 c, heading=np.mod(c.heading - c.disturbance, 2.0 * math.pi), disturbance=0.0 * c.disturbance))
-        if compass == "exact GPS":  # every valid fix at the truth of its time: no receiver error
+        if compass.startswith("exact GPS"):  # every valid fix at the truth of its time: no receiver error
             g, tr = d.gps, d.truth
             at = {k: np.interp(g.t, tr["t"], tr[k]) for k in ("lat", "lon", "height")}
             vel = np.stack([np.interp(g.t, tr["t"], tr["vel_enu"][:, k]) for k in range(3)], axis=1)
@@ -154,7 +155,7 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
         span = min(frames[-1].t, float(d.truth["t"][-1])) - t0
         found = [(s, n) for s, n in outages.real_outages(outages.gps_fix_times(frames) - t0, 45.0)
                  if s + n <= span]
-        if compass == "not in outages":
+        if compass in ("not in outages", "exact GPS no compass"):
             frames = [f for f in frames if type(f) is not HeadingFrame
                       or not any(t0 + s <= f.t < t0 + s + n for s, n in found)]
         r = outages.evaluate(frames, d.truth, [s for s, _ in found], ["kf-nhc-odo"], [n for _, n in found],
