@@ -126,7 +126,8 @@ def wheel_speed_sources(scenario: str, seed: int, only: str | None = None) -> No
                 "exact wheel speed (no slip or scale or latency or noise)": (IMU440, exact, ""),
                 "the true mount held (not estimated)": (IMU440, ODOMETER, "true mount"),
                 "GPS fixes on the truth (position and velocity)": (IMU440, ODOMETER, "exact GPS"),
-                "GPS on the truth and no compass in the outages": (IMU440, ODOMETER, "exact GPS no compass")}
+                "GPS on the truth and no compass in the outages": (IMU440, ODOMETER, "exact GPS no compass"),
+                "perfect IMU and no compass in the outages": (perfect, ODOMETER, "not in outages")}
     chosen = [v.strip() for v in only.split(",")] if only else list(variants)
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; {scenario} seed {seed}, "
           "its own outages stretched to 45 s, kf-nhc-odo; means over the outages (m)\n")
