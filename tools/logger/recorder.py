@@ -92,11 +92,17 @@ def _solutions(out: SolutionFrame | Iterable[SolutionFrame] | None) -> list[Solu
     return list(out)
 
 
+SEND_TIMEOUT = 0.005  # s a CAN output frame may wait for its adapter before it is counted as failed
+
+
 class CanOut:
     """The gateway's J1939 output: each IMU-440 sample (ARI + ACCS) and each solution (VP1 + VDS)."""
 
     def __init__(self, spec: str) -> None:
         self.bus = ports.open_can(spec)
+        # an slcan adapter answers every frame, and python-can reads its port only in recv, which an
+        # output never calls: the answers are thrown away after each send, or they would fill the port
+        self._answers = getattr(self.bus, "serialPortOrig", None)
         self.sent = 0
         self.failed = 0
         self.last_error = ""
@@ -104,11 +110,16 @@ class CanOut:
     def send(self, messages: Iterable[can.Message]) -> None:
         for m in messages:
             try:
-                self.bus.send(m)
+                self.bus.send(m, timeout=SEND_TIMEOUT)  # an adapter that stopped reading costs the frame
                 self.sent += 1
             except (can.CanError, OSError) as e:  # a full bus or a lost adapter costs output, not the log
                 self.failed += 1
                 self.last_error = str(e).splitlines()[0] if str(e) else type(e).__name__
+        try:
+            if self._answers is not None and self._answers.in_waiting:
+                self._answers.reset_input_buffer()
+        except OSError:  # a lost adapter: the next send says so
+            pass
 
     def imu(self, f: ImuFrame) -> None:
         self.send(j1939.imu_messages(f))
@@ -118,7 +129,10 @@ class CanOut:
         self.send(j1939.solution_messages(s.lat, s.lon, s.heading, speed, s.height, s.pitch, s.t))
 
     def close(self) -> None:
-        self.bus.shutdown()
+        try:
+            self.bus.shutdown()
+        except (can.CanError, OSError):  # the adapter went first (a bench that closed its end)
+            pass
 
 
 class Recorder:
