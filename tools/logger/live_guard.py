@@ -53,6 +53,7 @@ class Guard:
     def __init__(self, host: str, port: int, upstream: int) -> None:
         self.upstream = upstream
         self.dropped = 0  # clients closed for sending what is not a protocol message
+        self.clients: set[Any] = set()  # the clients connected now, by their address
         self.last_dropped = ""  # what the last of them sent, shortened
         self._loop = asyncio.new_event_loop()
         try:
@@ -69,6 +70,13 @@ class Guard:
                            max_size=None, ping_interval=None, server_header=None)
 
     async def _relay(self, client: ServerConnection) -> None:
+        self.clients.add(client.remote_address)
+        try:
+            await self._relay_to_sdk(client)
+        finally:
+            self.clients.discard(client.remote_address)
+
+    async def _relay_to_sdk(self, client: ServerConnection) -> None:
         try:
             up = await connect(f"ws://127.0.0.1:{self.upstream}", proxy=None, compression=None,
                                subprotocols=[client.subprotocol or SUBPROTOCOLS[0]], max_size=None,

@@ -175,12 +175,11 @@ class _Listener:
 
 class _SdkLog(logging.Handler):
     """The SDK's own log lines (Python logging, logger ``foxglove``): counted, kept out of the logger's
-    stderr. It says when a client connects and goes, when a client's outbox is full (its oldest
+    stderr. It says when a client's outbox is full (its oldest
     messages dropped) and when a client sent something that is no protocol message."""
 
     def __init__(self) -> None:
         super().__init__(logging.INFO)
-        self.clients: set[str] = set()
         self.outbox_full = 0
         self.client_errors = 0
         self.last = ""
@@ -190,11 +189,7 @@ class _SdkLog(logging.Handler):
             text = record.getMessage()
         except Exception:  # a record that cannot be formatted is not worth a line
             return
-        if text.startswith("Registered client "):
-            self.clients.add(text.removeprefix("Registered client "))
-        elif text.startswith("Unregistered client "):
-            self.clients.discard(text.removeprefix("Unregistered client "))
-        elif "outbox for client" in text:
+        if "outbox for client" in text:
             self.outbox_full += 1
         elif record.levelno >= logging.ERROR:
             self.client_errors += 1
@@ -319,7 +314,7 @@ class LiveView:
         _, subscriptions = self._listener.counts()
         with self._lock:
             queued = len(self._queue)
-        return {"clients": len(self._log.clients), "subscriptions": subscriptions, "queued": queued,
+        return {"clients": len(self._guard.clients), "subscriptions": subscriptions, "queued": queued,
                 "sent": self.sent, "dropped": self.dropped, "outbox_full": self._log.outbox_full,
                 "client_errors": self._log.client_errors, "clients_dropped": self._guard.dropped,
                 "publish_errors": self.publish_errors}
