@@ -170,28 +170,29 @@ def _serve(fds: list[int], stop_fd: int, modes: Any = None) -> None:
             while (end := ch.buf.find(OK)) >= 0:
                 line = bytes(ch.buf[:end])
                 del ch.buf[:end + 1]
-                answer, frame = reply(ch, line)
+                text, frame = reply(ch, line)
                 if modes is not None:
                     modes[chans.index(ch)] = MODES[ch.mode]
-                _answer(ch, answer)
+                answer(ch, text)
                 if frame is not None:
                     bus_free = max(bus_free, time.monotonic()) + frame_bits(frame) / ch.bitrate
                     heapq.heappush(on_bus, (bus_free, next(order), frame, chans.index(ch)))
             if len(ch.buf) > MAX_LINE:  # garbage without a CR: an adapter drops it too
                 ch.buf.clear()
-                _answer(ch, ERROR)
+                answer(ch, ERROR)
 
 
-def _answer(ch: _Channel, data: bytes) -> None:
-    """An answer to ``ch``'s host, dropped when the host has stopped reading: a unit that only sends
-    (python-can's slcan bus reads its port only in ``recv``) leaves every acknowledgement unread, and a
-    blocking write would stop the whole bus once its pty is full."""
+def answer(ch: _Channel, data: bytes) -> bool:
+    """An answer to ``ch``'s host, dropped (False, the channel's overrun set) when the host has stopped
+    reading: a unit that only sends (python-can's slcan bus reads its port only in ``recv``) leaves every
+    acknowledgement unread, and a blocking write would stop the whole bus once its pty is full."""
     if not data:
-        return
+        return True
     if not select.select([], [ch.fd], [], 0)[1]:
         ch.overrun = True
-        return
+        return False
     _write(ch.fd, data)
+    return True
 
 
 def _relay(chans: Sequence[_Channel], sender: _Channel, frame: bytes) -> None:

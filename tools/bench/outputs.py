@@ -65,11 +65,10 @@ class OutCan(threading.Thread):
         return self.channel.mode != "closed"
 
     def _answer(self, data: bytes) -> None:
-        fd = self.pty.master
         try:
-            if select.select([], [fd], [], 0)[1] and os.write(fd, data) == len(data):
+            if canlink.answer(self.channel, data):
                 return
-        except BlockingIOError:
+        except BlockingIOError:  # the master is non-blocking: room for part of it only
             pass
         self.dropped_answers += 1
 
