@@ -175,8 +175,8 @@ class _Listener:
 
 class _SdkLog(logging.Handler):
     """The SDK's own log lines (Python logging, logger ``foxglove``): counted, kept out of the logger's
-    stderr. It says when a client's outbox is full (its oldest
-    messages dropped) and when a client sent something that is no protocol message."""
+    stderr. It says when a client's outbox is full (its oldest messages dropped) and when a client sent
+    something the SDK could not do."""
 
     def __init__(self) -> None:
         super().__init__(logging.INFO)
