@@ -134,6 +134,12 @@ class StreamDecoder:
         """Bytes held waiting for the rest of a packet."""
         return len(self._buf)
 
+    @property
+    def pending_since(self) -> float | None:
+        """Arrival time of the first byte held (None when nothing is held or the input had no times):
+        every frame still to come from the bytes fed so far starts no earlier."""
+        return self._time_at(0) if self._buf else None
+
     def _add_chunk(self, data: bytes, t_rx: float | None, t_end: float | None) -> None:
         """Append a read to the buffer with its timing: first byte at ``t_rx``, one byte time apart,
         squeezed so that the last byte is not later than ``t_end`` when that is given."""

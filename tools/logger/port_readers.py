@@ -22,6 +22,7 @@ beside a bare reader process on the same schedule).
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -112,6 +113,9 @@ class SerialReader(threading.Thread):
         self.low_latency = ports.set_low_latency(self._port)
         self._overrun_told: set[int] = set()  # the bauds an overrun was reported at
         self._judging = False  # arrivals are judged against the baud once setup is over, not in a search
+        # the last time the port was found empty, set only once every read before it is on ``out``: a
+        # read still to come has its first byte later (the recorder releases frames to fusion by it)
+        self.quiet = -math.inf
         self._new_reader()
 
     def _new_reader(self) -> None:
@@ -140,7 +144,9 @@ class SerialReader(threading.Thread):
         if self.stop.is_set():
             raise Stopped
         data, t, t_read = self._reader.receive()  # stamps in order, as a raw channel is read back
-        if data:
+        if not data:
+            self.quiet = self._reader.last_empty
+        else:
             self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
             self._delivery.add(t_read, len(data))
             n = self._delivery.reads
@@ -150,6 +156,7 @@ class SerialReader(threading.Thread):
             if overrun is not None and overrun.baud not in self._overrun_told:
                 self._overrun_told.add(overrun.baud)
                 self.out.put(Item(Kind.OVERRUN, self.device, t_read, overrun))
+            self.quiet = self._reader.last_empty
         return data, t
 
     def set_baud(self, baud: int) -> None:

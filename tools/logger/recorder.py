@@ -54,6 +54,8 @@ BATCH = 256  # queue items handled between looks at the clock
 # Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
 # them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
+# A live session goes sooner where it knows more (``Recorder.watch``): a frame goes once no port can
+# still deliver one that began before it.
 FUSE_DELAY = 0.1
 
 
@@ -163,12 +165,31 @@ class Recorder:
         self._to_fuse: list[tuple[float, int, Frame]] = []  # heap by first-byte time
         self._n_fused = 0
         self.fusion_failed: str | None = None
+        # per watched port: every frame it has still to deliver began at or after this time (s)
+        self._known: dict[str, float] = {}
+
+    def watch(self, devices: Iterable[str]) -> None:
+        """Release frames to the navigator as soon as each of ``devices`` (serial ports, all that feed
+        it) is known to hold nothing earlier: up to the first byte of a packet its decoder holds, else
+        up to the moment its reader last found the port empty (``quiet``). ``FUSE_DELAY`` still bounds
+        the wait (a silent or lost port holds nothing up longer)."""
+        self._known = {d: -math.inf for d in devices}
+
+    def quiet(self, device: str, t: float) -> None:
+        """``device``'s reader found its port empty at ``t`` (s) after every read it queued before had
+        gone through ``raw``: nothing it delivers later began earlier."""
+        if device in self._known and not self.decoders[device].pending and t > self._known[device]:
+            self._known[device] = t
 
     def raw(self, device: str, t: float, data: bytes, t_read: float | None = None) -> None:
         """One read of ``device``'s port, first byte at ``t`` (s), returned by the read at ``t_read``
         (s; None when unknown): the capture keeps both, and the decoder spreads the bytes no later."""
-        for f in self.writer.read(device, self.decoders[device], t, data, t_read):
+        dec = self.decoders[device]
+        for f in self.writer.read(device, dec, t, data, t_read):
             self._route(f, device)
+        if device in self._known and dec.pending:  # a frame may still begin at the first byte held
+            held = dec.pending_since
+            self._known[device] = -math.inf if held is None else held
 
     def can(self, t: float, msg: can.Message) -> None:
         """One CAN frame received at ``t`` (s). Its speed, as the rig's speed source reads it, goes to
@@ -209,7 +230,10 @@ class Recorder:
     def fuse(self, now: float) -> None:
         """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order.
         A navigator that fails is switched off with one line in /diagnostics: recording goes on."""
-        while self.navigator is not None and self._to_fuse and self._to_fuse[0][0] <= now - FUSE_DELAY:
+        due = now - FUSE_DELAY
+        if self._known:
+            due = max(due, min(self._known.values()))
+        while self.navigator is not None and self._to_fuse and self._to_fuse[0][0] <= due:
             t, _, f = heapq.heappop(self._to_fuse)
             try:
                 solutions = _solutions(self.navigator.step(f))
@@ -584,15 +608,17 @@ def _stop(readers: list[SerialReader | CanReader], stop: threading.Event) -> Non
         r.join(JOIN_TIMEOUT)
 
 
-def _drain(q: queue.SimpleQueue, handle: Callable[[Any], None], limit: int | None = None) -> None:
+def _drain(q: queue.SimpleQueue, handle: Callable[[Any], None], limit: int | None = None) -> bool:
+    """Handle what ``q`` holds, at most ``limit`` items; True when it was emptied."""
     n = 0
     while limit is None or n < limit:
         try:
             item = q.get_nowait()
         except queue.Empty:
-            return
+            return True
         handle(item)
         n += 1
+    return False
 
 
 def _utc_text(posix_s: float) -> str:
@@ -703,6 +729,9 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         for item in early:
             live.handle(item)
         del early
+        serial_readers = [r for r in readers if isinstance(r, SerialReader)]
+        if not session.can:  # a CAN input's frames (a J1939 IMU, wheel speed) keep the fixed hold
+            live.recorder.watch(r.device for r in serial_readers)
         t_start = time.monotonic()
         end = math.inf if session.duration is None else t_start + session.duration
         next_flush = t_start + FLUSH_EVERY
@@ -718,7 +747,10 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 live.handle(q.get(timeout=min(0.1, max(end - now, 0.0))))
             except queue.Empty:
                 pass
-            _drain(q, live.handle, BATCH)
+            quiet = [(r.device, r.quiet) for r in serial_readers]  # what they queued by now goes next
+            if _drain(q, live.handle, BATCH):
+                for device, t_quiet in quiet:
+                    live.recorder.quiet(device, t_quiet)
             now = time.monotonic()
             obd2.send(now)
             live.recorder.fuse(now)
