@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import subprocess
 import sys
 import tempfile
@@ -99,7 +100,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--load", action="store_true", help="a process spinning a core beside each run")
+    ap.add_argument("--units", default="none,kf,bare",
+                    help="comma-separated units to run: none, kf (navhil log --method none / kf), bare")
     args = ap.parse_args()
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="navhil-bench-") as tmp:
         folder = Path(tmp)
         capture = folder / "drive.mcap"
@@ -107,9 +111,10 @@ def main() -> None:
                         "--duration", str(START + args.seconds + 1), "-o", str(capture), "--no-progress"],
                        cwd=ROOT, check=True, capture_output=True)
         rows = []
-        for name, unit in (("navhil log --method none", LOGGER_UNIT.format(method="none")),
-                           ("navhil log --method kf", LOGGER_UNIT.format(method="kf")),
-                           ("bare unit (tests/foreign_unit.py)", FOREIGN_UNIT)):
+        units = {"none": ("navhil log --method none", LOGGER_UNIT.format(method="none")),
+                 "kf": ("navhil log --method kf", LOGGER_UNIT.format(method="kf")),
+                 "bare": ("bare unit (tests/foreign_unit.py)", FOREIGN_UNIT)}
+        for name, unit in (units[u] for u in args.units.split(",")):
             sub = folder / name.split()[0] / str(len(rows))
             sub.mkdir(parents=True)
             t = time.monotonic()
@@ -119,7 +124,8 @@ def main() -> None:
             rows.append((name, _cell(checks["ARI"]), _cell(checks["VP1"]), f"{late['p99']:.0f}",
                          f"{time.monotonic() - t:.0f}"))
     loaded = ", a core loaded" if args.load else ""
-    print(f"J1939 latency on the bench, {args.seconds:g} s of suburban at 1x{loaded}")
+    print(f"J1939 latency on the bench, {args.seconds:g} s of suburban at 1x{loaded} "
+          f"(load average {load:.2f} before, {os.getloadavg()[0]:.2f} after)")
     print("| unit | IMU sample -> ARI ms p50 / p99 / max | fix -> VP1 ms p50 / p99 / max | bench late p99 us "
           "(IMU) | run s |")
     print("|---|---|---|---|---|")
