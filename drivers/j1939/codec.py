@@ -117,9 +117,16 @@ def solution_messages(lat: float | None, lon: float | None, heading: float | Non
     return [encode(vp1, source), encode(vds, source)]
 
 
+_IDS: dict[tuple[int, int, int], int] = {}  # (PGN, priority, source) -> id: packing one costs ~0.1 ms
+
+
 def frame_id(p: Pgn, source: int) -> int:
-    reserved, data_page, pdu_format, pdu_specific = pgn_unpack(p.pgn)
-    return frame_id_pack(p.priority, reserved, data_page, pdu_format, pdu_specific, source)
+    key = (p.pgn, p.priority, source)
+    fid = _IDS.get(key)
+    if fid is None:
+        reserved, data_page, pdu_format, pdu_specific = pgn_unpack(p.pgn)
+        fid = _IDS[key] = frame_id_pack(p.priority, reserved, data_page, pdu_format, pdu_specific, source)
+    return fid
 
 
 def _source(frame: Frame, source: int | None) -> int:
