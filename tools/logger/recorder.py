@@ -51,6 +51,9 @@ STATUS_EVERY = 1.0  # s: the default between status lines
 STATUS_FILE_EVERY = 1.0  # s between rewrites of the status file
 JOIN_TIMEOUT = 2.0  # s a reader may take to leave its read
 BATCH = 256  # queue items handled between looks at the clock
+# s between looks at the queue when nothing outside waits on the loop (no --can-out): woken for every
+# read (several hundred a second), the loop cost more in wake-ups than in work; reads wait at most this
+PACE = 0.01
 # Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
 # them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
@@ -230,10 +233,13 @@ class Recorder:
     def fuse(self, now: float) -> None:
         """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order.
         A navigator that fails is switched off with one line in /diagnostics: recording goes on."""
+        heap = self._to_fuse
+        if self.navigator is None or not heap:
+            return
         due = now - FUSE_DELAY
         if self._known:
             due = max(due, min(self._known.values()))
-        while self.navigator is not None and self._to_fuse and self._to_fuse[0][0] <= due:
+        while self.navigator is not None and heap and heap[0][0] <= due:
             t, _, f = heapq.heappop(self._to_fuse)
             try:
                 solutions = _solutions(self.navigator.step(f))
@@ -739,6 +745,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         next_status = t_start + every
         next_file = t_start
         fusion_reported = False
+        pace = 0.0 if live.can_out is not None else PACE  # CAN output goes at once: its latency is promised
         while not stop.is_set():
             now = time.monotonic()
             if now >= end:
@@ -747,6 +754,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 live.handle(q.get(timeout=min(0.1, max(end - now, 0.0))))
             except queue.Empty:
                 pass
+            woke = time.monotonic()
             quiet = [(r.device, r.quiet) for r in serial_readers]  # what they queued by now goes next
             if _drain(q, live.handle, BATCH):
                 for device, t_quiet in quiet:
@@ -774,6 +782,8 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             if status_file is not None and now >= next_file:
                 status_file.write(live, now, t_start)
                 next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
+            if pace and (rest := pace - (time.monotonic() - woke)) > 0:
+                stop.wait(rest)
         _stop(readers, stop)
         _drain(q, live.handle)
         path = live.close(time.monotonic())
