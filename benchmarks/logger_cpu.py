@@ -20,6 +20,7 @@ logger's reader threads (a reader waiting for the decoding thread), its p99 woul
 bare reader's.
 
     .venv/bin/python benchmarks/logger_cpu.py [--seconds 20] [--rounds bare+log,bare+kf]
+    .venv/bin/python benchmarks/logger_cpu.py --rounds bare+kf+kf@../main   # this tree's kf beside another's
 """
 
 from __future__ import annotations
@@ -100,14 +101,17 @@ def stream_window(d: Drive, seconds: float) -> dict[str, tuple[list[float], list
 
 class Variant:
     """One reader (``bare``) or logger (``log``: no fusion; else the method's name) process on ports of
-    its own."""
+    its own; ``KIND@DIR`` runs that logger from another checkout (DIR), to set two versions side by side."""
 
     def __init__(self, kind: str, tmp: Path, run: int) -> None:
         self.kind = kind
         self.ptys = {name: PtyPair() for name in FLAGS}
         paths = {name: p.path for name, p in self.ptys.items()}
-        self.stamps_file = tmp / f"{run}-{kind}.npy"
-        self.out = tmp / f"{run}-{kind}.mcap"
+        file = f"{run}-{kind}".replace("/", "_")
+        self.stamps_file = tmp / f"{file}.npy"
+        self.out = tmp / f"{file}.mcap"
+        kind, _, tree = kind.partition("@")
+        root = Path(tree).resolve() if tree else ROOT
         if kind == "bare":
             ctx = mp.get_context("fork")
             self.stop = ctx.Event()
@@ -118,7 +122,8 @@ class Variant:
             args = [a for name, p in paths.items() for a in (FLAGS[name], p)]
             cmd = [sys.executable, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", method,
                    "--no-setup", "--quiet"]
-            self.proc = subprocess.Popen(cmd, cwd=ROOT, stderr=subprocess.PIPE, text=True)
+            env = {**os.environ, "PYTHONPATH": str(root)}
+            self.proc = subprocess.Popen(cmd, cwd=root, stderr=subprocess.PIPE, text=True, env=env)
         self.pid = self.proc.pid
         self.paths = list(paths.values())
 
@@ -199,6 +204,7 @@ def main() -> None:
                 ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
                 print(f"{run:<6d} {kind:18} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
                       f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
+            print(f"       (load average {os.getloadavg()[0]:.1f} after the round)", flush=True)
 
 
 if __name__ == "__main__":
