@@ -54,7 +54,7 @@ class DenoisingStage:
         self.denoiser = SlidingDenoiser(len(self._denoised), method, window, hop, guard, options)
         self.rate = rate
         self._times: deque[float] = deque()  # times of the samples pushed and not yet returned
-        self._held: deque[Array] = deque()  # the raw channels of those samples
+        self._held: deque[list[float]] = deque()  # the raw channels of those samples
 
     @property
     def latency(self) -> float:
@@ -65,10 +65,12 @@ class DenoisingStage:
              ) -> list[tuple[float, Array, Array]]:
         """One sample in; the samples now final out, as (t, accel, gyro), oldest first."""
         self._times.append(t)
-        row = np.array([(*accel, *gyro)])
+        row = (*accel, *gyro)
         if self.raw:
-            self._held.append(row[0, self._raw])
-        return self._out(self.denoiser.push(row[:, self._denoised]))
+            self._held.append([row[c] for c in self._raw])
+            row = tuple([row[c] for c in self._denoised])
+        values = self.denoiser.push_one(row)
+        return self._out(values) if len(values) else []
 
     def flush(self) -> list[tuple[float, Array, Array]]:
         """End of the data: every sample still held, de-noised."""
@@ -81,4 +83,4 @@ class DenoisingStage:
             full[:, self._denoised] = values
             full[:, self._raw] = [self._held.popleft() for _ in range(values.shape[0])]
             values = full
-        return [(times.popleft(), row[:3], row[3:]) for row in values]
+        return [(times.popleft(), a, g) for a, g in zip(values[:, :3], values[:, 3:], strict=True)]

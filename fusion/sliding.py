@@ -19,7 +19,7 @@ same samples in blocks of any size returns the same numbers.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -103,11 +103,16 @@ class SlidingDenoiser:
         self.hop = hop
         self.guard = guard
         self._fn = channels_denoiser(method, **(options or {}))
-        self._buf = np.empty((0, channels))  # samples from input index self._base on
+        # samples from input index self._base on in the first self._filled rows; the rows no window can
+        # reach any more are dropped only when the buffer is full, so a sample costs one row write
+        self._buf = np.empty((2 * window, channels))
+        self._filled = 0
         self._base = 0
         self._next_start = 0  # input index where the next window starts
         self.received = 0
         self.emitted = 0
+        self._none = np.empty((0, channels))
+        self._none.flags.writeable = False  # returned whenever nothing became final
 
     @property
     def latency(self) -> int:
@@ -119,8 +124,45 @@ class SlidingDenoiser:
         a = _as_channels(samples)
         if a.shape[1] != self.channels:
             raise ValueError(f"expected {self.channels} channels, got {a.shape[1]}")
-        self._buf = np.concatenate((self._buf, a))
-        self.received += a.shape[0]
+        n = a.shape[0]
+        self._room(n)
+        self._buf[self._filled : self._filled + n] = a
+        self._filled += n
+        self.received += n
+        return self._windows()
+
+    def push_one(self, sample: Sequence[float]) -> NDArray[np.float64]:
+        """``push`` of one sample given as its ``channels`` values (the live stage's path, one sample at
+        a time: no array to build for it)."""
+        if len(sample) != self.channels:
+            raise ValueError(f"expected {self.channels} channels, got {len(sample)}")
+        if self._filled == self._buf.shape[0]:
+            self._room(1)
+        self._buf[self._filled] = sample
+        self._filled += 1
+        self.received += 1
+        if self._next_start + self.window > self.received:
+            return self._none
+        return self._windows()
+
+    def _room(self, n: int) -> None:
+        """Make room for ``n`` more samples: drop those no future window (nor flush) can reach, and grow
+        the buffer if that is not enough."""
+        if self._filled + n <= self._buf.shape[0]:
+            return
+        keep = min(self._next_start, self.received - self.window) if self.received > self.window else 0
+        drop = max(keep - self._base, 0)
+        left = self._filled - drop
+        buf = self._buf
+        if left + n > buf.shape[0]:
+            buf = np.empty((2 * (left + n), self.channels))
+        buf[:left] = self._buf[drop : self._filled]
+        self._buf = buf
+        self._filled = left
+        self._base += drop
+
+    def _windows(self) -> NDArray[np.float64]:
+        """De-noise every window the samples received complete; their final samples, in order."""
         blocks = []
         while self._next_start + self.window <= self.received:
             lo = self._next_start - self._base
@@ -129,18 +171,16 @@ class SlidingDenoiser:
             blocks.append(win[first : self.window - self.guard])
             self.emitted = self._next_start + self.window - self.guard
             self._next_start += self.hop
-        keep = min(self._next_start, self.received - self.window) if self.received > self.window else 0
-        if keep > self._base:  # drop samples no future window (nor flush) can reach
-            self._buf = self._buf[keep - self._base :]
-            self._base = keep
-        return np.concatenate(blocks) if blocks else np.empty((0, self.channels))
+        if not blocks:
+            return self._none
+        return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
 
     def flush(self) -> NDArray[np.float64]:
         """End of data: de-noise and return every sample not yet output."""
         left = self.received - self.emitted
         if left == 0:
-            return np.empty((0, self.channels))
+            return self._none
         span = min(self.window, self.received)
-        win = self._fn(self._buf[self._buf.shape[0] - span :])
+        win = self._fn(self._buf[self._filled - span : self._filled])
         self.emitted = self.received
         return win[span - left :]
