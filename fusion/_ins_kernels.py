@@ -111,29 +111,60 @@ def increments(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np
     epoch, sensor axes): the rates are taken as linear between samples, so a gap is bridged by linear
     interpolation over its real length. Biases are removed first. The coning and sculling sums (the
     recursive sums over the samples plus each sample's own h^2 / 12 terms) are exact for such rates.
+
+    Written out in scalars (the vector form allocated some thirty small arrays per sample); every sum and
+    product is the vector form's, in its order, so the numbers are the same to the bit. The mount's
+    products stay matrix-vector products (BLAS, whose rounding a loop would not reproduce).
     """
-    alpha = np.zeros(3)
-    vel = np.zeros(3)
-    coning = np.zeros(3)
-    sculling = np.zeros(3)
-    f0 = mount @ prev[0:3] - nav[10:13]
-    w0 = mount @ prev[3:6] - nav[13:16]
+    ab0, ab1, ab2 = nav[10], nav[11], nav[12]
+    gb0, gb1, gb2 = nav[13], nav[14], nav[15]
+    f = mount @ prev[0:3]
+    w = mount @ prev[3:6]
+    f00, f01, f02 = f[0] - ab0, f[1] - ab1, f[2] - ab2
+    w00, w01, w02 = w[0] - gb0, w[1] - gb1, w[2] - gb2
+    a0 = a1 = a2 = 0.0  # alpha: the angle increment so far
+    v0 = v1 = v2 = 0.0  # vel: the velocity increment so far
+    c0 = c1 = c2 = 0.0  # coning
+    s0 = s1 = s2 = 0.0  # sculling
     total = 0.0
     for k in range(samples.shape[0]):
         dt = samples[k, 0]
-        f1 = mount @ samples[k, 1:4] - nav[10:13]
-        w1 = mount @ samples[k, 4:7] - nav[13:16]
-        dv = 0.5 * (f0 + f1) * dt
-        dth = 0.5 * (w0 + w1) * dt
+        f = mount @ samples[k, 1:4]
+        w = mount @ samples[k, 4:7]
+        f10, f11, f12 = f[0] - ab0, f[1] - ab1, f[2] - ab2
+        w10, w11, w12 = w[0] - gb0, w[1] - gb1, w[2] - gb2
+        dv0, dv1, dv2 = 0.5 * (f00 + f10) * dt, 0.5 * (f01 + f11) * dt, 0.5 * (f02 + f12) * dt
+        dh0, dh1, dh2 = 0.5 * (w00 + w10) * dt, 0.5 * (w01 + w11) * dt, 0.5 * (w02 + w12) * dt
         h12 = dt * dt / 12.0
-        coning += 0.5 * cross(alpha, dth) + h12 * cross(w0, w1)
-        sculling += 0.5 * (cross(alpha, dv) + cross(vel, dth)) + h12 * (cross(w0, f1) + cross(f0, w1))
-        alpha += dth
-        vel += dv
+        # coning += 0.5 * cross(alpha, dth) + h12 * cross(w0, w1)
+        c0 += 0.5 * (a1 * dh2 - a2 * dh1) + h12 * (w01 * w12 - w02 * w11)
+        c1 += 0.5 * (a2 * dh0 - a0 * dh2) + h12 * (w02 * w10 - w00 * w12)
+        c2 += 0.5 * (a0 * dh1 - a1 * dh0) + h12 * (w00 * w11 - w01 * w10)
+        # sculling += 0.5 * (cross(alpha, dv) + cross(vel, dth)) + h12 * (cross(w0, f1) + cross(f0, w1))
+        s0 += (0.5 * ((a1 * dv2 - a2 * dv1) + (v1 * dh2 - v2 * dh1))
+               + h12 * ((w01 * f12 - w02 * f11) + (f01 * w12 - f02 * w11)))
+        s1 += (0.5 * ((a2 * dv0 - a0 * dv2) + (v2 * dh0 - v0 * dh2))
+               + h12 * ((w02 * f10 - w00 * f12) + (f02 * w10 - f00 * w12)))
+        s2 += (0.5 * ((a0 * dv1 - a1 * dv0) + (v0 * dh1 - v1 * dh0))
+               + h12 * ((w00 * f11 - w01 * f10) + (f00 * w11 - f01 * w10)))
+        a0 += dh0
+        a1 += dh1
+        a2 += dh2
+        v0 += dv0
+        v1 += dv1
+        v2 += dv2
         total += dt
-        f0 = f1
-        w0 = w1
-    return vel + 0.5 * cross(alpha, vel) + sculling, alpha + coning, total
+        f00, f01, f02 = f10, f11, f12
+        w00, w01, w02 = w10, w11, w12
+    dv_b = np.empty(3)  # vel + 0.5 * cross(alpha, vel) + sculling
+    dv_b[0] = v0 + 0.5 * (a1 * v2 - a2 * v1) + s0
+    dv_b[1] = v1 + 0.5 * (a2 * v0 - a0 * v2) + s1
+    dv_b[2] = v2 + 0.5 * (a0 * v1 - a1 * v0) + s2
+    dth_b = np.empty(3)  # alpha + coning
+    dth_b[0] = a0 + c0
+    dth_b[1] = a1 + c1
+    dth_b[2] = a2 + c2
+    return dv_b, dth_b, total
 
 
 @njit(cache=True)
@@ -145,33 +176,64 @@ def mechanize(nav: np.ndarray, dv_b: np.ndarray, dth_b: np.ndarray, dt: float) -
     the body's turning within the epoch being in its rotation and sculling terms) rotated to ENU, less half
     the navigation frame's rotation, plus gravity and Coriolis at the middle velocity (predictor-corrector).
     Position: trapezoid.
+
+    The velocity is written out in scalars (``nav_rate``'s rates, ``cross`` and gravity's vector as
+    numbers), each sum in the vector form's order, so the numbers are the same to the bit.
     """
     lat, h = nav[0], nav[2]
-    v0 = nav[3:6].copy()
-    w_ie, w_en = nav_rate(lat, h, v0[0], v0[1])
-    zeta = (w_ie + w_en) * dt
+    v00, v01, v02 = nav[3], nav[4], nav[5]
+    ie1, ie2, en0, en1, en2 = _rates(lat, h, v00, v01)
+    z0, z1, z2 = (0.0 + en0) * dt, (ie1 + en1) * dt, (ie2 + en2) * dt  # zeta = (w_ie + w_en) dt
     c_bn = quat_dcm(nav[6:10])
     dv_n = c_bn @ dv_b
-    dv_n -= 0.5 * cross(zeta, dv_n)
-    g = np.array([0.0, 0.0, -gravity(lat, h)])
-    v1 = v0 + dv_n + (g - cross(2.0 * w_ie + w_en, v0)) * dt
+    d0, d1, d2 = dv_n[0], dv_n[1], dv_n[2]
+    dv_n[0] = d0 - 0.5 * (z1 * d2 - z2 * d1)  # dv_n -= 0.5 * cross(zeta, dv_n)
+    dv_n[1] = d1 - 0.5 * (z2 * d0 - z0 * d2)
+    dv_n[2] = d2 - 0.5 * (z0 * d1 - z1 * d0)
+    g2 = -gravity(lat, h)
+    v1 = _velocity(v00, v01, v02, dv_n, g2, ie1, ie2, en0, en1, en2, v00, v01, v02, dt)
+    lat_m = h_m = 0.0
     for _ in range(2):
-        vm = 0.5 * (v0 + v1)
+        vm0, vm1, vm2 = 0.5 * (v00 + v1[0]), 0.5 * (v01 + v1[1]), 0.5 * (v02 + v1[2])
         rm, rn = radii(lat)
-        lat_m = lat + 0.5 * dt * vm[1] / (rm + h)
-        h_m = h + 0.5 * dt * vm[2]
-        w_ie, w_en = nav_rate(lat_m, h_m, vm[0], vm[1])
-        g[2] = -gravity(lat_m, h_m)
-        v1 = v0 + dv_n + (g - cross(2.0 * w_ie + w_en, vm)) * dt
-    vm = 0.5 * (v0 + v1)
+        lat_m = lat + 0.5 * dt * vm1 / (rm + h)
+        h_m = h + 0.5 * dt * vm2
+        ie1, ie2, en0, en1, en2 = _rates(lat_m, h_m, vm0, vm1)
+        g2 = -gravity(lat_m, h_m)
+        v1 = _velocity(v00, v01, v02, dv_n, g2, ie1, ie2, en0, en1, en2, vm0, vm1, vm2, dt)
+    vm0, vm1, vm2 = 0.5 * (v00 + v1[0]), 0.5 * (v01 + v1[1]), 0.5 * (v02 + v1[2])
     rm, rn = radii(lat_m)
-    nav[0] = lat + dt * vm[1] / (rm + h_m)
-    nav[1] += dt * vm[0] / ((rn + h_m) * math.cos(lat_m))
-    nav[2] = h + dt * vm[2]
+    nav[0] = lat + dt * vm1 / (rm + h_m)
+    nav[1] += dt * vm0 / ((rn + h_m) * math.cos(lat_m))
+    nav[2] = h + dt * vm2
     nav[3:6] = v1
-    q = quat_mul(rotvec_quat(-(w_ie + w_en) * dt), quat_mul(nav[6:10], rotvec_quat(dth_b)))
+    turn = np.empty(3)  # -(w_ie + w_en) dt
+    turn[0] = -(0.0 + en0) * dt
+    turn[1] = -(ie1 + en1) * dt
+    turn[2] = -(ie2 + en2) * dt
+    q = quat_mul(rotvec_quat(turn), quat_mul(nav[6:10], rotvec_quat(dth_b)))
     nav[6:10] = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return dv_n / dt
+
+
+@njit(cache=True)
+def _rates(lat: float, h: float, ve: float, vn: float) -> tuple[float, float, float, float, float]:
+    """``nav_rate`` as numbers: omega_ie^n north and up (its east is 0), omega_en^n east, north, up."""
+    rm, rn = radii(lat)
+    return (OMEGA_E * math.cos(lat), OMEGA_E * math.sin(lat), -vn / (rm + h), ve / (rn + h),
+            ve * math.tan(lat) / (rn + h))
+
+
+@njit(cache=True)
+def _velocity(v00: float, v01: float, v02: float, dv_n: np.ndarray, g2: float, ie1: float, ie2: float,
+              en0: float, en1: float, en2: float, u0: float, u1: float, u2: float, dt: float) -> np.ndarray:
+    """v0 + dv_n + (g - cross(2 w_ie + w_en, u)) dt, g = (0, 0, ``g2``), element by element."""
+    a0, a1, a2 = 2.0 * 0.0 + en0, 2.0 * ie1 + en1, 2.0 * ie2 + en2
+    v1 = np.empty(3)
+    v1[0] = v00 + dv_n[0] + (0.0 - (a1 * u2 - a2 * u1)) * dt
+    v1[1] = v01 + dv_n[1] + (0.0 - (a2 * u0 - a0 * u2)) * dt
+    v1[2] = v02 + dv_n[2] + (g2 - (a0 * u1 - a1 * u0)) * dt
+    return v1
 
 
 @njit(cache=True)

@@ -37,6 +37,9 @@ def error_dynamics(nav: np.ndarray, f_n: np.ndarray, tau_a: float, tau_g: float)
     Eq. (1) psi' = d(w_ie) + d(w_en) - (w_ie + w_en) x psi - C_b^n drift; eq. (2) dV' = f x psi
     - (2 d(w_ie) + d(w_en)) x V - (2 w_ie + w_en) x dV + C_b^n bias, plus the vertical gravity gradient
     2 g / R dh; eq. (3) position (with the height terms and the sec-tan term written out).
+
+    The blocks are written into F entry by entry (each the value the matrix form gives, to the bit: a
+    skew matrix's zeros and their signs included); the two products with [V x] stay matrix products.
     """
     lat, h, ve, vn = nav[0], nav[2], nav[3], nav[4]
     rm, rn = ins.radii(lat)
@@ -68,16 +71,26 @@ def error_dynamics(nav: np.ndarray, f_n: np.ndarray, tau_a: float, tau_g: float)
     f[2, 5] = 1.0
     # velocity
     v_x = skew(nav[3:6])
-    f[3:6, 0:3] = v_x @ (2.0 * m_ie + m_en_p)
-    f[3:6, 3:6] = v_x @ m_en_v - skew(2.0 * w_ie + w_en)
-    f[3:6, 6:9] = skew(f_n)
-    f[3:6, 9:12] = c_bn
+    m_p = np.empty((3, 3))  # 2 m_ie + m_en_p
+    for i in range(3):
+        for j in range(3):
+            m_p[i, j] = 2.0 * m_ie[i, j] + m_en_p[i, j]
+    vp = v_x @ m_p
+    vv = v_x @ m_en_v
+    rot = _skew_entries(2.0 * w_ie[0] + w_en[0], 2.0 * w_ie[1] + w_en[1], 2.0 * w_ie[2] + w_en[2])
+    fs = _skew_entries(f_n[0], f_n[1], f_n[2])
+    turn = _skew_entries(w_ie[0] + w_en[0], w_ie[1] + w_en[1], w_ie[2] + w_en[2])
+    for i in range(3):
+        for j in range(3):
+            f[3 + i, j] = vp[i, j]
+            f[3 + i, 3 + j] = vv[i, j] - rot[3 * i + j]
+            f[3 + i, 6 + j] = fs[3 * i + j]
+            f[3 + i, 9 + j] = c_bn[i, j]
+            f[6 + i, j] = m_ie[i, j] + m_en_p[i, j]
+            f[6 + i, 3 + j] = m_en_v[i, j]
+            f[6 + i, 6 + j] = -turn[3 * i + j]
+            f[6 + i, 12 + j] = -c_bn[i, j]
     f[5, 2] += 2.0 * ins.gravity(lat, h) / math.sqrt(rm * rn)
-    # attitude
-    f[6:9, 0:3] = m_ie + m_en_p
-    f[6:9, 3:6] = m_en_v
-    f[6:9, 6:9] = -skew(w_ie + w_en)
-    f[6:9, 12:15] = -c_bn
     # biases
     for i in range(9, 12):
         f[i, i] = -1.0 / tau_a
@@ -87,18 +100,43 @@ def error_dynamics(nav: np.ndarray, f_n: np.ndarray, tau_a: float, tau_g: float)
 
 
 @njit(cache=True)
+def _skew_entries(v0: float, v1: float, v2: float) -> tuple[float, float, float, float, float, float, float,
+                                                           float, float]:
+    """``skew((v0, v1, v2))`` row by row, as nine numbers (its zeros are +0.0, as np.zeros leaves them)."""
+    return 0.0, -v2, v1, v2, 0.0, -v0, -v1, v0, 0.0
+
+
+@njit(cache=True)
 def predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, dt: float, qc: np.ndarray) -> None:
     """Time update over dt (s), in place: Phi = I + F dt + (F dt)^2 / 2 (second order), Q_k by the
-    trapezoid (Phi Qc Phi^T + Qc) dt / 2 with Qc = G Q G^T diagonal (``qc``), P symmetrised."""
+    trapezoid (Phi Qc Phi^T + Qc) dt / 2 with Qc = G Q G^T diagonal (``qc``), P symmetrised.
+
+    The matrix products are BLAS's; the sums and scalings around them run in place, each entry the
+    value the array expressions gave, in their order."""
     fdt = f * dt
-    phi = np.eye(N) + fdt + 0.5 * (fdt @ fdt)
-    x[:] = phi @ x
-    pq = phi * qc  # Phi diag(qc)
-    q = 0.5 * dt * (pq @ phi.T)
+    phi = fdt @ fdt
     for i in range(N):
-        q[i, i] += 0.5 * dt * qc[i]
-    p[:, :] = phi @ p @ phi.T + q
-    p[:, :] = 0.5 * (p + p.T)
+        for j in range(N):
+            phi[i, j] = ((1.0 if i == j else 0.0) + fdt[i, j]) + 0.5 * phi[i, j]
+    x[:] = phi @ x
+    pq = np.empty((N, N))  # Phi diag(qc)
+    for i in range(N):
+        for j in range(N):
+            pq[i, j] = phi[i, j] * qc[j]
+    half = 0.5 * dt
+    q = pq @ phi.T
+    pp = phi @ p @ phi.T
+    for i in range(N):  # + Q_k
+        for j in range(N):
+            if i == j:
+                pp[i, j] += half * q[i, j] + half * qc[i]
+            else:
+                pp[i, j] += half * q[i, j]
+    for i in range(N):
+        for j in range(i, N):
+            v = 0.5 * (pp[i, j] + pp[j, i])
+            p[i, j] = v
+            p[j, i] = v
 
 
 @njit(cache=True)
