@@ -4,7 +4,7 @@ The live path de-noises six channels of a 256-sample window every 0.16 s; one EM
 about 0.03 ms, and the numpy steps around it (Hurst fit, medians, thresholds, one call per IMF) cost
 several times that in interpreter overhead. So all steps of all channels of a window run here in one call.
 Every kernel is ``cache=True``; ``fusion._twin_kernels.interpreted`` runs the same code as plain Python.
-``eitf_columns`` has ``_emd_kernels.emd`` compiled into it, so its cache is refreshed when that file
+``eitf_columns`` has ``_emd_kernels.emd_into`` compiled into it, so its cache is refreshed when that file
 changes (``drivers.numba_cache``).
 """
 
@@ -181,6 +181,7 @@ def eitf_columns(x, out, h, corrected, min_blocks, mad_to_sigma, sd_thresh, max_
     col = np.empty(n)
     acc = np.empty(n)
     th = np.empty(n)
+    work = _emd_kernels.emd_work(n, nbsym)  # one set of EMD work arrays for every column
     for c in range(x.shape[1]):
         for i in range(n):
             col[i] = x[i, c]
@@ -191,13 +192,13 @@ def eitf_columns(x, out, h, corrected, min_blocks, mad_to_sigma, sd_thresh, max_
             hc = hurst(col, min_blocks, corrected) if n >= 2 * min_blocks else 0.5
             if np.isnan(hc):
                 return CONSTANT
-        parts = _emd_kernels.emd(col, 0, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym)
-        count = parts.shape[0] - 1
-        acc[:] = parts[count]
+        imfs, count = _emd_kernels.emd_into(col, 0, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym,
+                                            work)
+        _emd_kernels.residue_into(col, imfs, count, acc)
         if count > 0:
-            thresholds(parts, count, hc, mad_to_sigma, th)
+            thresholds(imfs, count, hc, mad_to_sigma, th)
             for m in range(count):
-                _emd_kernels.interval_shrink_add(parts[m], th[m], acc)
+                _emd_kernels.interval_shrink_add(imfs[m], th[m], acc)
         for i in range(n):
             out[i, c] = acc[i]
     return FINE

@@ -376,23 +376,36 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     ``sift_thresh``. These are the rules and defaults of the ``emd`` package's ``sift``.
     """
     n = x.shape[0]
-    # Work arrays for every sifting pass, allocated once: extrema, mirrored points, spline scratch.
-    imax = np.empty(n, dtype=np.int64)
-    imin = np.empty(n, dtype=np.int64)
-    ends = np.empty((4, nbsym + 1), dtype=np.int64)
+    imfs, count = emd_into(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym,
+                           emd_work(n, nbsym))
+    out = np.empty((count + 1, n))
+    out[:count] = imfs[:count]
+    residue_into(x, imfs, count, out[count])
+    return out
+
+
+@njit(cache=True)
+def emd_work(n, nbsym):
+    """The work arrays of ``emd_into`` for signals of ``n`` samples: extrema, mirrored points, spline
+    scratch, the proto-IMF, the remainder and room for eight IMFs. Made once, they serve any number of
+    decompositions of that length (the EITF's channels of a window)."""
     cap = n + 2 * nbsym + 2  # extrema of both kinds plus the mirrored ones, at most
-    tmax = np.empty(cap)
-    vmax = np.empty(cap)
-    tmin = np.empty(cap)
-    vmin = np.empty(cap)
-    wmax = np.empty((5, cap))
-    wmin = np.empty((5, cap))
-    upper = np.empty(n)
-    h = np.empty(n)
-    rows = 8
-    imfs = np.empty((rows, n))
+    return (np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64),  # maxima, minima
+            np.empty((4, nbsym + 1), dtype=np.int64),  # mirrored index lists
+            np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap),  # padded maxima and minima
+            np.empty((5, cap)), np.empty((5, cap)),  # the two splines' scratch
+            np.empty(n), np.empty(n), np.empty(n), np.empty((8, n)))  # upper envelope, h, remainder, IMFs
+
+
+@njit(cache=True)
+def emd_into(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym, work):
+    """``emd``'s IMFs of ``x`` with the arrays of ``emd_work``: returns (IMFs in the first ``count``
+    rows, ``count``); the array is the work's own unless more than its rows were needed."""
+    n = x.shape[0]
+    imax, imin, ends, tmax, vmax, tmin, vmin, wmax, wmin, upper, h, rem, imfs = work
+    rows = imfs.shape[0]
     count = 0
-    rem = x.copy()
+    rem[:] = x
     energy_x = 0.0
     for i in range(n):
         energy_x += x[i] * x[i]
@@ -430,14 +443,18 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
             break
         if energy_r > 0.0 and 20.0 * (np.log10(energy_x) - np.log10(energy_r)) > energy_thresh:
             break
-    out = np.empty((count + 1, n))
-    out[:count] = imfs[:count]
-    for i in range(n):  # the residue is exactly what the IMFs leave, so rows sum back to x
+    return imfs, count
+
+
+@njit(cache=True)
+def residue_into(x, imfs, count, out):
+    """The residue ``x`` minus the first ``count`` IMFs into ``out``: exactly what they leave, so the
+    decomposition's rows sum back to ``x``."""
+    for i in range(x.shape[0]):
         acc = x[i]
         for k in range(count):
             acc -= imfs[k, i]
-        out[count, i] = acc
-    return out
+        out[i] = acc
 
 
 @njit(cache=True)
