@@ -13,13 +13,15 @@ KF's and per INS propagation). Part 2 simulates the scenario, puts 8 automatic 4
 outages in it and runs ``fusion.outages.evaluate`` for ``kf`` (the same ``Navigator.step`` as live),
 reporting recorded seconds per wall second and microseconds per IMU frame, and the live path
 (``Navigator.step`` frame by frame, SolutionFrames built) over the same frames, for ``kf`` and for ``ukf``
-over the first ``--ukf-minutes`` of them.
+over the first ``--ukf-minutes`` of them. Times are this process's CPU time (the machine may be shared),
+the evaluation's wall time and the load averages beside.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from types import ModuleType
 
@@ -53,7 +55,7 @@ def epoch_cost(mod: ModuleType, epochs: int) -> float:
     prev = samples[0, 1:].copy()
     qc = noise.qc()
     sigma = np.array([3, 3, 5, 0.05, 0.05, 0.1])
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(epochs):
         for n, x, pp in filters:
             mod.propagate(n, x, pp, samples, prev, IMU440_TO_BODY, qc, 600.0, 800.0)
@@ -62,7 +64,7 @@ def epoch_cost(mod: ModuleType, epochs: int) -> float:
             mod.gps_update(x, pp, n, n[0:6].copy(), sigma, math.inf)
             for n, x, pp in filters:
                 mod.heading_update(x, pp, n, 0.6, 1 * DEG, math.inf)
-    return (time.perf_counter() - t0) / epochs * 1e6
+    return (time.process_time() - t0) / epochs * 1e6
 
 
 def main() -> None:
@@ -95,26 +97,27 @@ def main() -> None:
     ta["t"], ta["lat"], ta["lon"], ta["height"] = truth.t, truth.lat, truth.lon, truth.height
     starts = auto_outages(truth.t[-1], fixes.t[fixes.valid])
     config = NavConfig(declination=truth.scenario.start.declination)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = evaluate(frames, ta, starts, ("kf",), config=config)
-    t_eval = time.perf_counter() - t0
+    wall, t_eval = time.perf_counter() - t0, time.process_time() - c0
     n_imu = len(truth.t)
     print(f"\n{args.scenario}: {truth.t[-1] / 60:.1f} min, {n_imu} IMU frames, {len(frames)} frames "
           f"(simulating them: {t_frames:.1f} s)")
-    print(f"evaluate kf with {len(starts)} outages: {t_eval:.2f} s = {truth.t[-1] / t_eval:.0f}x real time, "
-          f"{t_eval / n_imu * 1e6:.1f} us per IMU frame")
+    print(f"evaluate kf with {len(starts)} outages: {t_eval:.2f} s CPU ({wall:.2f} s wall) = "
+          f"{truth.t[-1] / t_eval:.0f}x real time, {t_eval / n_imu * 1e6:.1f} us per IMU frame; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     nav = Navigator("kf", config)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     count = sum(len(nav.step(f)) for f in frames)
-    t_step = time.perf_counter() - t0
+    t_step = time.process_time() - t0
     print(f"live path (Navigator.step, SolutionFrames, all GPS): {t_step:.2f} s = "
           f"{truth.t[-1] / t_step:.0f}x real time, {t_step / n_imu * 1e6:.1f} us per IMU frame, "
           f"{count} solutions")
     n_ukf = int(np.searchsorted([f.t for f in frames], frames[0].t + 60.0 * args.ukf_minutes))
     nav = Navigator("ukf", config)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     count = sum(len(nav.step(f)) for f in frames[:n_ukf])
-    t_step = time.perf_counter() - t0
+    t_step = time.process_time() - t0
     seconds = frames[n_ukf - 1].t - frames[0].t
     print(f"live path, ukf, first {seconds / 60:.0f} min: {t_step:.2f} s = "
           f"{seconds / t_step:.0f}x real time, {count} solutions")

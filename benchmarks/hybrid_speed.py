@@ -14,7 +14,8 @@ suburban drive (``lssvm-narx-kf``), N = 45, 90, 135, 180 rows = 1..4 windows (``
 
 The hour: the urban-ring scenario (one hour) with 8 outages of 45 s, ``fusion.outages.evaluate`` of
 ``eitf-lssvm-narx-kf``, beside ``kf`` over the same frames and the EITF stage alone over the same IMU
-samples, each as simulated seconds per wall second. Times are best of ``--runs`` (the hour: one run).
+samples, each as simulated seconds per second of CPU time (this process's: the machine may be shared), with
+the wall time and the load averages beside. Times are best of ``--runs`` (the hour: one run).
 """
 
 from __future__ import annotations
@@ -80,24 +81,30 @@ def hour(seed: int) -> None:
     t0 = frames[0].t
     duration = frames[-1].t - t0
     starts = outages.auto_outages(duration, outages.gps_fix_times(frames) - t0, 45.0, 8)
-    print(f"\nurban-ring: {duration:.0f} s of data, {len(starts)} outages of 45 s")
-    print(f"{'run':<34}{'wall s':>9}{'x real time':>13}")
-    walls = {}
+    print(f"\nurban-ring: {duration:.0f} s of data, {len(starts)} outages of 45 s; load average {_load()}")
+    print(f"{'run':<34}{'wall s':>9}{'cpu s':>9}{'x real time (cpu)':>19}")
+    cpus = {}
     for m in ("kf", "eitf-lssvm-narx-kf"):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         outages.evaluate(frames, d.truth, starts, [m], 45.0, config)
-        walls[m] = time.perf_counter() - t
-        print(f"{'evaluate ' + m:<34}{walls[m]:>9.1f}{duration / walls[m]:>13.0f}")
+        wall, cpus[m] = time.perf_counter() - t, time.process_time() - c
+        print(f"{'evaluate ' + m:<34}{wall:>9.1f}{cpus[m]:>9.1f}{duration / cpus[m]:>19.0f}")
     stage = DenoisingStage("eitf")
     imu = d.imu
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for i in range(len(imu.t)):
         stage.push(imu.t[i], imu.accel[i], imu.gyro[i])
     stage.flush()
-    wall = time.perf_counter() - t
-    print(f"{'EITF stage alone (6 channels)':<34}{wall:>9.1f}{duration / wall:>13.0f}")
-    print(f"eitf-lssvm-narx-kf / kf wall time: {walls['eitf-lssvm-narx-kf'] / walls['kf']:.1f}x; "
-          f"EITF share of the hybrid's evaluation: {wall / walls['eitf-lssvm-narx-kf']:.0%}")
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    print(f"{'EITF stage alone (6 channels)':<34}{wall:>9.1f}{cpu:>9.1f}{duration / cpu:>19.0f}")
+    print(f"eitf-lssvm-narx-kf / kf CPU time: {cpus['eitf-lssvm-narx-kf'] / cpus['kf']:.1f}x; "
+          f"EITF share of the hybrid's evaluation: {cpu / cpus['eitf-lssvm-narx-kf']:.0%}; "
+          f"load average {_load()}")
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages (the machine may be shared: CPU times are what compare)."""
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
