@@ -65,7 +65,7 @@ class DenoisingStage:
              ) -> list[tuple[float, Array, Array]]:
         """One sample in; the samples now final out, as (t, accel, gyro), oldest first."""
         self._times.append(t)
-        row = (*accel, *gyro)
+        row: tuple[float, ...] = (*accel, *gyro)
         if self.raw:
             self._held.append([row[c] for c in self._raw])
             row = tuple([row[c] for c in self._denoised])
