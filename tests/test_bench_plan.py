@@ -94,7 +94,8 @@ def test_bad_arguments_are_one_line_and_exit_2(capture: Path, tmp_path: Path) ->
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and expected in r.stderr, (args, r.stderr)
 
 
-@pytest.mark.parametrize("name", ["gateway-j1939.toml", "gateway-j1939-fused.toml", "foreign-unit.toml"])
+@pytest.mark.parametrize("name", ["gateway-j1939.toml", "gateway-j1939-fused.toml", "foreign-unit.toml",
+                                  "hil-test.toml"])
 def test_the_shipped_plans_parse(name: str) -> None:
     p = plans.load(ROOT / "docs" / "plans" / name)
     assert p.checks and p.description

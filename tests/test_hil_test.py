@@ -22,10 +22,10 @@ from drivers.frames import ImuFrame
 from firmware_sim.segments import scenario_from_dict
 from firmware_sim.streams import drive
 from hil import timing
+from tools.bench import logger_unit as hil_test_cmd
 from tools.capture.simulated import write_capture
 from tools.capture.writer import CaptureWriter
 from tools.cli import main
-from tools.logger import bench as hil_test_cmd
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = scenario_from_dict({
@@ -99,7 +99,7 @@ def test_bytes_dropped_on_the_way_are_counted_lost(capture: Path, tmp_path: Path
         damaged[device], hits[device] = _drop_middle_byte(plan[device], every)
     damaged["superstar2"] = plan["superstar2"]
     result, got, _ = hil_test_cmd.replay_into_logger(damaged, bauds, 1.0, tmp_path)
-    sent = result.tracks
+    sent = result.played
     intended = {d: [(float(t), plan[d][i][1]) for t, i in zip(sent[d].planned, sent[d].index, strict=True)]
                 for d in damaged}
     report = timing.compare(intended, got, bauds)

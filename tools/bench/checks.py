@@ -15,6 +15,13 @@ stimulus counts as lost (``lost_max``). So a unit answering every sample is matc
 it lags by more than a sample period, and a 20 Hz output after 1 Hz fixes gives each fix its first
 output. ``within_m``: a matched VP1's position within that many metres of the fix it follows.
 ``recover_s``: after each fault's end, an output within that many seconds.
+
+A ``record`` check reads the unit's own capture (a navhil capture, its clock the monotonic one as
+``navhil log`` writes it) and compares each played device's raw channel with what the bench actually
+sent on that port (``hil.timing.compare``: frames in order by content): frames lost, duplicated and
+altered (each at most its ``*_max``, 0 unless given), and the arrival-time error of each frame's first
+byte against its actual send time (us: p50, p99, max). A device whose sent bytes hold no frame tested
+nothing: that fails too.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ import numpy as np
 
 from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuDeltaFrame, ImuFrame
 from tools.bench.plan import Check
-from tools.bench.run import Outcome, fault_span, sent_frames
+from tools.bench.run import Outcome, fault_span, played_reads, sent_frames
+from tools.errors import UserError
 
 EARTH_RADIUS = 6_371_000.0  # m: enough for metres between a fix and a position sent from it
 TAIL = 0.5  # s after the last stimulus in which a unit's messages still count for its rate and gaps
@@ -155,10 +163,14 @@ def run_span(outcome: Outcome) -> tuple[float, float]:
 
 
 def evaluate(outcome: Outcome, checks: Sequence[Check]) -> list[Result]:
+    """Every check's result; read while the unit's files are still there (a ``record`` check)."""
     frames = sent_frames(outcome)
     run = run_span(outcome)
     results = []
     for c in checks:
+        if c.record is not None:
+            results.append(recorded(outcome, c))
+            continue
         windows = _windows(outcome, c, run)
         seconds = sum(b - a for a, b in windows)
         outs = [(t, m) for t, m in outcome.outputs.get(c.output, [])
@@ -250,3 +262,70 @@ def lateness(outcome: Outcome) -> dict[str, dict[str, Any]]:
                      "late_us": {"p50": _pct(late, 50), "p99": _pct(late, 99),
                                  "max": float(late.max()) if len(late) else None}}
     return out
+
+
+# -- the unit's own record ---------------------------------------------------------------------------------
+NO_FRAMES = "no frames sent: its replayed bytes decode to nothing"
+BAD = ("lost", "duplicated", "altered")
+
+
+def read_record(path: str, devices: Sequence[str]) -> dict[str, list[tuple[float, Any]]]:
+    """A capture's raw channels of ``devices``: ``(t, bytes)`` per read, ``(t, can.Message)`` for CAN; a
+    folder or a glob of a split drive's parts reads as one."""
+    from tools.bench.plan import CAN
+    from tools.capture.codecs import can_message
+    from tools.capture.reader import Capture
+
+    with Capture(path) as c:
+        return {d: [(t, can_message(t, x)) for t, x in c.raw(d)] if d == CAN else list(c.raw(d))
+                for d in devices}
+
+
+def compare(outcome: Outcome, got: Mapping[str, Sequence[tuple[float, Any]]],
+            rates: Mapping[str, int]) -> dict[str, Any]:
+    """``hil.timing.compare`` of what each port of ``got`` actually sent (the schedule's items and the
+    devices' answers, at their send times) with what the unit recorded: ``{"devices": {...}}``."""
+    from hil import timing
+
+    sent = played_reads(outcome)
+    return timing.compare({d: sent.get(d, []) for d in got}, got, rates)
+
+
+def problems(device: Mapping[str, Any], limits: Mapping[str, float] | None = None) -> list[str]:
+    """What failed for one device of ``compare``'s report: more frames lost, duplicated or altered than
+    ``limits`` allow (``lost_max`` ...; none by default), or none sent at all (a channel of bytes no
+    decoder recognises tests nothing)."""
+    out = [f"{device[k]} {k}" for k in BAD if device[k] > (limits or {}).get(f"{k}_max", 0)]
+    if not device["sent"]:
+        out.append(NO_FRAMES)
+    return out
+
+
+def failed(report: Mapping[str, Any]) -> bool:
+    """Whether any device of ``compare``'s report lost, duplicated or altered a frame, or sent none."""
+    return any(problems(d) for d in report["devices"].values())
+
+
+def recorded(outcome: Outcome, c: Check) -> Result:
+    """A ``record`` check: the unit's capture against what was sent, per device played."""
+    assert c.record is not None
+    path = c.record.format(**outcome.values)
+    seconds = run_span(outcome)[1] - run_span(outcome)[0] if outcome.t0 is not None else 0.0
+    row: dict[str, Any] = {"name": c.name, "record": path, "seconds": round(seconds, 3), "devices": {}}
+    failures: list[str] = []
+    if outcome.t0 is None:
+        failures.append("the replay never started: nothing to compare")
+    else:
+        try:
+            got = read_record(path, list(outcome.played))
+        except UserError as e:
+            failures.append(f"cannot read the unit's record: {e}")
+        else:
+            row["devices"] = compare(outcome, got, outcome.prepared.bauds)["devices"]
+    for name, d in row["devices"].items():
+        d["problems"] = problems(d, c.limits)
+        failures += [f"{name}: {p}" for p in d["problems"]]
+    row["count"] = sum(d["received"] for d in row["devices"].values())
+    row["passed"] = not failures
+    row["failures"] = failures
+    return Result(c, row, failures)

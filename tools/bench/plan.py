@@ -9,6 +9,8 @@ on a device the capture lacks, a fault or a ``from``/``to`` window outside the c
 from __future__ import annotations
 
 import math
+import re
+import string
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -48,8 +50,12 @@ CHECK_KEYS: dict[str, tuple[type, ...]] = {
     "name": (str,), "output": (str,), "message": (str,), "after": (str,), "match_within": NUM,
     "latency_p50_ms": NUM, "latency_p99_ms": NUM, "latency_max_ms": NUM, "rate_hz": NUM,
     "rate_tolerance": NUM, "max_gap_ms": NUM, "lost_max": (int,), "within_m": NUM,
-    "window": (str,), "fault": (str,), "recover_s": NUM,
+    "window": (str,), "fault": (str,), "recover_s": NUM, "record": (str,), "duplicated_max": (int,),
+    "altered_max": (int,),
 }
+# a check of the unit's own record (``record``): the keys it takes; its limits are 0 unless given
+RECORD_KEYS = ("name", "record", "lost_max", "duplicated_max", "altered_max")
+RECORD_LIMITS = ("lost_max", "duplicated_max", "altered_max")
 WINDOWS = ("all", "clean", "faults")
 UNIT_KEYS: dict[str, tuple[type, ...]] = {"command": (list,), "stop_timeout": NUM, "ready": (str,)}
 TOP_KEYS: dict[str, tuple[type, ...]] = {
@@ -89,6 +95,7 @@ class Check:
     window: str = "all"
     fault: str | None = None
     recover_s: float | None = None
+    record: str | None = None  # the unit's capture ({workdir}, {ports}): compared with what was sent
 
 
 @dataclass(frozen=True)
@@ -110,7 +117,7 @@ class SerialOutput:
 class Unit:
     command: tuple[str, ...]
     stop_timeout: float = 30.0
-    ready: str | None = None  # a file that appears when the unit is ready ({workdir}, {ports})
+    ready: str | None = None  # a file (or a glob) that appears when the unit is ready ({workdir}, {ports})
 
 
 @dataclass(frozen=True)
@@ -201,6 +208,9 @@ def parse(data: Mapping[str, Any], path: Path | None = None) -> Plan:
         command = u.get("command", [])
         if not command or not all(isinstance(a, str) for a in command):
             raise UserError(f"{where}: unit.command must be a non-empty list of strings")
+        check_command(command, f"{where}: unit.command")
+        if "ready" in u:
+            check_placeholders(u["ready"], f"{where}: unit.ready", PATH_FIELDS)
         unit = Unit(tuple(command), float(u.get("stop_timeout", 30.0)), u.get("ready"))
     return Plan(path=path, description=top.get("description", ""),
                 capture=(base / top["capture"]) if "capture" in top else None,
@@ -284,6 +294,11 @@ def _check(table: Any, where: str, i: int, outputs: tuple[SerialOutput, ...] = (
     if not isinstance(table, dict):
         raise UserError(f"{where} must be a table ([[checks]])")
     t = _typed(table, CHECK_KEYS, where)
+    if "record" in t:
+        return _record_check(t, where, i)
+    for k in RECORD_LIMITS[1:]:
+        if k in t:
+            raise UserError(f"{where}: {k} needs record (the unit's capture it counts in)")
     output = t.get("output", "out-can")
     known = (*OUTPUTS, *(o.output for o in outputs))
     if output not in known:
@@ -321,6 +336,81 @@ def _check(table: Any, where: str, i: int, outputs: tuple[SerialOutput, ...] = (
     return Check(t.get("name", f"check-{i}"), output, t["message"], after, float(t.get("match_within", 1.0)),
                  limits, float(t.get("rate_tolerance", 0.1)), window, t.get("fault"),
                  None if "recover_s" not in t else float(t["recover_s"]))
+
+
+def _record_check(t: Mapping[str, Any], where: str, i: int) -> Check:
+    """A check of the unit's own capture against what was sent: frames lost, duplicated, altered."""
+    other = [k for k in t if k not in RECORD_KEYS]
+    if other:
+        raise UserError(f"{where}: {other[0]} is not for a record check (it takes {', '.join(RECORD_KEYS)})")
+    check_placeholders(t["record"], f"{where}: record", PATH_FIELDS)
+    limits = {k: float(t.get(k, 0)) for k in RECORD_LIMITS}
+    for k, v in limits.items():
+        if v < 0:
+            raise UserError(f"{where}: {k} must be at least 0")
+    return Check(t.get("name", f"check-{i}"), "", "", limits=limits, record=t["record"])
+
+
+# -- the unit's command: placeholders ---------------------------------------------------------------------
+PATH_FIELDS = ("python", "ports", "workdir")
+BAUD = "baud"  # {baud[DEVICE]}: the line rate the bench plays DEVICE at (bit/s for can)
+IF_PLAYED = re.compile(r"\{(\w+)\?(.*)\}", re.DOTALL)  # {DEVICE?TEXT}: TEXT and the next item, or neither
+KNOWN = "{python}, {ports}, {workdir}, {baud[DEVICE]}, {DEVICE?FLAG}"
+
+
+def check_placeholders(text: str, where: str, fields: tuple[str, ...] = (*PATH_FIELDS, BAUD)) -> None:
+    """Every ``{...}`` in ``text`` one the bench fills in (``{baud[DEVICE]}`` of a device it knows)."""
+    try:
+        parsed = list(string.Formatter().parse(text))
+    except ValueError as e:
+        raise UserError(f"{where}: {text!r}: {e}") from None
+    for _, name, _, _ in parsed:
+        if name is None:
+            continue
+        root, _, rest = name.partition("[")
+        device = rest.removesuffix("]")
+        if root not in fields or (root == BAUD) != bool(rest) or (
+                root == BAUD and (not rest.endswith("]") or device not in (*SERIAL_DEVICES, CAN))):
+            raise UserError(f"{where}: unknown placeholder {{{name}}} (known: {KNOWN})")
+
+
+def check_command(command: list[str], where: str) -> None:
+    """A unit's command: known placeholders; ``{DEVICE?FLAG}`` of a device the bench knows, followed by
+    the item it goes with."""
+    for k, item in enumerate(command):
+        m = IF_PLAYED.fullmatch(item)
+        if m is not None:
+            if m[1] not in (*SERIAL_DEVICES, CAN):
+                raise UserError(f"{where}: unknown device {m[1]!r} in {item!r} (known: "
+                                f"{', '.join((*SERIAL_DEVICES, CAN))})")
+            if k + 1 == len(command):
+                raise UserError(f"{where}: {item!r} is last: it goes with the item after it")
+            item = m[2]
+        check_placeholders(item, where)
+
+
+def unit_command(command: tuple[str, ...], values: Mapping[str, str], bauds: Mapping[str, int]
+                 ) -> list[str]:
+    """The command with its placeholders filled in for the devices played (``bauds``: each one's line
+    rate): ``{DEVICE?FLAG}`` is FLAG and the item after it when DEVICE is played, neither when not."""
+    out: list[str] = []
+    skip = False
+    for item in command:
+        if skip:
+            skip = False
+            continue
+        m = IF_PLAYED.fullmatch(item)
+        if m is not None:
+            if m[1] not in bauds:
+                skip = True
+                continue
+            item = m[2]
+        try:
+            out.append(item.format(**values, baud=bauds))
+        except KeyError as e:
+            raise UserError(f"unit.command: {item!r} names {e.args[0]}, which is not played (give it as "
+                            f"{{{e.args[0]}?FLAG}} with its flag)") from None
+    return out
 
 
 def check_capture(plan_: Plan, devices: set[str], span: tuple[float, float]) -> None:

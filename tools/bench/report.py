@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.bench.checks import Result, lateness, run_span
+from tools.bench.checks import NO_FRAMES, Result, lateness, run_span
 from tools.bench.run import Outcome, fault_span
 from tools.capture.atomic import replacing
 from tools.errors import UserError
@@ -23,7 +23,8 @@ def build(outcome: Outcome, results: Sequence[Result]) -> dict[str, Any]:
         a, b = fault_span(outcome, f)
         faults.append({**f.as_dict(), "run_start": round(a - t0, 6), "run_end": round(b - t0, 6)})
     finished = not outcome.notes and outcome.t0 is not None
-    return {"passed": finished and all(r.passed for r in results), "finished": finished,
+    damage = {"damage": outcome.prepared.damage} if outcome.prepared.damage else {}
+    return {**damage, "passed": finished and all(r.passed for r in results), "finished": finished,
             "interrupted": outcome.interrupted, "problems": list(outcome.notes),
             "seconds": round(end - t0, 3) if outcome.t0 is not None else 0.0, "speed": outcome.speed,
             "ports": dict(outcome.ports), "sent": lateness(outcome), "faults": faults,
@@ -44,10 +45,15 @@ def table(report: Mapping[str, Any]) -> str:
     for f in report["faults"]:
         lines.append(f"fault {f['kind']} on {f['device']}: from {f['start']:g} s for "
                      f"{f['duration']:g} s")
-    if report["checks"]:
+    if any("record" not in c for c in report["checks"]):
         lines.append("check                     n     rate Hz  gap ms   latency p50/p99/max ms  lost  "
                      "verdict")
     for c in report["checks"]:
+        if "record" in c:
+            verdict = "ok" if c["passed"] else "FAILED: " + "; ".join(c["failures"])
+            lines.append(f"{c['name']:<22}the unit's record {c['record']}: {verdict}")
+            lines += ["  " + line for line in record_table(c["devices"]).splitlines()] if c["devices"] else []
+            continue
         lat = c.get("latency_ms", {})
         latency = f"{_ms(lat.get('p50'))}/{_ms(lat.get('p99'))}/{_ms(lat.get('max'))}" if lat else "-"
         lost = str(c["lost"]) if "lost" in c else "-"
@@ -59,6 +65,18 @@ def table(report: Mapping[str, Any]) -> str:
     for p in report["problems"]:
         lines.append(f"run: {p}")
     lines.append("replay: " + ("OK" if report["passed"] else "FAILED"))
+    return "\n".join(lines)
+
+
+def record_table(devices: Mapping[str, Any]) -> str:
+    """A ``record`` check's devices (``hil.timing.table``), a device that sent no frame noted on its line
+    (its counts do not show that failure)."""
+    from hil import timing
+
+    lines = timing.table({"devices": devices}).splitlines()
+    for k, d in enumerate(devices.values(), start=1):
+        if not d["sent"]:
+            lines[k] += f"  FAILED: {NO_FRAMES}"
     return "\n".join(lines)
 
 

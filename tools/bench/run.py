@@ -14,6 +14,7 @@ POSIX time as ``origin_ns``. A fault's ``start`` is seconds from the capture's s
 
 from __future__ import annotations
 
+import glob
 import os
 import random
 import subprocess
@@ -52,6 +53,7 @@ class Options:
     loop: int = 1
     open_timeout: float = 30.0
     devices: tuple[str, ...] | None = None  # the capture's devices to play (None: all it has)
+    duration: float | None = None  # play at most this many s from the window's start (all of a shorter one)
     plan: Plan = field(default_factory=Plan)
     status: IO[str] | None = None  # the status line's stream (None: none)
     # called as live(stimulus, prepared, readers, t0) once the stimulus starts: a live view of what is
@@ -66,6 +68,7 @@ class Prepared:
     first: float  # capture time of the capture's start
     span: tuple[float, float]  # capture times of the played window
     faults: list[Fault]
+    damage: list[dict[str, Any]] = field(default_factory=list)  # the capture's chunks that did not verify
 
 
 @dataclass
@@ -82,6 +85,7 @@ class Outcome:
     origin: float = 0.0
     out_raw: dict[str, list[tuple[float, bytes]]] = field(default_factory=dict)  # serial outputs' reads
     serial_outputs: tuple[Any, ...] = ()  # the plan's SerialOutput each
+    values: dict[str, str] = field(default_factory=dict)  # the placeholders filled in ({workdir}, ...)
 
 
 def prepare(o: Options) -> Prepared:
@@ -89,7 +93,8 @@ def prepare(o: Options) -> Prepared:
     from tools.bench.plan import check_capture
     from tools.logger.bench import schedules
 
-    plans, bauds = schedules(o.capture)
+    damage: list[dict[str, Any]] = []
+    plans, bauds = schedules(o.capture, damage=damage)
     first = min(s[0][0] for s in plans.values())
     last = max(s[-1][0] for s in plans.values())
     length = last - first
@@ -112,6 +117,8 @@ def prepare(o: Options) -> Prepared:
         raise UserError(f"--to {o.stop:g} s is after the capture's end ({length:.1f} s)")
     if b <= a:
         raise UserError("--to must be after --from")
+    if o.duration is not None:
+        b = min(b, a + o.duration)
     window = {d: [(t, x) for t, x in s if first + a <= t < first + b] for d, s in plans.items()}
     for f in o.plan.faults:
         if not (a <= f.start < b):
@@ -121,7 +128,20 @@ def prepare(o: Options) -> Prepared:
     window = {d: s for d, s in window.items() if s}
     if not window:
         raise UserError(f"{o.capture}: nothing to play between {a:g} and {b:g} s")
-    return Prepared(window, bauds, first, (first + a, first + min(b, length)), list(o.plan.faults))
+    return Prepared(window, bauds, first, (first + a, first + min(b, length)), list(o.plan.faults), damage)
+
+
+def check_load(prepared: Prepared, speed: float) -> None:
+    """One line when a serial device's schedule needs more of its line than its baud carries at
+    ``speed`` (10 bits a byte): it would fall behind the capture's timing."""
+    from hil import replay
+
+    for d, s in prepared.schedules.items():
+        if d == CAN or len(s) < 2:
+            continue
+        load = replay.line_load(replay.SerialTrack(d, -1, s, prepared.bauds[d]), speed)
+        if load > 1:
+            raise UserError(f"at --speed {speed:g} {d} needs {load:.0%} of its {prepared.bauds[d]} baud line")
 
 
 def apply(f: Fault, schedule: list[tuple[float, Any]], first: float, bauds: Mapping[str, int]
@@ -267,6 +287,11 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
             raise UserError("the capture has /can/raw: give --ports-dir or --can BUS")
     reads_out = any(c.output == "out-can" for c in plan.checks)
     serial_outs: dict[str, SerialOut] = {}
+    values = {"python": sys.executable, "ports": str(o.ports_dir or ""), "workdir": str(workdir)}
+    if plan.unit is not None:  # filled in before any port is made: a device it names may not be played
+        from tools.bench.plan import unit_command
+
+        command = unit_command(plan.unit.command, values, {d: prepared.bauds[d] for d in prepared.schedules})
     try:
         tracks: list[Any] = []
         if o.ports_dir is not None:
@@ -356,7 +381,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
                 raise UserError(str(e)) from None
         announce(ports)
         if plan.unit is not None:
-            unit_proc = _start_unit(plan, ports, o.ports_dir, workdir)
+            unit_proc = _start_unit(command, workdir)
         # wait for the unit to hold every port
         deadline = time.monotonic() + o.open_timeout
         held: dict[str, set[int]] = {}
@@ -378,8 +403,8 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
                 break
             time.sleep(OPEN_POLL)
         if not notes and plan.unit is not None and plan.unit.ready is not None:
-            ready = Path(plan.unit.ready.format(workdir=workdir, ports=o.ports_dir or ""))
-            while not ready.exists():
+            ready = plan.unit.ready.format(**values)
+            while not glob.glob(glob.escape(os.path.dirname(ready)) + "/" + os.path.basename(ready)):
                 if unit_proc is not None and unit_proc.poll() is not None:
                     notes.append(f"the unit ended (exit {unit_proc.returncode}) before it was ready")
                     break
@@ -429,7 +454,7 @@ def run(o: Options, prepared: Prepared, workdir: Path, announce: Callable[[dict[
         if s.output in serial_outs:
             outputs[s.output] = decode_output(s, serial_outs[s.output].got)
     return Outcome(prepared, t0, played, outputs, ports, notes, interrupted, unit_exit, o.speed, origin,
-                   {n: r.got for n, r in serial_outs.items()}, plan.outputs)
+                   {n: r.got for n, r in serial_outs.items()}, plan.outputs, values)
 
 
 def decode_output(s: Any, reads: list[tuple[float, bytes]]) -> list[tuple[float, Any]]:
@@ -503,17 +528,9 @@ def status_line(sim: Any, readers: Mapping[str, Any], elapsed: float, length: fl
     return f"replay: {max(0.0, elapsed):.0f} s of {max(0.0, length):.0f} s, {done:.0%}: " + "; ".join(parts)
 
 
-def _start_unit(plan: Plan, ports: Mapping[str, str], ports_dir: Path | None, workdir: Path
-                ) -> subprocess.Popen:
+def _start_unit(command: list[str], workdir: Path) -> subprocess.Popen:
     from hil.vserial import parent_death_signal
 
-    assert plan.unit is not None
-    values = {"python": sys.executable, "ports": str(ports_dir or ""), "workdir": str(workdir)}
-    try:
-        command = [a.format(**values) for a in plan.unit.command]
-    except (KeyError, IndexError, ValueError) as e:
-        raise UserError(f"unit.command: unknown placeholder {e} (known: {{python}}, {{ports}}, "
-                        "{workdir})") from None
     err = open(workdir / "unit-stderr.txt", "w")
     try:
         return subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=err, stderr=err,

@@ -104,14 +104,7 @@ def run(args: argparse.Namespace) -> int:
         open_timeout=args.open_timeout or plan.open_timeout or DEFAULT_OPEN_TIMEOUT,
         devices=args.devices or plan.devices, plan=plan, status=sys.stderr)
     prepared = bench.prepare(options)
-    for d, s in prepared.schedules.items():
-        if d == "can" or len(s) < 2:
-            continue
-        seconds = (s[-1][0] - s[0][0]) / options.speed
-        load = 10 * sum(len(b) for _, b in s) / prepared.bauds[d] / seconds if seconds > 0 else 0.0
-        if load > 1:
-            raise UserError(f"at --speed {options.speed:g} {d} needs {load:.0%} of its {prepared.bauds[d]} "
-                            "baud line")
+    bench.check_load(prepared, options.speed)
 
     from tools.logger.live_feed import ReplayLive
 
@@ -126,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         if options.ports_dir is None and not targets:  # a plan's unit, no ports given: the bench's own
             options.ports_dir = Path(tmp) / "ports"
         outcome = bench.run(options, prepared, Path(tmp), announce)
-    results = checks.evaluate(outcome, plan.checks)
+        results = checks.evaluate(outcome, plan.checks)  # a record check reads the unit's files here
     rep = report.build(outcome, results)
     if args.output is not None:
         bench.write_result(outcome, args.output, rep)
