@@ -24,7 +24,7 @@ import os
 import select
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -164,22 +164,39 @@ def _serve(fds: list[int], stop_fd: int, modes: Any = None) -> None:
         for fd in ready:
             ch = by_fd[fd]
             try:
-                ch.buf += os.read(fd, 4096)
+                data = os.read(fd, 4096)
             except OSError:  # the host closed its end; the pty stays ours
                 continue
-            while (end := ch.buf.find(OK)) >= 0:
-                line = bytes(ch.buf[:end])
-                del ch.buf[:end + 1]
-                text, frame = reply(ch, line)
-                if modes is not None:
-                    modes[chans.index(ch)] = MODES[ch.mode]
-                answer(ch, text)
-                if frame is not None:
-                    bus_free = max(bus_free, time.monotonic()) + frame_bits(frame) / ch.bitrate
-                    heapq.heappush(on_bus, (bus_free, next(order), frame, chans.index(ch)))
-            if len(ch.buf) > MAX_LINE:  # garbage without a CR: an adapter drops it too
-                ch.buf.clear()
-                answer(ch, ERROR)
+            frames, bus_free = take(ch, data, bus_free, time.monotonic())
+            if modes is not None:
+                modes[chans.index(ch)] = MODES[ch.mode]
+            for t, frame in frames:
+                heapq.heappush(on_bus, (t, next(order), frame, chans.index(ch)))
+
+
+def take(ch: _Channel, data: bytes, bus_free: float, now: float,
+         answer_with: Callable[[_Channel, bytes], object] | None = None
+         ) -> tuple[list[tuple[float, bytes]], float]:
+    """A host's bytes read at ``now`` (monotonic s): each whole line (up to its CR) answered
+    (``answer_with``, default ``answer``), and each frame line put on the bus after the one before it
+    (``bus_free``: when the bus is free of it), for its bits at the channel's bit rate. Returns the frames
+    with the time their last bit leaves the bus, and when the bus is free. A line longer than an slcan
+    line can be (garbage without a CR) is dropped with BEL, as an adapter drops it."""
+    say = answer if answer_with is None else answer_with
+    ch.buf += data
+    frames = []
+    while (end := ch.buf.find(OK)) >= 0:
+        line = bytes(ch.buf[:end])
+        del ch.buf[:end + 1]
+        text, frame = reply(ch, line)
+        say(ch, text)
+        if frame is not None:
+            bus_free = max(bus_free, now) + frame_bits(frame) / ch.bitrate
+            frames.append((bus_free, frame))
+    if len(ch.buf) > MAX_LINE:
+        ch.buf.clear()
+        say(ch, ERROR)
+    return frames, bus_free
 
 
 def answer(ch: _Channel, data: bytes) -> bool:

@@ -195,12 +195,13 @@ def test_a_host_that_only_sends_and_never_reads_its_answers_keeps_the_bus_going(
             n = 12000  # 2 bytes of acknowledgement each: 24 kB unread, more than the pty holds
             line = b"T18F02A808" + bytes(range(8)).hex().upper().encode() + b"\r"
             got = bytearray()
-            for _ in range(n // 200):
-                sender.write(line * 200)
-                got += listener.read(listener.in_waiting or 1)
-            deadline = time.monotonic() + 30.0
-            while got.count(b"T18F02A80") < n and time.monotonic() < deadline:
-                got += listener.read(max(listener.in_waiting, 1))
+            deadline = time.monotonic() + 60.0
+            for k in range(1, n // 50 + 1):
+                sender.write(line * 50)
+                # the listener takes each batch before the next: a listener slowed by a busy machine
+                # would otherwise have frames dropped for it, as the hub drops them for a host not reading
+                while got.count(b"T18F02A80") < 50 * k and time.monotonic() < deadline:
+                    got += listener.read(max(listener.in_waiting, 1))
             assert got.count(b"T18F02A80") == n
         finally:
             listener.close()
@@ -241,3 +242,55 @@ def test_socketcan_vcan_round_trip() -> None:
         a.shutdown()
         b.shutdown()
 
+
+
+def _frames_through_the_end(kind: str, steps: list[tuple[bytes, bytes]]) -> list[bytes]:
+    """A host speaking slcan by hand to the hub (``kind`` "hub": frames read at its other end) or to the
+    bench's out-can end (``kind`` "bench": frames as it took them): each step's bytes written, its
+    answer awaited; the frames that crossed, as slcan lines."""
+    from tools.bench.outputs import OutCan
+
+    hub = SlcanHub(2) if kind == "hub" else None
+    end = OutCan() if hub is None else None
+    if end is not None:
+        end.start()
+    path = end.path if end is not None else hub.paths[0]
+    host = ports.open_serial(path, 115200, timeout=5.0)
+    other = ports.open_serial(hub.paths[1], 115200, timeout=2.0) if hub is not None else None
+    try:
+        if other is not None:
+            other.write(b"S6\rO\r")
+            assert other.read(2) == OK + OK
+        for data, answer in steps:
+            for k in range(0, len(data), 7):  # lines reach the end in pieces, as a serial line gives them
+                host.write(data[k:k + 7])
+                time.sleep(0.002)
+            assert host.read(len(answer)) == answer, data
+        if other is not None:
+            got = other.read_until(OK)
+            return [got[:-1]] if got.endswith(OK) else []
+        deadline = time.monotonic() + 5.0
+        while end is not None and not end.got and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return [b"T%08X%d%s" % (m.arbitration_id, m.dlc, bytes(m.data).hex().upper().encode())
+                for _, m in end.got] if end is not None else []
+    finally:
+        host.close()
+        if other is not None:
+            other.close()
+        if hub is not None:
+            hub.close()
+        if end is not None:
+            end.close()
+
+
+@pytest.mark.parametrize("kind", ["hub", "bench"])
+def test_the_hub_and_the_benchs_output_end_take_lines_alike(kind: str) -> None:
+    """One step takes a host's bytes at both: lines cut into pieces are joined at their CR and answered,
+    a line longer than slcan allows (garbage without a CR) is dropped with BEL, a frame crosses once."""
+    from hil.canlink import MAX_LINE
+
+    line = b"T18F02A808" + bytes(range(8)).hex().upper().encode()
+    steps = [(b"x" * (MAX_LINE + 1), ERROR), (b"S6\r", OK), (b"O\r", OK), (b"V\r", b"V1013" + OK),
+             (line + b"\r", b"Z" + OK)]
+    assert _frames_through_the_end(kind, steps) == [line]

@@ -3,10 +3,10 @@
 ``--ports-dir``: the bench itself plays the slcan adapter the unit writes to at ``DIR/out-can``, and
 reads its frames off the pty in whole reads.
 
-The unit's adapter commands are answered as ``hil.canlink`` answers them (open, bit rate, version,
-status, ...). Each frame line is stamped with the time its last bit would leave a bus of the unit's bit
-rate (frames one after the other, as ``hil.canlink.SlcanHub`` delivers them), from the moment the read
-returned it. An answer the unit does not read is dropped, as an adapter whose buffer is full drops it:
+The unit's bytes are taken by ``hil.canlink.take``, the hub's own step: its adapter commands answered
+as the hub answers them (open, bit rate, version, status, ...), over-long garbage dropped with BEL. Each
+frame line is stamped with the time its last bit would leave a bus of the unit's bit rate (frames one
+after the other, as ``hil.canlink.SlcanHub`` delivers them), from the moment the read returned it. An answer the unit does not read is dropped, as an adapter whose buffer is full drops it:
 python-can's ``slcan`` bus reads its port only in ``recv``, so a unit that only sends never reads the
 transmit acknowledgements (``z``/``Z``), and an adapter end that waited for room for them would stop
 taking the unit's frames once about 20 KB of them had piled up (under a minute of a 100 Hz ARI + ACCS
@@ -64,9 +64,9 @@ class OutCan(threading.Thread):
     def is_open(self) -> bool:
         return self.channel.mode != "closed"
 
-    def _answer(self, data: bytes) -> None:
+    def _answer(self, channel: canlink._Channel, data: bytes) -> None:
         try:
-            if canlink.answer(self.channel, data):
+            if canlink.answer(channel, data):
                 return
         except BlockingIOError:  # the master is non-blocking: room for part of it only
             pass
@@ -74,7 +74,6 @@ class OutCan(threading.Thread):
 
     def run(self) -> None:
         fd = self.pty.master
-        buf = bytearray()
         bus_free = 0.0
         while not self.halt.is_set():
             if not select.select([fd], [], [], POLL)[0]:
@@ -86,19 +85,8 @@ class OutCan(threading.Thread):
             except OSError as e:  # the bench holds the slave open, so this is not the unit closing it
                 self.error = e.strerror or type(e).__name__
                 return
-            now = time.monotonic()
-            buf += data
-            while (end := buf.find(canlink.OK)) >= 0:
-                line = bytes(buf[:end])
-                del buf[:end + 1]
-                answer, frame = canlink.reply(self.channel, line)
-                self._answer(answer)
-                if frame is not None:
-                    bus_free = max(bus_free, now) + canlink.frame_bits(frame) / self.channel.bitrate
-                    self.got.append((bus_free, message(frame, bus_free)))
-            if len(buf) > canlink.MAX_LINE:  # garbage without a CR: an adapter drops it too
-                buf.clear()
-                self._answer(canlink.ERROR)
+            frames, bus_free = canlink.take(self.channel, data, bus_free, time.monotonic(), self._answer)
+            self.got += [(t, message(frame, t)) for t, frame in frames]
 
     def close(self) -> None:
         self.halt.set()
