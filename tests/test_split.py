@@ -207,7 +207,7 @@ def test_a_part_left_by_a_killed_run_is_named_and_left_alone(ports, tmp_path):  
 def test_a_replayed_drive_into_a_split_logger_loses_and_duplicates_nothing(tmp_path):
     """The bench that replays a capture into the real logger (hil-test's), the logger splitting every
     second: every frame sent is received once, across the parts."""
-    from tools.logger.bench import compare, replay_into_logger
+    from tools.bench.logger_unit import compare, replay_into_logger
 
     plan = {d: list(zip(*stream(d, 0.0, 5.0), strict=True)) for d in FLAGS}
     rates = {d: registry.get(d).baud for d in FLAGS}

@@ -1,5 +1,6 @@
-"""navhil's logger as the bench's unit: the shipped plan ``docs/plans/hil-test.toml`` (``navhil
-hil-test``), ``navhil log --no-setup --method none`` on the bench's ptys and slcan end, its capture
+"""navhil's logger as the bench's unit (``navhil hil-test``): the shipped plan ``hil-test.toml`` beside
+this module (package data, installed with it; ``docs/plans/hil-test.toml`` links to it), ``navhil log
+--no-setup --method none`` on the bench's ptys and slcan end, its capture
 compared with what the bench sent (the plan's ``record`` check, ``tools.bench.checks.recorded``).
 
 ``replay_into_logger`` plays given schedules (a capture's, or ones a test has made) through that plan
@@ -22,7 +23,7 @@ from tools.logger.bench import schedules
 __all__ = ["NO_FRAMES", "PLAN", "compare", "failed", "load_plan", "problems", "replay_into_logger",
            "run", "schedules"]
 
-PLAN = Path(__file__).resolve().parents[2] / "docs" / "plans" / "hil-test.toml"
+PLAN = Path(__file__).resolve().parent / "hil-test.toml"
 SPLIT = ("--split-size", "--split-duration")
 
 
@@ -30,7 +31,7 @@ def load_plan(extra: Sequence[str] = ()) -> Plan:
     """The hil-test plan; ``extra`` options go to the logger (``--split-duration 300`` records parts:
     the plan then waits for the first part and reads them all as one drive)."""
     if not PLAN.is_file():
-        raise UserError(f"the hil-test plan {PLAN} is missing (navhil runs from its source tree)")
+        raise UserError(f"the hil-test plan {PLAN} is missing: navhil is installed without its package data")
     plan = load(PLAN)
     if not extra:
         return plan

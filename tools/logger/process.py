@@ -1,4 +1,4 @@
-"""``navhil log`` as a subprocess, the way the HIL bench (``navhil hil-test``) and ``navhil demo`` run the
+"""``navhil log`` as a subprocess, the way ``navhil demo`` runs the
 logger: as users run it, on serial ports and optionally an slcan adapter, its stderr into a file, stopped
 with SIGINT so that it finishes its capture. It gets SIGTERM (and finishes its capture) when the process
 that started it dies, however it dies (a parent-death signal)."""
