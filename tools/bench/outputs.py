@@ -5,12 +5,13 @@ reads its frames off the pty in whole reads.
 
 The unit's bytes are taken by ``hil.canlink.take``, the hub's own step: its adapter commands answered
 as the hub answers them (open, bit rate, version, status, ...), over-long garbage dropped with BEL. Each
-frame line is stamped with the time its last bit would leave a bus of the unit's bit rate (frames one
-after the other, as ``hil.canlink.SlcanHub`` delivers them), from the moment the read returned it. An answer the unit does not read is dropped, as an adapter whose buffer is full drops it:
-python-can's ``slcan`` bus reads its port only in ``recv``, so a unit that only sends never reads the
-transmit acknowledgements (``z``/``Z``), and an adapter end that waited for room for them would stop
-taking the unit's frames once about 20 KB of them had piled up (under a minute of a 100 Hz ARI + ACCS
-output), and the unit's next send would wait for ever.
+frame line is stamped with the time its last bit would leave a bus of the unit's bit rate (frames one after
+the other, as ``hil.canlink.SlcanHub`` delivers them), from the moment the read returned it. An answer the
+unit does not read is dropped, as an adapter whose buffer is full drops it: python-can's ``slcan`` bus reads
+its port only in ``recv``, so a unit that only sends never reads the transmit acknowledgements
+(``z``/``Z``), and an adapter end that waited for room for them would stop taking the unit's frames once
+about 20 KB of them had piled up (under a minute of a 100 Hz ARI + ACCS output), and the unit's next send
+would wait for ever.
 
 Reading the pty here, instead of through a second slcan end of a hub and python-can (which reads a byte
 a call and polls every millisecond), also leaves more of the machine to the unit and the ports.
