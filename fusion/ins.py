@@ -91,8 +91,9 @@ class EpochBuffer:
     gaps: int = 0
 
     def __post_init__(self) -> None:
-        self._rows = np.empty((4 * self.per_epoch, 7))
-        self._n = 0
+        # the epoch's rows as tuples, one array built when it completes: per sample, a tuple costs less
+        # than writing into an array's row, and the array holds the same float64 values
+        self._rows: list[tuple[float, ...]] = []
         self._periods = 0
         self._t_last: float | None = None
 
@@ -103,27 +104,24 @@ class EpochBuffer:
 
     def add(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> Array | None:
         """Add one sample at ``t`` (s); returns the completed epoch's samples or None."""
-        if self._t_last is None:
-            self._t_last = t
+        t_last = self._t_last
+        self._t_last = t
+        if t_last is None:
             self.first = np.concatenate([accel, gyro]).astype(np.float64)
             return None
-        periods = max(1, round((t - self._t_last) * self.rate))
-        self._t_last = t
+        periods = round((t - t_last) * self.rate)
         if periods > 1:
             self.missing += periods - 1
             self.gaps += 1
-        if self._n == len(self._rows):
-            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-        row = self._rows[self._n]
-        row[0] = periods / self.rate
-        row[1:4] = accel
-        row[4:7] = gyro
-        self._n += 1
+        elif periods < 1:
+            periods = 1
+        # accel and gyro are 3-sequences (tuples or arrays); ArrayLike's stubs do not say it is iterable
+        self._rows.append((periods / self.rate, *accel, *gyro))  # type: ignore[misc]
         self._periods += periods
         if self._periods < self.per_epoch:
             return None
-        out = self._rows[: self._n].copy()
-        self._n = 0
+        out = np.array(self._rows, dtype=np.float64)
+        self._rows = []
         self._periods = 0
         return out
 
