@@ -230,4 +230,22 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, heading: float
     return update(x, p, y, h, r, gate, 1)
 
 
+@njit(cache=True)
+def epoch(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray, last: np.ndarray,
+          f_n: np.ndarray, mount: np.ndarray, qc: np.ndarray, tau_a: float, tau_g: float) -> float:
+    """``propagate``, and the INS's bookkeeping in place: ``f_n`` (3) the epoch's mean f^n, ``last`` (6)
+    its newest sample (accel, gyro), the left end of the next epoch's first trapezoid. Returns dt (s).
+    One call per filter and epoch instead of a kernel call, a tuple and a slice write."""
+    mean, dt = propagate(nav, x, p, samples, last, mount, qc, tau_a, tau_g)
+    return keep(mean, dt, samples, last, f_n)
+
+
+@njit(cache=True)
+def keep(mean: np.ndarray, dt: float, samples: np.ndarray, last: np.ndarray, f_n: np.ndarray) -> float:
+    """``mean`` into ``f_n`` and the newest of ``samples`` into ``last``; returns ``dt``."""
+    f_n[:] = mean
+    last[:] = samples[-1, 1:7]
+    return dt
+
+
 refresh(globals(), ins)

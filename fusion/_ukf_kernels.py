@@ -197,4 +197,11 @@ def heading_update(x: np.ndarray, p: np.ndarray, nav: np.ndarray, compass: float
     return correct(x, p, pts, zs, y, np.array([[sigma * sigma]]), gate, 1)
 
 
+@njit(cache=True)
+def epoch(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray, last: np.ndarray,
+          f_n: np.ndarray, mount: np.ndarray, qc: np.ndarray, tau_a: float, tau_g: float) -> float:
+    """``_kf_kernels.epoch`` (the filter's step) with this module's ``propagate``."""
+    return kf.keep(*propagate(nav, x, p, samples, last, mount, qc, tau_a, tau_g), samples, last, f_n)
+
+
 refresh(globals(), ins, kf)

@@ -153,10 +153,9 @@ class Kf:
 
     def propagate(self, ins: Strapdown, samples: Array) -> float:
         """One INS epoch of ``samples`` and the filter's time update over it; returns dt (s)."""
-        ins.f_n, dt = self.kernels.propagate(ins.nav, self.x, self.p, samples, ins.last, ins.mount, self.qc,
-                                   self.noise.accel_bias_tau, self.noise.gyro_bias_tau)
-        ins.last[:] = samples[-1, 1:7]
-        return dt
+        noise = self.noise
+        return self.kernels.epoch(ins.nav, self.x, self.p, samples, ins.last, ins.f_n, ins.mount, self.qc,
+                                  noise.accel_bias_tau, noise.gyro_bias_tau)
 
     def update_gps(self, nav: Array, fix: Array, sigma: Array) -> bool:
         """GPS position (lat, lon rad, h m) and ENU velocity update; ``sigma`` (6): their 1-sigma in m
