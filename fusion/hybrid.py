@@ -352,8 +352,7 @@ class Hybrid:
 
     def __call__(self, view: EpochView) -> tuple[float, float, float] | None:
         body = view.samples[:, 1:7].reshape(-1, 2, 3) @ self.mount.T
-        for row in body.reshape(-1, 6):
-            self._mean.add(row)
+        self._mean.add_rows(body.reshape(-1, 6))
         if self.constraints is not None:
             self._constrain(view)
         if self.odometer is not None:

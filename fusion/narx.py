@@ -241,6 +241,12 @@ class SecondMean:
         self._sum += np.asarray(sample, dtype=np.float64)
         self._count += 1
 
+    def add_rows(self, samples: NDArray[np.float64]) -> None:
+        """Several samples (rows) at once, summed in their order as ``add`` one by one would, to the bit:
+        ``accumulate`` adds strictly left to right (a ``sum`` would pair them up)."""
+        self._sum = np.add.accumulate(np.concatenate((self._sum[None], samples)), axis=0)[-1]
+        self._count += len(samples)
+
     def take(self) -> NDArray[np.float64]:
         """Mean of the samples added since the last take; raises RuntimeError if there were none."""
         if self._count == 0:

@@ -35,7 +35,7 @@ from fusion.hybrid import (
 from fusion.imu_stage import DenoisingStage
 from fusion.kf import ImuNoise
 from fusion.methods import register
-from fusion.narx import NarxLayout, training_rows
+from fusion.narx import NarxLayout, SecondMean, training_rows
 from fusion.navigator import NavConfig, Navigator, frames_from_arrays
 from fusion.outages import horizontal_error, remove_gps
 from fusion.sliding import denoise_windows
@@ -446,3 +446,17 @@ def test_the_learner_takes_away_what_repeats_once_the_white_noise_is_gone():
     rms = {m: v["rms"] for m, v in r["mean"].items()}
     assert rms["test-paper-window"] < 0.8 * rms["kf"], rms
     assert rms["test-paper-window"] < 0.8 * rms["test-paper-enu"], rms
+
+
+def test_second_mean_of_rows_added_at_once_is_the_mean_of_them_added_one_by_one_to_the_bit():
+    # magnitudes from 1e-8 to 1e8: a different order of the additions would round differently
+    rng = np.random.default_rng(3)
+    one, rows = SecondMean(), SecondMean()
+    for _ in range(40):
+        epoch = rng.normal(size=(5, 6)) * 10.0 ** rng.integers(-8, 9, (5, 6))
+        for row in epoch:
+            one.add(row)
+        rows.add_rows(epoch)
+        if rng.random() < 0.2:
+            assert one.take().tobytes() == rows.take().tobytes()
+    assert one.take().tobytes() == rows.take().tobytes()
