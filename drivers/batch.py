@@ -57,10 +57,27 @@ class BatchMixin:
     def feed(self: Any, data: bytes, t_rx: float | None = None, t_end: float | None = None) -> list[Frame]:
         if not self._batch_ok:
             return StreamDecoder.feed(self, data, t_rx, t_end)
+        fast, slow = self._walk(data, t_rx, t_end, self._build)
+        return _merge(fast or [], slow)
+
+    def feed_columns(self: Any, data: bytes, t_rx: float | None = None, t_end: float | None = None
+                     ) -> Columns:
+        """``feed``'s frames as columns: the same frames, in the same order, the common ones as
+        ``Group`` columns of field values (no frame objects), the others as frames."""
+        if not self._batch_ok:
+            return Columns.of_frames(StreamDecoder.feed(self, data, t_rx, t_end))
+        fast, slow = self._walk(data, t_rx, t_end, self._build_columns)
+        return (fast or Columns.of_frames([])).with_frames(slow)
+
+    def _walk(self: Any, data: bytes, t_rx: float | None, t_end: float | None, build: Any
+              ) -> tuple[Any, list[tuple[int, Frame]]]:
+        """The kernel over the buffer with ``data`` added: ``build(arr, pos, code)`` of the items it
+        recorded (None when there were none), and (items before it, frame) of each step the streaming
+        ``_read`` took."""
         self._add_chunk(data, t_rx, t_end)
         buf = self._buf
         if not buf:
-            return []
+            return None, []
         arr = np.frombuffer(buf, dtype=np.uint8)
         cap = len(buf) // self.MIN_PACKET + 2
         self._pos = np.empty(cap, np.int64)
@@ -92,10 +109,9 @@ class BatchMixin:
         self._in_sync = in_sync
         self._settle()
         with no_gc():
-            fast = self._build(arr, self._pos[:k], self._code[:k]) if k else []
+            fast = build(arr, self._pos[:k], self._code[:k]) if k else None
         del arr
-        self.stats.frames += len(fast) + len(slow)
-        frames = _merge(fast, slow)
+        self.stats.frames += (len(fast) if k else 0) + len(slow)
         # What is left goes into a new buffer rather than this one being resized: a view of it can
         # outlive the call (a compiler's traceback that only the cyclic collector frees can hold the
         # kernel's arguments), and a bytearray with a view cannot change size (BufferError, seen once
@@ -104,7 +120,11 @@ class BatchMixin:
         if i:
             self._base += i
             self._prune_chunks()
-        return frames
+        return fast, slow
+
+    def _build_columns(self: Any, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
+        """``_build``'s frames as columns; a device whose frames are few keeps them as frames."""
+        return Columns.of_frames(self._build(arr, pos, code))
 
     def _alloc(self, cap: int) -> None:
         """Room for what a device's kernel records beside position and code (``cap`` items)."""
@@ -131,13 +151,20 @@ class BatchMixin:
             return [None] * len(pos)
         if any(t is None for t in ts):
             return [self._time_at(p) for p in pos.tolist()]
+        out: list[float | None] = self._time_array(pos).tolist()
+        return out
+
+    def _time_array(self: Any, pos: np.ndarray) -> np.ndarray:
+        """``_times`` as float64, NaN for None."""
+        ts = self._chunk_t
+        if any(t is None for t in ts):
+            return np.array([np.nan if t is None else t for t in self._times(pos)], np.float64)
         off = pos + self._base
         co = np.asarray(self._chunk_off, dtype=np.int64)
         c = np.searchsorted(co, off, side="right") - 1
         t0 = np.asarray(ts, dtype=np.float64)[c]
         bt = np.asarray(self._chunk_bt, dtype=np.float64)[c]
-        out: list[float | None] = (t0 + (off - co[c]).astype(np.float64) * bt).tolist()
-        return out
+        return t0 + (off - co[c]).astype(np.float64) * bt
 
 
 def _merge(fast: list[Frame], slow: list[tuple[int, Frame]]) -> list[Frame]:
@@ -151,6 +178,110 @@ def _merge(fast: list[Frame], slow: list[tuple[int, Frame]]) -> list[Frame]:
         prev = k
     out += fast[prev:]
     return out
+
+
+# -- frames as columns ----------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Group:
+    """Frames of one class, device and kind as columns: ``columns`` per field an array of n values
+    (n x 3 for a vector); fields not there take their default."""
+
+    cls: type
+    device: str
+    kind: str
+    n: int
+    columns: dict[str, np.ndarray]
+
+    def frames(self, rows: np.ndarray, times: Sequence[float | None]) -> list[Frame]:
+        """The frames of ``rows``, first-byte times ``times``: the ones the decoder's ``feed`` gives."""
+        attrs: dict[str, Any] = {"device": repeat(self.device), "kind": repeat(self.kind), "t": times}
+        for key, col in self.columns.items():
+            values = col[rows].tolist()
+            attrs[key] = list(map(tuple, values)) if col.ndim == 2 else values
+        return build_frames(self.cls, len(rows), attrs)
+
+
+@dataclasses.dataclass
+class Columns:
+    """The frames of one ``feed``, in order, as columns: frame j has first-byte time ``t[j]`` (NaN:
+    None) and is row ``row[j]`` of ``groups[group[j]]``, or, where ``group[j]`` is -1,
+    ``frames[row[j]]``."""
+
+    t: np.ndarray
+    group: np.ndarray
+    row: np.ndarray
+    groups: list[Group]
+    frames: list[Frame]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @classmethod
+    def of_frames(cls, frames: list[Frame]) -> Columns:
+        n = len(frames)
+        t = np.array([np.nan if f.t is None else f.t for f in frames], np.float64)
+        return cls(t, np.full(n, -1, np.int16), np.arange(n, dtype=np.int64), [], list(frames))
+
+    def with_frames(self, slow: list[tuple[int, Frame]]) -> Columns:
+        """These columns with ``slow``'s frames (each before the item it counts) put in their places."""
+        if not slow:
+            return self
+        ks = np.array([k for k, _ in slow], np.int64)
+        at = ks + np.arange(len(ks))  # where each goes among all
+        n = len(self.t) + len(slow)
+        keep = np.ones(n, np.bool_)
+        keep[at] = False
+        t = np.empty(n, np.float64)
+        group = np.empty(n, np.int16)
+        row = np.empty(n, np.int64)
+        t[keep], group[keep], row[keep] = self.t, self.group, self.row
+        t[at] = [np.nan if f.t is None else f.t for _, f in slow]
+        group[at] = -1
+        row[at] = np.arange(len(self.frames), len(self.frames) + len(slow))
+        return Columns(t, group, row, self.groups, self.frames + [f for _, f in slow])
+
+    def take(self, start: int) -> Columns:
+        """Frames ``start`` to the end (only the groups they use kept, shared, not copied)."""
+        group, row = self.group[start:].copy(), self.row[start:].copy()
+        groups = []
+        for g in np.unique(group[group >= 0]).tolist():
+            group[self.group[start:] == g] = len(groups)
+            groups.append(self.groups[g])
+        objects = np.flatnonzero(group < 0)
+        frames = [self.frames[r] for r in row[objects].tolist()]
+        row[objects] = np.arange(len(objects))
+        return Columns(self.t[start:].copy(), group, row, groups, frames)
+
+    def __add__(self, other: Columns) -> Columns:
+        """These frames, then ``other``'s."""
+        if not len(self):
+            return other
+        shift = len(self.groups)
+        objects = other.group < 0
+        group = np.where(objects, other.group, other.group + shift).astype(np.int16)
+        row = np.where(objects, other.row + len(self.frames), other.row)
+        return Columns(np.concatenate([self.t, other.t]), np.concatenate([self.group, group]),
+                       np.concatenate([self.row, row]), self.groups + other.groups,
+                       self.frames + other.frames)
+
+    def frame(self, j: int) -> Frame:
+        """Frame j as an object (as ``feed`` gives it)."""
+        g, r = int(self.group[j]), int(self.row[j])
+        if g < 0:
+            return self.frames[r]
+        t = None if self.t[j] != self.t[j] else float(self.t[j])
+        return self.groups[g].frames(np.array([r]), [t])[0]
+
+    def as_frames(self) -> list[Frame]:
+        out: list[Frame | None] = [None] * len(self.t)
+        for r, j in enumerate(np.flatnonzero(self.group < 0).tolist()):
+            out[j] = self.frames[r]
+        for g, grp in enumerate(self.groups):
+            sel = np.flatnonzero(self.group == g)
+            times = [None if v != v else v for v in self.t[sel].tolist()]
+            for j, f in zip(sel.tolist(), grp.frames(self.row[sel], times), strict=True):
+                out[j] = f
+        return out  # type: ignore[return-value]
 
 
 # -- building frames of table messages column-wise -----------------------------------------------------------
@@ -189,6 +320,27 @@ class TableColumns:
         self.cls = plan.message.frame
         value_names = [n for n in dtype.names or () if not n.startswith("pad")]
         self.rows = list(zip(value_names, plan.rows, strict=True))
+
+    def group(self, payloads: np.ndarray) -> Group | None:
+        """The messages of ``payloads`` as columns (None: a vector with a component not sent)."""
+        rec = np.ascontiguousarray(payloads).view(self.dtype).reshape(-1)
+        columns: dict[str, np.ndarray] = {}
+        vectors: dict[str, list[Any]] = {}
+        for name, (key, idx, scale, offset, _is_attr) in self.rows:
+            if key is None:
+                continue
+            col = rec[name]
+            v = col.astype(col.dtype.newbyteorder("=")) if scale == 1.0 and not offset else (
+                col.astype(np.float64) * scale + offset)
+            if idx is not None:
+                vectors.setdefault(key, [None, None, None])[idx] = v
+            else:
+                columns[key] = v
+        for key, vec in vectors.items():
+            if any(c is None for c in vec):
+                return None
+            columns[key] = np.stack(vec, axis=1)
+        return Group(self.cls, self.device, self.kind, len(rec), columns)
 
     def frames(self, payloads: np.ndarray, times: list[float | None]) -> list[Frame]:
         """``payloads``: one row of ``size`` bytes a message."""

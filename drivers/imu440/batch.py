@@ -20,6 +20,8 @@ from drivers.batch import (
     ST_RESYNCS,
     ST_UNKNOWN,
     BatchMixin,
+    Columns,
+    Group,
     TableColumns,
     gather,
 )
@@ -187,6 +189,28 @@ class Decoder(BatchMixin, codec.Decoder):
                             strict=True):
                 out[s] = f
         return out  # type: ignore[return-value]
+
+
+    def _build_columns(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
+        groups: list[Group] = []
+        group = np.full(len(pos), -1, np.int16)
+        row = np.zeros(len(pos), np.int64)
+        frames: list[Frame] = []
+        times = self._time_array(pos)
+        for c in np.unique(code).tolist():
+            sel = np.flatnonzero(code == c)
+            cols = _columns(c)
+            g = cols.group(gather(arr, pos[sel] + 5, cols.size))
+            if g is None:  # kept as frames
+                group[sel] = -1
+                row[sel] = np.arange(len(frames), len(frames) + len(sel))
+                frames += cols.frames(gather(arr, pos[sel] + 5, cols.size),
+                                      [None if v != v else v for v in times[sel].tolist()])
+                continue
+            group[sel] = len(groups)
+            row[sel] = np.arange(len(sel))
+            groups.append(g)
+        return Columns(times, group, row, groups, frames)
 
 
 _COLUMNS: dict[int, TableColumns] = {}

@@ -24,6 +24,8 @@ from drivers.batch import (
     ST_RESYNCS,
     ST_UNKNOWN,
     BatchMixin,
+    Columns,
+    Group,
     build_frames,
 )
 from drivers.frames import Frame, HeadingFrame
@@ -170,6 +172,12 @@ class Decoder(BatchMixin, codec.Decoder):
         heading = list(map(math.radians, (code / 10.0).tolist()))
         return build_frames(HeadingFrame, len(pos), {"device": repeat(codec.DEVICE), "kind": repeat("HDM"),
                                                      "t": self._times(pos), "heading": heading})
+
+    def _build_columns(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
+        heading = np.radians(code / 10.0)
+        n = len(pos)
+        return Columns(self._time_array(pos), np.zeros(n, np.int16), np.arange(n, dtype=np.int64),
+                       [Group(HeadingFrame, codec.DEVICE, "HDM", n, {"heading": heading})], [])
 
 
 refresh(globals(), nmea_kernels)

@@ -9,7 +9,6 @@ an origin (the capture's first solution), the body x forward, y left, z up.
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Iterable
 from typing import Any
 
@@ -22,6 +21,7 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
 from drivers import attitude
 from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from tools.capture import _kernels
 from tools.capture.schemas import Heading, Imu
 
 LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
@@ -53,83 +53,81 @@ def imu_message(f: ImuFrame, t_ns: int) -> Imu:
     return msg
 
 
-_FULL_IMU = struct.Struct("<BBBdBdBdBBBdBdBd")  # accel and gyro, every component set: 2 x (tag, 27, 3 x)
-_TAG_DOUBLE = {1: b"\x09", 2: b"\x11", 3: b"\x19"}
-_U64 = 1 << 64
-
-
-_SMALL_VARINTS = [bytes((n,)) if n < 0x80 else bytes(((n & 0x7F) | 0x80, n >> 7)) for n in range(1 << 14)]
-
-
-def _varint(n: int) -> bytes:
-    """A protobuf varint of ``n`` (an int64 below zero as its 64-bit two's complement)."""
-    if n < 0:
-        n += _U64
-    if n < 0x4000:
-        return _SMALL_VARINTS[n]
-    if n < 1 << 35:  # a timestamp's nanoseconds, a 16-bit counter
-        if n < 1 << 21:
-            return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, n >> 14))
-        if n < 1 << 28:
-            return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, (n >> 14 & 0x7F) | 0x80, n >> 21))
-        return bytes(((n & 0x7F) | 0x80, (n >> 7 & 0x7F) | 0x80, (n >> 14 & 0x7F) | 0x80,
-                      (n >> 21 & 0x7F) | 0x80, n >> 28))
-    out = bytearray()
-    while n >= 0x80:
-        out.append((n & 0x7F) | 0x80)
-        n >>= 7
-    out.append(n)
-    return bytes(out)
-
-
-_seconds: list[Any] = [None, b""]  # the last timestamp's seconds and their field, reused within a second
-
-
 def _pb_string(tag: int, s: str) -> bytes:
+    """A proto3 string field (left out when empty)."""
     b = s.encode()
-    return bytes((tag,)) + _varint(len(b)) + b if b else b""
+    if not b:
+        return b""
+    n, head = len(b), bytearray((tag,))
+    while n >= 0x80:
+        head.append((n & 0x7F) | 0x80)
+        n >>= 7
+    head.append(n)
+    return bytes(head) + b
 
 
-def _pb_vector(tag: int, v: Any) -> bytes:
-    # a proto3 double is left out when its bits are zero (0.0), so -0.0 is written
-    body = b"".join(_TAG_DOUBLE[i] + struct.pack("<d", c)
-                    for i, c in enumerate(v, 1) if c != 0.0 or math.copysign(1.0, c) < 0)
-    return bytes((tag,)) + _varint(len(body)) + body
+def _bits(col: Any, n: int, width: int) -> np.ndarray:
+    """float64 values as their little-endian bytes, ``(n, width, 8)``."""
+    return np.ascontiguousarray(np.asarray(col, "<f8").reshape(n, width)).view(np.uint8).reshape(n, width, 8)
 
 
-_imu_names: dict[tuple[str, str], bytes] = {}
+def _present(col: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """An optional column (None, a list with Nones, or an array; NaN is a value) as (set, values)."""
+    if col is None:
+        return np.zeros(n, np.bool_), np.zeros(n)
+    if isinstance(col, np.ndarray):
+        return np.ones(n, np.bool_), col
+    has = np.array([v is not None for v in col], np.bool_)
+    return has, np.array([0 if v is None else v for v in col])
+
+
+def imu_payloads(t_ns: np.ndarray, device: str, kind: str, accel: Any, gyro: Any, temperature: Any = None,
+                 status: Any = None, seq: Any = None, t_dev: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """``imu_message(...).SerializeToString()`` of many samples of one device and kind at once, the same
+    bytes, without building the messages: (all the bytes, the end of each message). ``accel`` and
+    ``gyro`` (n, 3); the optional fields an array (all set) or a sequence with Nones (tests hold the two
+    together)."""
+    n = len(t_ns)
+    has_seq, seqs = _present(seq, n)
+    seqs = seqs.astype(np.int64)
+    stat = np.zeros(n, np.int64) if status is None else np.asarray(status, np.int64)
+    if n and (stat.min() < 0 or stat.max() >= 1 << 32):
+        raise ValueError("an IMU status outside uint32")
+    has_temp, temp = _present(temperature, n)
+    has_tdev, tdev = _present(t_dev, n)
+    names = np.frombuffer(_pb_string(0x12, device) + _pb_string(0x1A, kind), np.uint8)
+    out = np.empty(n * (len(names) + 120), np.uint8)
+    ends = np.empty(n, np.int64)
+    used = _kernels.imu_messages(np.asarray(t_ns, np.int64), names, _bits(accel, n, 3), _bits(gyro, n, 3),
+                                 has_temp, _bits(temp, n, 1), stat, has_seq, seqs, has_tdev,
+                                 _bits(tdev, n, 1), out, ends)
+    return out[:used], ends
 
 
 def imu_bytes(f: ImuFrame, t_ns: int) -> bytes:
-    """``imu_message(f, t_ns).SerializeToString()``, the same bytes, without building the message: the
-    fields in number order, each as protobuf writes it (tests/test_mcap_records.py holds the two
-    together)."""
+    """``imu_message(f, t_ns).SerializeToString()``, the same bytes, through ``imu_payloads``."""
     status, seq = f.status, f.seq
     if not 0 <= status < 1 << 32 or (seq is not None and not -(1 << 63) <= seq < 1 << 63):
         return imu_message(f, t_ns).SerializeToString()  # out of range: protobuf's own error
-    sec, nanos = divmod(t_ns, 1_000_000_000)
-    if sec != _seconds[0]:
-        _seconds[0], _seconds[1] = sec, b"\x08" + _varint(sec) if sec else b""
-    ts = _seconds[1] + b"\x10" + _varint(nanos) if nanos else _seconds[1]
-    names = _imu_names.get((f.device, f.kind))
-    if names is None:
-        names = _imu_names[(f.device, f.kind)] = _pb_string(0x12, f.device) + _pb_string(0x1A, f.kind)
-    (ax, ay, az), (gx, gy, gz) = f.accel, f.gyro
-    if ax and ay and az and gx and gy and gz:
-        vectors = _FULL_IMU.pack(0x22, 27, 0x09, ax, 0x11, ay, 0x19, az,
-                                 0x2A, 27, 0x09, gx, 0x11, gy, 0x19, gz)
-    else:
-        vectors = _pb_vector(0x22, f.accel) + _pb_vector(0x2A, f.gyro)
-    out = [b"\x0a", _varint(len(ts)), ts, names, vectors]
-    if f.temperature is not None:
-        out.append(struct.pack("<Bd", 0x31, f.temperature))
-    if status:
-        out.append(b"\x38" + _varint(int(status)))
-    if seq is not None:
-        out.append(b"\x40" + _varint(int(seq)))
-    if f.t_dev is not None:
-        out.append(struct.pack("<Bd", 0x49, f.t_dev))
-    return b"".join(out)
+    blob, _ = imu_payloads(np.array((t_ns,), np.int64), f.device, f.kind, f.accel, f.gyro, (f.temperature,),
+                           (status,), (seq,), (f.t_dev,))
+    return blob.tobytes()
+
+
+def heading_payloads(t_ns: np.ndarray, device: str, kind: str, heading: Any, true_north: Any = None,
+                     deviation: Any = None, variation: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """``heading_message(...).SerializeToString()`` of many headings of one device and kind, as
+    ``imu_payloads`` does for IMU samples."""
+    n = len(t_ns)
+    true = np.zeros(n, np.bool_) if true_north is None else np.asarray(true_north, np.bool_)
+    has_dev, dev = _present(deviation, n)
+    has_var, var = _present(variation, n)
+    names = np.frombuffer(_pb_string(0x12, device) + _pb_string(0x1A, kind), np.uint8)
+    out = np.empty(n * (len(names) + 60), np.uint8)
+    ends = np.empty(n, np.int64)
+    used = _kernels.heading_messages(np.asarray(t_ns, np.int64), names, _bits(heading, n, 1), true, has_dev,
+                                     _bits(dev, n, 1), has_var, _bits(var, n, 1), out, ends)
+    return out[:used], ends
 
 
 def heading_message(f: HeadingFrame, t_ns: int) -> Heading:

@@ -24,7 +24,10 @@ from collections.abc import Iterable, Mapping
 from typing import IO, Any
 
 import lz4.frame
+import numpy as np
 import zstandard
+
+from tools.capture import _kernels
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -110,7 +113,8 @@ class RecordWriter:
         self._size = 0  # bytes of records in the chunk
         self._messages = 0
         self._c_start = self._c_end = 0
-        self._index: dict[int, list[int]] = {}  # per channel: log time, offset, log time, offset, ...
+        # per message of the chunk, in pieces: channel, log time, offset in the chunk's records
+        self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     # --- the calls of mcap.writer.Writer -------------------------------------------------------------
     def start(self, profile: str = "", library: str = "") -> None:
@@ -147,39 +151,43 @@ class RecordWriter:
         """Each ``(channel, log_time, publish_time, data, sequence)`` as ``add_message`` would write it.
         With ``cut_span_ns``, the chunk being built (when it holds messages) is closed first whenever
         the message would make its log times span more than that."""
-        parts, index = self._parts, self._index
-        size, n, c0, c1 = self._size, self._messages, self._c_start, self._c_end
-        limit = self._chunk_size
-        pack = _MESSAGE_HEAD.pack
-        for cid, log, pub, data, seq in messages:
-            if n:
-                lo = log if log < c0 else c0
-                hi = log if log > c1 else c1
-                if cut_span_ns is not None and hi - lo > cut_span_ns:
-                    self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
-                    self._close_chunk()
-                    parts, index = self._parts, self._index
-                    size = n = 0
-                    c0 = c1 = log
-                else:
-                    c0, c1 = lo, hi
-            else:
-                c0 = c1 = log
-            entries = index.get(cid)
-            if entries is None:
-                entries = index[cid] = []
-            entries.append(log)
-            entries.append(size)
-            parts.append(pack(OP_MESSAGE, 22 + len(data), cid, seq, log, pub))
-            parts.append(data)
-            size += 31 + len(data)
-            n += 1
-            if size > limit:
-                self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
+        rows = messages if isinstance(messages, list) else list(messages)
+        if not rows:
+            return
+        cids, logs, pubs, datas, seqs = zip(*rows, strict=True)
+        blob = b"".join(datas)
+        ends = np.fromiter(map(len, datas), np.int64, len(datas)).cumsum()
+        starts = np.concatenate([[0], ends[:-1]])
+        self.add_arrays(np.array(cids, np.int64), np.array(logs, np.uint64), np.array(pubs, np.uint64),
+                        np.array(seqs, np.uint64), blob, starts, ends, cut_span_ns)
+
+    def add_arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray,
+                   blob: bytes | np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                   cut_span_ns: int | None = None) -> None:
+        """Messages as columns (message j's data is ``blob[starts[j]:ends[j]]``; ``logs``, ``pubs`` and
+        ``seqs`` uint64, ``cids``, ``starts`` and ``ends`` int64): the same records as ``add_messages``
+        of the same rows, laid out by one kernel call per chunk."""
+        total = len(cids)
+        if not total:
+            return
+        data = np.frombuffer(blob, np.uint8) if isinstance(blob, bytes | bytearray | memoryview) else blob
+        out = np.empty(int((ends - starts).sum()) + _kernels.MESSAGE_HEAD * total, np.uint8)
+        offsets = np.empty(total, np.int64)
+        cut = np.uint64(cut_span_ns or 0)
+        i = 0
+        while i < total:
+            j, why, size, n, c0, c1, at = _kernels.messages(
+                cids, logs, pubs, seqs, data, starts, ends, i, self._size, self._messages,
+                np.uint64(self._c_start), np.uint64(self._c_end), self._chunk_size, cut_span_ns is not None,
+                cut, out, 0, offsets)
+            c0, c1 = int(c0), int(c1)
+            if j > i:
+                self._parts.append(out[:at].tobytes())
+                self._index.append((cids[i:j].copy(), logs[i:j].copy(), offsets[i:j]))
+            self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
+            if why != _kernels.DONE:
                 self._close_chunk()
-                parts, index = self._parts, self._index
-                size, n = 0, 0
-        self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
+            i = j
 
     @property
     def chunk_messages(self) -> int:
@@ -216,20 +224,21 @@ class RecordWriter:
                                data)))
         chunk_length = 9 + length
         index_start = chunk_start + chunk_length
-        offsets = []
-        records = []
-        at = 0
-        for cid, entries in self._index.items():
-            offsets.append(struct.pack("<HQ", cid, index_start + at))
-            n = len(entries)
-            rec = struct.pack(f"<BQHI{n}Q", OP_MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n, *entries)
-            records.append(rec)
-            at += len(rec)
-        stream.write(b"".join(records))
-        # the file's statistics from the chunk's: counts in the order of each channel's first message
+        cids = np.concatenate([c for c, _, _ in self._index])
+        chans = np.empty(len(cids), np.int64)
+        per = np.empty(len(cids), np.int64)
+        records = np.empty(16 * len(cids) + 15 * len(cids), np.uint8)
+        nch, used = _kernels.message_indexes(cids, np.concatenate([lg for _, lg, _ in self._index]),
+                                             np.concatenate([o for _, _, o in self._index]), chans, per,
+                                             records)
         counts = self._counts
-        for cid, entries in self._index.items():
-            counts[cid] = counts.get(cid, 0) + len(entries) // 2
+        offsets = []
+        at = 0
+        for cid, m in zip(chans[:nch].tolist(), per[:nch].tolist(), strict=True):
+            offsets.append(struct.pack("<HQ", cid, index_start + at))
+            at += 15 + 16 * m
+            counts[cid] = counts.get(cid, 0) + m  # the file's statistics, in each channel's first order
+        stream.write(records[:used].tobytes())
         if self._message_count:
             self._start, self._end = min(self._start, self._c_start), max(self._end, self._c_end)
         else:
@@ -322,6 +331,14 @@ class McapPackageRecords:
                 self._c_start = self._c_end = log
             self._messages += 1
             self._tracked(self._w.add_message, cid, log, data, pub, seq)
+
+    def add_arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray,
+                   blob: bytes | np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                   cut_span_ns: int | None = None) -> None:
+        data = bytes(blob)
+        self.add_messages(zip(cids.tolist(), logs.tolist(), pubs.tolist(),
+                              [data[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)],
+                              seqs.tolist(), strict=True), cut_span_ns)
 
     @property
     def chunk_messages(self) -> int:

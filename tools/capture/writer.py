@@ -19,9 +19,10 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import IO, Any, Protocol
+from typing import IO, TYPE_CHECKING, Any, Protocol
 
 import can
+import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message_factory import GetMessageClass
@@ -35,15 +36,19 @@ from tools.capture.codecs import (
     LOG_LEVELS,
     can_text,
     gps_message,
-    heading_message,
+    heading_payloads,
     imu_bytes,
+    imu_payloads,
     solution_fix,
     solution_pose,
     stamp,
 )
 from tools.capture.mcap_records import ENGINES, channel_record, schema_record
-from tools.capture.schemas import Imu
+from tools.capture.schemas import Heading, Imu
 from tools.errors import check_stop
+
+if TYPE_CHECKING:
+    from tools.capture.dumps.raw import Placed
 
 CHUNK_SECONDS = 1.0  # of log time in one chunk at most: what one damaged chunk costs
 _CHUNK_SPAN_NS = round(CHUNK_SECONDS * 1e9)
@@ -98,6 +103,12 @@ class ChunkedWriter:
         """Many ``(channel, log_time, publish_time, data, sequence)``: the same bytes as ``message`` for
         each in turn."""
         self.mcap.add_messages(messages, _CHUNK_SPAN_NS)
+
+    def arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray, blob: np.ndarray,
+               starts: np.ndarray, ends: np.ndarray) -> None:
+        """Many messages as columns (``mcap_records.RecordWriter.add_arrays``): the same bytes as
+        ``messages`` of the same rows."""
+        self.mcap.add_arrays(cids, logs, pubs, seqs, blob, starts, ends, _CHUNK_SPAN_NS)
 
     def metadata(self, name: str, data: Mapping[str, str]) -> None:
         self.mcap.add_metadata(name, dict(data))
@@ -263,10 +274,11 @@ class CaptureWriter:
         """A decoded frame onto its channel (docs/capture-format.md#channels)."""
         t_ns = self._ns(frame.t)
         if isinstance(frame, ImuFrame):  # protobuf's bytes without building the message (codecs.imu_bytes)
-            channel = self._channel("/imu", "protobuf", self._schema(Imu.DESCRIPTOR))
-            self._add(channel, t_ns, imu_bytes(frame, t_ns))
+            self._add(self._imu_channel(), t_ns, imu_bytes(frame, t_ns))
         elif isinstance(frame, HeadingFrame):
-            self._proto("/compass/heading", heading_message(frame, t_ns), t_ns)
+            blob, _ = heading_payloads(np.array((t_ns,)), frame.device, frame.kind, (frame.heading,),
+                                       (frame.true,), (frame.deviation,), (frame.variation,))
+            self._add(self._heading_channel(), t_ns, blob.tobytes())
         elif (isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None
               and frame.mode not in NO_FIX):
             self._proto("/gps/fix", gps_message(frame, t_ns), t_ns)
@@ -276,6 +288,12 @@ class CaptureWriter:
             channel = self._channel(f"/{frame.device.split(':')[0]}/messages", "json",
                                     self._json_schema())
             self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
+
+    def _imu_channel(self) -> int:
+        return self._channel("/imu", "protobuf", self._schema(Imu.DESCRIPTOR))
+
+    def _heading_channel(self) -> int:
+        return self._channel("/compass/heading", "protobuf", self._schema(Heading.DESCRIPTOR))
 
     def json_message(self, topic: str, t: float, value: Mapping[str, Any], schema_name: str,
                      schema: Mapping[str, Any]) -> None:
@@ -333,6 +351,121 @@ class CaptureWriter:
                     self.frame(f)
                     imu_channel = self._channels.get("/imu")
         return t
+
+    def decoded_columns(self, device: str, placed: Placed) -> float | None:
+        """The messages a dump's retimer completed (``dumps.raw.Placed``), each read onto the raw channel
+        then its frames onto theirs: the same messages as ``decoded`` for each in turn, the IMU samples
+        and headings serialised in bulk and every message handed to the record builder as columns.
+        Returns the last read's time (None: there was none)."""
+        k = len(placed.starts)
+        if not k:
+            return None
+        cols, n = placed.frames, placed.n
+        if not cols.groups:  # frames only (few): one by one
+            return self.decoded_many(device, placed.messages())
+        # the order written: read k, then its frames
+        f0 = placed.f0
+        at_raw = np.arange(k) + f0
+        at_frame = np.arange(n) + np.searchsorted(f0, np.arange(n), side="right")
+        total = k + n
+        which = np.empty(total, np.int64)  # a channel of `keys`, or -1: a frame written by `frame`
+        t_ns = np.empty(total, np.uint64)
+        starts = np.empty(total, np.int64)
+        ends = np.empty(total, np.int64)
+        keys: list[Any] = [lambda: self._channel(raw_topic(device), RAW_ENCODING,
+                                                 metadata={"device": device})]
+        which[at_raw] = 0
+        t_ns[at_raw] = self._ns_array(placed.times)
+        starts[at_raw] = placed.starts - placed.offset
+        ends[at_raw] = placed.ends - placed.offset
+        blobs = [placed.data]
+        size = len(placed.data)
+        frame_ns = self._ns_array(placed.t[:n])
+        group, row = cols.group[:n], cols.row[:n]
+        objects = {}
+        for g, grp in enumerate(cols.groups):
+            sel = np.flatnonzero(group == g)
+            if not len(sel):
+                continue
+            rows = row[sel]
+            c = {name: col[rows] for name, col in grp.columns.items()}
+            if grp.cls is ImuFrame:
+                blob, bends = imu_payloads(frame_ns[sel], grp.device, grp.kind, c["accel"], c["gyro"],
+                                           c.get("temperature"), c.get("status"), c.get("seq"),
+                                           c.get("t_dev"))
+                key = self._imu_channel
+            elif grp.cls is HeadingFrame:
+                blob, bends = heading_payloads(frame_ns[sel], grp.device, grp.kind, c["heading"],
+                                               c.get("true"), c.get("deviation"), c.get("variation"))
+                key = self._heading_channel
+            else:
+                for j, f in zip(sel.tolist(), grp.frames(rows, placed.t[sel].tolist()), strict=True):
+                    objects[int(at_frame[j])] = f
+                which[at_frame[sel]] = -1
+                continue
+            which[at_frame[sel]] = len(keys)
+            keys.append(key)
+            t_ns[at_frame[sel]] = frame_ns[sel]
+            starts[at_frame[sel]] = np.concatenate([[0], bends[:-1]]) + size
+            ends[at_frame[sel]] = bends + size
+            blobs.append(blob)
+            size += len(blob)
+        for j in np.flatnonzero(group < 0).tolist():
+            objects[int(at_frame[j])] = placed.frame(j)
+            which[at_frame[j]] = -1
+        self._write_columns(keys, which, t_ns, np.concatenate(blobs), starts, ends, objects)
+        return float(placed.times[-1])
+
+    def _ns_array(self, t: np.ndarray) -> np.ndarray:
+        """``_ns`` of each time."""
+        if not np.isfinite(t).all():
+            raise CaptureError("a message without a time cannot go into a capture")
+        return np.maximum(0, self.origin_ns + np.rint(t * 1e9).astype(np.int64)).astype(np.uint64)
+
+    def _write_columns(self, keys: list[Any], which: np.ndarray, t_ns: np.ndarray, blob: np.ndarray,
+                       starts: np.ndarray, ends: np.ndarray, objects: dict[int, Frame]) -> None:
+        """Messages in order: message i on the channel ``keys[which[i]]()`` gives (registered when its
+        first message comes, as one by one), data ``blob[starts[i]:ends[i]]``; where ``which`` is -1, the
+        frame ``objects[i]`` through ``frame``."""
+        total = len(which)
+        cids = np.full(len(keys), -1, np.int64)
+        firsts = [np.flatnonzero(which == q) for q in range(len(keys))]
+        stops = sorted(objects)
+        i = 0
+        o = 0  # next object
+        while i < total:
+            stop = stops[o] if o < len(stops) else total
+            new = -1
+            for q, pos in enumerate(firsts):
+                if cids[q] < 0 and len(pos):
+                    p = int(pos[np.searchsorted(pos, i)]) if pos[-1] >= i else total
+                    if p < stop:
+                        stop, new = p, q
+            if stop > i:
+                seg = slice(i, stop)
+                ch = cids[which[seg]]
+                seqs = np.empty(stop - i, np.uint64)
+                for c in np.unique(ch).tolist():
+                    m = ch == c
+                    s0 = self._seq.get(c, 0)
+                    seqs[m] = s0 + np.arange(int(m.sum()))
+                    self._seq[c] = s0 + int(m.sum())
+                self._drain()
+                try:
+                    self._out.arrays(ch, t_ns[seg], t_ns[seg], seqs, blob, starts[seg], ends[seg])
+                except OSError as e:
+                    raise self._failed(e) from None
+                if self.tap is not None:
+                    for c, t, a, b in zip(ch.tolist(), t_ns[seg].tolist(), starts[seg].tolist(),
+                                          ends[seg].tolist(), strict=True):
+                        self.tap.message(c, t, blob[a:b].tobytes())
+                i = stop
+            if new >= 0:
+                cids[new] = keys[new]()
+            elif i < total:
+                self.frame(objects[i])
+                o += 1
+                i += 1
 
     def can_read(self, decoder: Any, t: float, msg: can.Message) -> list[Frame]:
         """One CAN frame received at ``t`` onto ``/can/raw`` and through the J1939 ``decoder``
@@ -497,6 +630,9 @@ class _NoRecords:
         pass
 
     def messages(self, messages: Iterable[tuple[int, int, int, bytes, int]]) -> None:
+        pass
+
+    def arrays(self, *columns: Any) -> None:
         pass
 
     def metadata(self, name: str, data: Mapping[str, str]) -> None:

@@ -10,18 +10,21 @@ has gone down the line, so a time earlier than that is raised to it (counted as 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from drivers import registry
-from drivers.clock import counter_step
+from drivers.batch import Columns
 from drivers.frames import Frame, GpsFrame
+from tools.capture import _kernels
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
+PIECE = 1 << 22  # bytes convert retimes at once (22 minutes of a 100 Hz IMU-440): memory stays bounded
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
 
 
@@ -92,131 +95,164 @@ class Retimer:
             method = (f"byte offset * 10 / {baud} baud from the dump's first byte (the device sends no time "
                       "tags; a line that was idle between messages makes these times too early)")
         self.placement = Placement(method)
-        self._by_baud_only = timing is None
-        self._headings = 0  # KVH by rate: sentences so far, the first one's time
-        self._first_heading = 0.0
-        self._buf = bytearray()
-        self._base = 0  # dump offset of self._buf[0]
+        if isinstance(timing, registry.ByCounter):
+            self._mode, self._modulus = _kernels.BY_COUNTER, timing.modulus
+        else:
+            modes = {registry.ByUtc: _kernels.BY_UTC, registry.ByRate: _kernels.BY_RATE}
+            self._mode, self._modulus = modes.get(type(timing), _kernels.BY_BAUD), 1
+        self._fs = np.zeros(5, np.float64)  # the kernel's state (_kernels.F_*, S_*)
+        self._st = np.zeros(14, np.int64)
+        self._data = np.empty(0, np.uint8)  # the dump's bytes from the message being collected on
         self._fed = 0
-        self._pending: list[tuple[int, Frame]] = []  # frames before the first time tag
-        self._cur: tuple[int, float, list[Frame]] | None = None  # the message being collected
-        self._last: tuple[int, float] | None = None  # (offset, t) of the last placed frame
-        self._seg: tuple[float, int] | None = None  # IMU counter segment: (t of its first packet, count)
-        self._count = 0  # IMU counter, unwrapped
-        self._seq: int | None = None
-        self._last_utc: float | None = None
+        self._carry: Columns | None = None  # frames of the message being collected, or all before a tag
+        self._carry_t = np.empty(0)
+        self._carry_placed = 0
 
     def feed(self, data: bytes) -> list[tuple[float, bytes, list[Frame]]]:
         """Add the next bytes of the dump; return the messages completed: (t, bytes, frames in it)."""
-        frames = self._decoder.feed(data, float(self._fed))
-        self._fed += len(data)
-        self._buf += data
-        return self._place(frames)
+        return self.feed_columns(data).messages()
 
     def finish(self) -> list[tuple[float, bytes, list[Frame]]]:
         """End of the dump: the rest of the messages."""
-        out = self._place(self._decoder.finish())
-        if self._pending:  # no tag at all: by the baud from the start
-            self.placement.method = f"{self.placement.method}; no time tag found: every frame by byte offset"
-            self._last = (0, self.t_start)
-            pending, self._pending = self._pending, []
-            for o, f in pending:
-                out += self._boundary(o, self._baud_from_last(o), f)
-        if self._cur is not None:
-            o, t, frames = self._cur
-            out.append((t, bytes(self._buf[o - self._base:]), frames))
-            self._cur = None
-        elif self._buf:  # not one frame in it: the bytes are still kept, from the start
-            out.append((self.t_start, bytes(self._buf), []))
-        self._buf.clear()
-        return out
+        return self.finish_columns().messages()
+
+    def feed_columns(self, data: bytes) -> Placed:
+        """``feed``'s messages as columns (no frame objects where the decoder gives columns)."""
+        dec = self._decoder
+        cols = (dec.feed_columns(data, float(self._fed)) if hasattr(dec, "feed_columns")
+                else Columns.of_frames(dec.feed(data, float(self._fed))))
+        self._fed += len(data)
+        return self._run(np.frombuffer(data, np.uint8), cols, finish=False)
+
+    def finish_columns(self) -> Placed:
+        dec = self._decoder
+        frames = dec.finish()
+        return self._run(np.empty(0, np.uint8), Columns.of_frames(frames), finish=True)
 
     @property
     def stats(self) -> dict[str, Any]:
         return self._decoder.stats.as_dict()
 
-    # -- placing ----------------------------------------------------------------------------------------
-    def _place(self, frames: list[Frame]) -> list[tuple[float, bytes, list[Frame]]]:
+    def _run(self, data: np.ndarray, cols: Columns, finish: bool) -> Placed:
+        k_ = _kernels
+        if self._carry is not None:
+            cols = self._carry + cols
+        j0 = self._carry_placed
+        offset = self._fed - len(data) - len(self._data)  # the dump offset of buf[0]
+        buf = np.concatenate([self._data, data]) if len(self._data) else data
+        n = len(cols)
+        o = np.rint(cols.t).astype(np.int64)  # the byte offsets (OFFSET_BAUD)
+        has_seq, seq, has_utc, utc, has_tod, tod, rated = self._tags(cols)
+        t_out = np.empty(n)
+        t_out[:j0] = self._carry_t
+        m_start, m_end, m_f0 = (np.empty(n + 1, np.int64) for _ in range(3))
+        m_t = np.empty(n + 1)
+        m_carried = np.zeros(n + 1, np.bool_)
+        fs, st = self._fs.copy(), self._st.copy()
+        k, npend, cur_f0, _ = k_.retime(o, has_seq, seq, has_utc, utc, has_tod, tod, rated, self._mode,
+                                        self.byte_time, self.t_start,
+                                        0.0 if self.utc_origin is None else self.utc_origin,
+                                        0.0 if self.rate is None else float(self.rate), self._modulus, fs, st,
+                                        j0, finish, t_out, m_start, m_end, m_t, m_f0, m_carried)
+        if npend:  # no time tag yet: nothing placed; the frames wait for one (and are counted then)
+            self._carry, self._carry_t, self._carry_placed = cols, np.empty(0), 0
+            self._data = buf
+            self._sync_placement()
+            return Placed.empty(buf, offset, cols)
+        self._fs, self._st = fs, st
+        n_out = cur_f0 if st[k_.S_HAVE_CUR] else n
+        starts, ends, times, f0 = m_start[:k], m_end[:k], m_t[:k], m_f0[:k]
+        if finish:
+            if st[k_.S_HAVE_CUR]:  # the message being collected ends with the dump
+                starts, ends = np.append(starts, st[k_.S_CUR_O]), np.append(ends, offset + len(buf))
+                times, f0 = np.append(times, fs[k_.F_CUR_T]), np.append(f0, cur_f0)
+                n_out = n
+            elif len(buf):  # not one frame in it: the bytes are still kept, from the start
+                starts, ends = np.append(starts, offset), np.append(ends, offset + len(buf))
+                times, f0 = np.append(times, self.t_start), np.append(f0, n)
+            if self._mode != k_.BY_BAUD and not st[k_.S_TAGGED] and st[k_.S_FRAMES]:  # placed by the baud
+                self.placement.method += "; no time tag found: every frame by byte offset"
+        placed = Placed(buf, offset, starts, ends, times, f0, cols, t_out, n_out)
+        keep = int(st[k_.S_BASE]) - offset if not finish else len(buf)
+        self._data = buf[keep:].copy() if keep < len(buf) else np.empty(0, np.uint8)
+        self._carry = cols.take(n_out) if n_out < n else None
+        self._carry_t = t_out[n_out:n].copy()
+        self._carry_placed = n - n_out
+        self._sync_placement()
+        return placed
+
+    def _sync_placement(self) -> None:
+        st, k_, p = self._st, _kernels, self.placement
+        p.frames, p.tagged, p.clamped, p.counter_resets = (int(st[k_.S_FRAMES]), int(st[k_.S_TAGGED]),
+                                                           int(st[k_.S_CLAMPED]), int(st[k_.S_RESETS]))
+
+    def _tags(self, cols: Columns) -> tuple[np.ndarray, ...]:
+        """Per frame what its time tag may be: (has a counter, counter, has UTC, UTC, has a time of day,
+        time of day, is a frame timed by the rate)."""
+        n = len(cols)
+        has_seq, seq = np.zeros(n, np.bool_), np.zeros(n, np.int64)
+        has_utc, utc = np.zeros(n, np.bool_), np.zeros(n)
+        has_tod, tod = np.zeros(n, np.bool_), np.zeros(n)
+        rated = np.zeros(n, np.bool_)
+        for g, grp in enumerate(cols.groups):
+            sel = cols.group == g
+            if "seq" in grp.columns:
+                col = grp.columns["seq"]
+                if col.dtype.kind in "iu":
+                    has_seq[sel] = True
+                    seq[sel] = col[cols.row[sel]]
+            if self._frame is not None and issubclass(grp.cls, self._frame):
+                rated[sel] = True
+        for r, j in enumerate(np.flatnonzero(cols.group < 0).tolist()):
+            f = cols.frames[cols.row[j]] if r >= 0 else None
+            s = getattr(f, "seq", None)
+            if isinstance(s, int) and -(1 << 63) <= s < 1 << 63:
+                has_seq[j], seq[j] = True, s
+            if isinstance(f, GpsFrame):
+                if f.utc is not None:
+                    has_utc[j], utc[j] = True, f.utc
+                if f.tod is not None:
+                    has_tod[j], tod[j] = True, f.tod
+            if self._frame is not None and isinstance(f, self._frame):
+                rated[j] = True
+        return has_seq, seq, has_utc, utc, has_tod, tod, rated
+
+
+@dataclass
+class Placed:
+    """The messages of a dump one feed completed: message k is the dump's bytes ``[starts[k], ends[k])``
+    (``data`` holds them from dump offset ``offset``) at ``times[k]``, holding frames ``f0[k]`` up to
+    the next one's (the last: up to ``n``) of ``frames``, whose rebuilt times are ``t``."""
+
+    data: np.ndarray
+    offset: int
+    starts: np.ndarray
+    ends: np.ndarray
+    times: np.ndarray
+    f0: np.ndarray
+    frames: Columns
+    t: np.ndarray
+    n: int
+
+    @classmethod
+    def empty(cls, data: np.ndarray, offset: int, frames: Columns) -> Placed:
+        none = np.empty(0, np.int64)
+        return cls(data, offset, none, none, np.empty(0), none, frames, np.empty(0), 0)
+
+    def frame(self, j: int) -> Frame:
+        """Frame j stamped with its time."""
+        return _stamp(self.frames.frame(j), float(self.t[j]))
+
+    def messages(self) -> list[tuple[float, bytes, list[Frame]]]:
+        """As (t, bytes, frames stamped with their times)."""
         out: list[tuple[float, bytes, list[Frame]]] = []
-        for f in frames:
-            o = round(f.t)  # the byte offset (OFFSET_BAUD)
-            self.placement.frames += 1
-            tag = self._tag(o, f)
-            if tag is None and self._last is None and not self._by_baud_only:
-                self._pending.append((o, f))
-                continue
-            if tag is not None:
-                self.placement.tagged += 1
-                if self._pending:  # the untagged frames before the first tag, back from it at the baud
-                    pending, self._pending = self._pending, []
-                    for po, pf in pending:
-                        out += self._boundary(po, tag - (o - po) * self.byte_time, pf)
-                t = tag
-            elif self._by_baud_only:
-                t = self.t_start + o * self.byte_time
-            else:
-                t = self._baud_from_last(o)
-            out += self._boundary(o, t, f)
-        return out
-
-    def _baud_from_last(self, o: int) -> float:
-        lo, lt = self._last  # type: ignore[misc]
-        return lt + (o - lo) * self.byte_time
-
-    def _tag(self, o: int, f: Frame) -> float | None:
-        """The frame's time from its own time tag (s, capture clock), or None."""
-        timing = self.timing
-        seq = getattr(f, "seq", None)
-        if isinstance(timing, registry.ByCounter) and isinstance(seq, int):
-            step = None if self._seq is None else counter_step(self._seq, seq, timing.modulus)
-            if step is None:
-                if self._seq is not None:  # went backwards: the unit restarted; a new counter segment
-                    self.placement.counter_resets += 1
-                t0 = self.t_start + o * self.byte_time if self._last is None else self._baud_from_last(o)
-                self._seg, self._count = (t0, 0), 0
-            else:
-                self._count += step
-            self._seq = seq
-            t_seg, _ = self._seg  # type: ignore[misc]
-            return t_seg + self._count / self.rate  # type: ignore[operator]
-        if isinstance(timing, registry.ByUtc) and self.utc_origin is not None and isinstance(f, GpsFrame):
-            utc = f.utc
-            if utc is None and f.tod is not None and self._last_utc is not None:
-                # time of day only (GGA): on the day of the last dated fix, nearest to it
-                last = self._last_utc
-                day = math.floor(last / 86400.0) * 86400.0
-                utc = min((day + k * 86400.0 + f.tod for k in (-1, 0, 1)), key=lambda u: abs(u - last))
-            if utc is not None:
-                self._last_utc = utc
-                return utc - self.utc_origin
-        if (isinstance(timing, registry.ByRate) and self.rate and self._frame is not None
-                and isinstance(f, self._frame)):
-            if not self._headings:
-                self._first_heading = self.t_start + o * self.byte_time
-            self._headings += 1
-            return self._first_heading + (self._headings - 1) / self.rate
-        return None
-
-    def _boundary(self, o: int, t: float, f: Frame) -> list[tuple[float, bytes, list[Frame]]]:
-        """A frame starts a message at dump offset ``o``: the message before it is complete."""
-        out = []
-        if self._cur is None:
-            if o > self._base:  # bytes before the first frame: their own message, at the baud before it
-                out.append((t - (o - self._base) * self.byte_time, bytes(self._buf[:o - self._base]), []))
-        else:
-            co, ct, cframes = self._cur
-            if o == co:
-                cframes.append(_stamp(f, ct))
-                return out
-            earliest = ct + (o - co) * self.byte_time  # the previous message was still on the line
-            if t < earliest - 1e-9:
-                self.placement.clamped += 1
-                t = earliest
-            out.append((ct, bytes(self._buf[co - self._base:o - self._base]), cframes))
-        del self._buf[:o - self._base]
-        self._base = o
-        self._cur = (o, t, [_stamp(f, t)])
-        self._last = (o, t)
+        if not len(self.f0):
+            return out
+        f1 = [*self.f0[1:].tolist(), self.n]
+        for a, b, t, i, j in zip(self.starts.tolist(), self.ends.tolist(), self.times.tolist(),
+                                 self.f0.tolist(), f1, strict=True):
+            frames = [self.frame(x) for x in range(i, j)]
+            out.append((t, self.data[a - self.offset:b - self.offset].tobytes(), frames))
         return out
 
 
@@ -235,11 +271,11 @@ def _stamp(frame: Frame, t: float) -> Frame:
     return frame
 
 
-def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
-    """The bytes of a file in pieces, advancing ``progress`` (a tqdm bar) by each."""
+def chunks(path: Path, progress: Any = None, size: int = CHUNK) -> Iterator[bytes]:
+    """The bytes of a file in pieces of ``size``, advancing ``progress`` (a tqdm bar) by each."""
     try:
         with open(path, "rb") as f:
-            while chunk := f.read(CHUNK):
+            while chunk := f.read(size):
                 if progress is not None:
                     progress.update(len(chunk))
                 yield chunk
