@@ -15,8 +15,6 @@ import numpy as np
 OP_MESSAGE = 0x05
 MESSAGE_HEAD = 31  # opcode, record length, channel, sequence, log time, publish time
 
-# what _messages says when it stops
-DONE, CUT, FULL = 0, 1, 2
 
 
 @numba.njit(cache=True, inline="always")
@@ -28,29 +26,35 @@ def _le(out, p, value, width):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def messages(cids, logs, pubs, seqs, blob, starts, ends, i, size, n, c0, c1, limit, has_cut, cut_span, out,
-             at, offsets):  # pragma: no cover - compiled
-    """MCAP message records of messages ``i`` on (channel ``cids``, log and publish times, sequence,
-    data ``blob[starts[j]:ends[j]]``) appended at ``out[at]`` into a chunk that holds ``size`` bytes of
-    records and ``n`` messages spanning log times ``c0``..``c1``; ``offsets[j]`` gets each message's
-    offset in the chunk (times unsigned, as MCAP's). Stops before a message that would make the span
-    exceed ``cut_span`` (CUT, when ``has_cut``) or after one that takes the records past ``limit``
-    bytes (FULL), else at the end (DONE).
-    Returns (next message, reason, size, n, c0, c1, at)."""
-    total = cids.shape[0]
-    while i < total:
+def messages(cids, logs, pubs, seqs, blob, starts, ends, size, n, c0, c1, limit, has_cut, cut_span, out,
+             offsets, closes):  # pragma: no cover - compiled
+    """MCAP message records of the messages (channel ``cids``, log and publish times, sequence, data
+    ``blob[starts[j]:ends[j]]``) laid out in ``out``, the first into a chunk that holds ``size`` bytes
+    of records and ``n`` messages spanning log times ``c0``..``c1`` (unsigned, as MCAP's);
+    ``offsets[j]`` gets each one's offset in its chunk. A chunk is closed before a message that would
+    make its span exceed ``cut_span`` (when ``has_cut``) and after one that takes its records past
+    ``limit`` bytes: row r of ``closes`` says where (messages in it end, bytes of ``out`` end, then its
+    size, messages, c0, c1). Returns (closes, size, n, c0, c1, bytes used) of the chunk left open."""
+    at = 0
+    r = 0
+    for i in range(cids.shape[0]):
         log = logs[i]
         if n:
             lo = log if log < c0 else c0
             hi = log if log > c1 else c1
             if has_cut and hi - lo > cut_span:
-                return i, CUT, size, n, c0, c1, at
-            c0, c1 = lo, hi
+                closes[r, 0], closes[r, 1], closes[r, 2], closes[r, 3] = i, at, size, n
+                closes[r, 4], closes[r, 5] = c0, c1
+                r += 1
+                size = 0
+                n = 0
+                c0 = c1 = log
+            else:
+                c0, c1 = lo, hi
         else:
             c0 = c1 = log
         a = starts[i]
-        b = ends[i]
-        length = b - a
+        length = ends[i] - a
         offsets[i] = size
         out[at] = OP_MESSAGE
         at = _le(out, at + 1, np.uint64(22 + length), 8)
@@ -63,10 +67,13 @@ def messages(cids, logs, pubs, seqs, blob, starts, ends, i, size, n, c0, c1, lim
         at += length
         size += MESSAGE_HEAD + length
         n += 1
-        i += 1
         if size > limit:
-            return i, FULL, size, n, c0, c1, at
-    return i, DONE, size, n, c0, c1, at
+            closes[r, 0], closes[r, 1], closes[r, 2], closes[r, 3] = i + 1, at, size, n
+            closes[r, 4], closes[r, 5] = c0, c1
+            r += 1
+            size = 0
+            n = 0
+    return r, size, n, c0, c1, at
 
 
 # -- protobuf wire format ---------------------------------------------------------------------------------
@@ -79,6 +86,13 @@ def _varint(out, p, v):  # pragma: no cover - compiled
         p += 1
     out[p] = v
     return p + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _field(out, p, tag, v):  # pragma: no cover - compiled
+    """A varint field (or a length, for ``tag`` of a length-delimited one) at ``out[p]``."""
+    out[p] = tag
+    return _varint(out, p + 1, v)
 
 
 @numba.njit(cache=True, inline="always")
@@ -125,14 +139,11 @@ def _timestamp(out, p, t_ns):  # pragma: no cover - compiled
         body += 1 + _varint_len(sec)
     if nanos:
         body += 1 + _varint_len(nanos)
-    out[p] = 0x0A
-    p = _varint(out, p + 1, body)
+    p = _field(out, p, 0x0A, body)
     if sec:
-        out[p] = 0x08
-        p = _varint(out, p + 1, sec)
+        p = _field(out, p, 0x08, sec)
     if nanos:
-        out[p] = 0x10
-        p = _varint(out, p + 1, nanos)
+        p = _field(out, p, 0x10, nanos)
     return p
 
 
@@ -152,6 +163,25 @@ def _vector(out, p, tag, bits, j):  # pragma: no cover - compiled
     return p
 
 
+@numba.njit(cache=True, inline="always")
+def _imu(out, p, t_ns, names, accel, gyro, has_temp, temp, status, has_seq, seq, has_tdev, tdev,
+         j):  # pragma: no cover - compiled
+    """``navhil.Imu`` of row ``j`` at ``out[p]``; returns the end."""
+    p = _timestamp(out, p, t_ns)
+    p = _copy(out, p, names)
+    p = _vector(out, p, 0x22, accel, j)
+    p = _vector(out, p, 0x2A, gyro, j)
+    if has_temp:
+        p = _double(out, p, 0x31, temp, j, 0)
+    if status:
+        p = _field(out, p, 0x38, status)
+    if has_seq:
+        p = _field(out, p, 0x40, seq)
+    if has_tdev:
+        p = _double(out, p, 0x49, tdev, j, 0)
+    return p
+
+
 @numba.njit(cache=True)
 def imu_messages(t_ns, names, accel, gyro, has_temp, temp, status, has_seq, seq, has_tdev, tdev, out,
                  ends):  # pragma: no cover - compiled
@@ -160,21 +190,39 @@ def imu_messages(t_ns, names, accel, gyro, has_temp, temp, status, has_seq, seq,
     range) into ``out``, the end of each in ``ends``; returns the bytes used."""
     p = 0
     for j in range(t_ns.shape[0]):
-        p = _timestamp(out, p, t_ns[j])
-        p = _copy(out, p, names)
-        p = _vector(out, p, 0x22, accel, j)
-        p = _vector(out, p, 0x2A, gyro, j)
-        if has_temp[j]:
-            p = _double(out, p, 0x31, temp, j, 0)
-        if status[j]:
-            out[p] = 0x38
-            p = _varint(out, p + 1, status[j])
-        if has_seq[j]:
-            out[p] = 0x40
-            p = _varint(out, p + 1, seq[j])
-        if has_tdev[j]:
-            p = _double(out, p, 0x49, tdev, j, 0)
+        p = _imu(out, p, t_ns[j], names, accel, gyro, has_temp[j], temp, status[j], has_seq[j], seq[j],
+                 has_tdev[j], tdev, j)
         ends[j] = p
+    return p
+
+
+@numba.njit(cache=True)
+def imu_message(out, t_ns, names, ax, ay, az, gx, gy, gz, has_temp, temp, status, has_seq, seq, has_tdev,
+                tdev):  # pragma: no cover - compiled
+    """One ``navhil.Imu`` (the row ``imu_messages`` writes) from its values; returns its length."""
+    values = np.empty(8)
+    values[0], values[1], values[2], values[3], values[4], values[5] = ax, ay, az, gx, gy, gz
+    values[6], values[7] = temp, tdev
+    bits = values.view(np.uint8).reshape(1, 8, 8)
+    return _imu(out, 0, t_ns, names, bits[:, 0:3], bits[:, 3:6], has_temp, bits[:, 6:7], status, has_seq, seq,
+                has_tdev, bits[:, 7:8], 0)
+
+
+@numba.njit(cache=True, inline="always")
+def _heading(out, p, t_ns, names, heading, true_north, has_dev, dev, has_var, var, j):  # pragma: no cover
+    """``navhil.Heading`` of row ``j`` at ``out[p]``; returns the end."""
+    p = _timestamp(out, p, t_ns)
+    p = _copy(out, p, names)
+    if _nonzero(heading, j, 0):
+        p = _double(out, p, 0x21, heading, j, 0)
+    if true_north:
+        out[p] = 0x28
+        out[p + 1] = 1
+        p += 2
+    if has_dev:
+        p = _double(out, p, 0x31, dev, j, 0)
+    if has_var:
+        p = _double(out, p, 0x39, var, j, 0)
     return p
 
 
@@ -184,20 +232,20 @@ def heading_messages(t_ns, names, heading, true_north, has_dev, dev, has_var, va
     """``navhil.Heading`` of each row, as ``imu_messages`` does for ``navhil.Imu``."""
     p = 0
     for j in range(t_ns.shape[0]):
-        p = _timestamp(out, p, t_ns[j])
-        p = _copy(out, p, names)
-        if _nonzero(heading, j, 0):
-            p = _double(out, p, 0x21, heading, j, 0)
-        if true_north[j]:
-            out[p] = 0x28
-            out[p + 1] = 1
-            p += 2
-        if has_dev[j]:
-            p = _double(out, p, 0x31, dev, j, 0)
-        if has_var[j]:
-            p = _double(out, p, 0x39, var, j, 0)
+        p = _heading(out, p, t_ns[j], names, heading, true_north[j], has_dev[j], dev, has_var[j], var, j)
         ends[j] = p
     return p
+
+
+@numba.njit(cache=True)
+def heading_message(out, t_ns, names, heading, true_north, has_dev, dev, has_var,
+                    var):  # pragma: no cover - compiled
+    """One ``navhil.Heading`` (the row ``heading_messages`` writes) from its values; returns its length."""
+    values = np.empty(3)
+    values[0], values[1], values[2] = heading, dev, var
+    bits = values.view(np.uint8).reshape(1, 3, 8)
+    return _heading(out, 0, t_ns, names, bits[:, 0:1], true_north, has_dev, bits[:, 1:2], has_var,
+                    bits[:, 2:3], 0)
 
 
 # -- a raw dump's times (dumps.raw.Retimer's rules, over columns) --------------------------------------------

@@ -95,7 +95,7 @@ def imu_payloads(t_ns: np.ndarray, device: str, kind: str, accel: Any, gyro: Any
         raise ValueError("an IMU status outside uint32")
     has_temp, temp = _present(temperature, n)
     has_tdev, tdev = _present(t_dev, n)
-    names = np.frombuffer(_pb_string(0x12, device) + _pb_string(0x1A, kind), np.uint8)
+    names = _name_fields(device, kind)
     out = np.empty(n * (len(names) + 120), np.uint8)
     ends = np.empty(n, np.int64)
     used = _kernels.imu_messages(np.asarray(t_ns, np.int64), names, _bits(accel, n, 3), _bits(gyro, n, 3),
@@ -104,14 +104,42 @@ def imu_payloads(t_ns: np.ndarray, device: str, kind: str, accel: Any, gyro: Any
     return out[:used], ends
 
 
+_names: dict[tuple[str, str], np.ndarray] = {}
+_one = np.empty(256, np.uint8)
+
+
+def _name_fields(device: str, kind: str) -> np.ndarray:
+    names = _names.get((device, kind))
+    if names is None:
+        names = _names[(device, kind)] = np.frombuffer(_pb_string(0x12, device) + _pb_string(0x1A, kind),
+                                                       np.uint8)
+    return names
+
+
 def imu_bytes(f: ImuFrame, t_ns: int) -> bytes:
-    """``imu_message(f, t_ns).SerializeToString()``, the same bytes, through ``imu_payloads``."""
-    status, seq = f.status, f.seq
+    """``imu_message(f, t_ns).SerializeToString()``, the same bytes, the row ``imu_payloads`` writes."""
+    status, seq, temp, t_dev = f.status, f.seq, f.temperature, f.t_dev
     if not 0 <= status < 1 << 32 or (seq is not None and not -(1 << 63) <= seq < 1 << 63):
         return imu_message(f, t_ns).SerializeToString()  # out of range: protobuf's own error
-    blob, _ = imu_payloads(np.array((t_ns,), np.int64), f.device, f.kind, f.accel, f.gyro, (f.temperature,),
-                           (status,), (seq,), (f.t_dev,))
-    return blob.tobytes()
+    names = _name_fields(f.device, f.kind)
+    out = _one if len(names) < 128 else np.empty(len(names) + 128, np.uint8)
+    (ax, ay, az), (gx, gy, gz) = f.accel, f.gyro
+    n = _kernels.imu_message(out, t_ns, names, float(ax), float(ay), float(az), float(gx), float(gy),
+                             float(gz), temp is not None, 0.0 if temp is None else float(temp), int(status),
+                             seq is not None, 0 if seq is None else int(seq), t_dev is not None,
+                             0.0 if t_dev is None else float(t_dev))
+    return out[:n].tobytes()
+
+
+def heading_bytes(f: HeadingFrame, t_ns: int) -> bytes:
+    """``heading_message(f, t_ns).SerializeToString()``, the row ``heading_payloads`` writes."""
+    names = _name_fields(f.device, f.kind)
+    out = _one if len(names) < 128 else np.empty(len(names) + 128, np.uint8)
+    dev, var = f.deviation, f.variation
+    n = _kernels.heading_message(out, t_ns, names, float(f.heading), bool(f.true), dev is not None,
+                                 0.0 if dev is None else float(dev), var is not None,
+                                 0.0 if var is None else float(var))
+    return out[:n].tobytes()
 
 
 def heading_payloads(t_ns: np.ndarray, device: str, kind: str, heading: Any, true_north: Any = None,
@@ -122,7 +150,7 @@ def heading_payloads(t_ns: np.ndarray, device: str, kind: str, heading: Any, tru
     true = np.zeros(n, np.bool_) if true_north is None else np.asarray(true_north, np.bool_)
     has_dev, dev = _present(deviation, n)
     has_var, var = _present(variation, n)
-    names = np.frombuffer(_pb_string(0x12, device) + _pb_string(0x1A, kind), np.uint8)
+    names = _name_fields(device, kind)
     out = np.empty(n * (len(names) + 60), np.uint8)
     ends = np.empty(n, np.int64)
     used = _kernels.heading_messages(np.asarray(t_ns, np.int64), names, _bits(heading, n, 1), true, has_dev,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
+from operator import itemgetter
 from typing import IO, Any
 
 import lz4.frame
@@ -40,6 +41,7 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 
 COMPRESSIONS = ("zstd", "lz4", "")
+_CID, _LOG, _PUB, _DATA, _SEQ = (itemgetter(k) for k in range(5))  # of (channel, log, publish, data, seq)
 
 
 def _string(s: str) -> bytes:
@@ -152,42 +154,49 @@ class RecordWriter:
         With ``cut_span_ns``, the chunk being built (when it holds messages) is closed first whenever
         the message would make its log times span more than that."""
         rows = messages if isinstance(messages, list) else list(messages)
-        if not rows:
+        n = len(rows)
+        if not n:
             return
-        cids, logs, pubs, datas, seqs = zip(*rows, strict=True)
-        blob = b"".join(datas)
-        ends = np.fromiter(map(len, datas), np.int64, len(datas)).cumsum()
-        starts = np.concatenate([[0], ends[:-1]])
-        self.add_arrays(np.array(cids, np.int64), np.array(logs, np.uint64), np.array(pubs, np.uint64),
-                        np.array(seqs, np.uint64), blob, starts, ends, cut_span_ns)
+        datas = list(map(_DATA, rows))
+        ends = np.fromiter(map(len, datas), np.int64, n).cumsum()
+        starts = np.empty(n, np.int64)
+        starts[0] = 0
+        starts[1:] = ends[:-1]
+        def column(field: Any, dtype: Any) -> np.ndarray:
+            return np.fromiter(map(field, rows), dtype, n)
+
+        self.add_arrays(column(_CID, np.int64), column(_LOG, np.uint64), column(_PUB, np.uint64),
+                        column(_SEQ, np.uint64), b"".join(datas), starts, ends, cut_span_ns)
 
     def add_arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray,
                    blob: bytes | np.ndarray, starts: np.ndarray, ends: np.ndarray,
                    cut_span_ns: int | None = None) -> None:
         """Messages as columns (message j's data is ``blob[starts[j]:ends[j]]``; ``logs``, ``pubs`` and
         ``seqs`` uint64, ``cids``, ``starts`` and ``ends`` int64): the same records as ``add_messages``
-        of the same rows, laid out by one kernel call per chunk."""
+        of the same rows, laid out by one kernel call (which says where chunks close)."""
         total = len(cids)
         if not total:
             return
         data = np.frombuffer(blob, np.uint8) if isinstance(blob, bytes | bytearray | memoryview) else blob
         out = np.empty(int((ends - starts).sum()) + _kernels.MESSAGE_HEAD * total, np.uint8)
         offsets = np.empty(total, np.int64)
-        cut = np.uint64(cut_span_ns or 0)
-        i = 0
-        while i < total:
-            j, why, size, n, c0, c1, at = _kernels.messages(
-                cids, logs, pubs, seqs, data, starts, ends, i, self._size, self._messages,
-                np.uint64(self._c_start), np.uint64(self._c_end), self._chunk_size, cut_span_ns is not None,
-                cut, out, 0, offsets)
-            c0, c1 = int(c0), int(c1)
+        closes = np.empty((total + 1, 6), np.uint64)
+        r, size, n, c0, c1, used = _kernels.messages(
+            cids, logs, pubs, seqs, data, starts, ends, self._size, self._messages, np.uint64(self._c_start),
+            np.uint64(self._c_end), self._chunk_size, cut_span_ns is not None, np.uint64(cut_span_ns or 0),
+            out, offsets, closes)
+        i = at = 0
+        for j, end, *state in closes[:r].tolist():
             if j > i:
-                self._parts.append(out[:at].tobytes())
-                self._index.append((cids[i:j].copy(), logs[i:j].copy(), offsets[i:j]))
-            self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
-            if why != _kernels.DONE:
-                self._close_chunk()
-            i = j
+                self._parts.append(out[at:end].tobytes())
+                self._index.append((cids[i:j], logs[i:j], offsets[i:j]))
+            self._size, self._messages, self._c_start, self._c_end = state
+            self._close_chunk()
+            i, at = j, end
+        if total > i:
+            self._parts.append(out[at:used].tobytes())
+            self._index.append((cids[i:].copy(), logs[i:].copy(), offsets[i:]))
+        self._size, self._messages, self._c_start, self._c_end = size, n, int(c0), int(c1)
 
     @property
     def chunk_messages(self) -> int:

@@ -36,6 +36,7 @@ from tools.capture.codecs import (
     LOG_LEVELS,
     can_text,
     gps_message,
+    heading_bytes,
     heading_payloads,
     imu_bytes,
     imu_payloads,
@@ -276,9 +277,7 @@ class CaptureWriter:
         if isinstance(frame, ImuFrame):  # protobuf's bytes without building the message (codecs.imu_bytes)
             self._add(self._imu_channel(), t_ns, imu_bytes(frame, t_ns))
         elif isinstance(frame, HeadingFrame):
-            blob, _ = heading_payloads(np.array((t_ns,)), frame.device, frame.kind, (frame.heading,),
-                                       (frame.true,), (frame.deviation,), (frame.variation,))
-            self._add(self._heading_channel(), t_ns, blob.tobytes())
+            self._add(self._heading_channel(), t_ns, heading_bytes(frame, t_ns))
         elif (isinstance(frame, GpsFrame) and frame.lat is not None and frame.lon is not None
               and frame.mode not in NO_FIX):
             self._proto("/gps/fix", gps_message(frame, t_ns), t_ns)
