@@ -19,6 +19,8 @@ from tools.capture.mcap_scan import MAGIC, McapFile, Message, Metadata, Schema, 
 from tools.capture.reader import damage_entry, navhil_metadata
 from tools.capture.writer import ChunkedWriter
 
+BATCH = 8192  # messages handed to the record builder at once
+
 
 class NothingRecovered(CaptureError):
     """A recovery that found no message it could verify."""
@@ -62,6 +64,13 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                 channels: dict[int, tuple[int, str]] = {}
                 names: set[str] = set()  # the metadata records written
 
+                run: list[tuple[int, int, int, bytes, int]] = []  # messages not yet handed over
+
+                def drain() -> None:  # the messages so far, before any other record: as one by one
+                    if run:
+                        out.messages(run)
+                        run.clear()
+
                 def keep(records: list[Any]) -> None:
                     nonlocal orphaned
                     for r in records:
@@ -70,9 +79,11 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                             if ch is None:
                                 orphaned += 1
                                 continue
-                            out.message(ch[0], r.log_time, r.publish_time, r.data, r.sequence)
+                            run.append((ch[0], r.log_time, r.publish_time, r.data, r.sequence))
                             kept[ch[1]] = kept.get(ch[1], 0) + 1
-                        elif type(r) is Schema:
+                            continue
+                        drain()
+                        if type(r) is Schema:
                             if r.id not in schemas:
                                 schemas[r.id] = out.schema(r.name, r.encoding, r.data)
                         elif type(r) is Metadata:
@@ -82,8 +93,11 @@ def recover(src: str | Path, dst: str | Path) -> Recovery:
                         elif r.id not in channels:
                             channels[r.id] = (out.channel(r.topic, r.message_encoding,
                                                           schemas.get(r.schema_id, 0), r.metadata), r.topic)
+                    if len(run) >= BATCH:
+                        drain()
 
                 w = walk(mf.buf, keep)
+                drain()
                 if not kept:
                     raise NothingRecovered(f"{src}: no message could be verified: nothing recovered")
                 meta = next((navhil_metadata(m.metadata) for m in w.metadata if m.name == "navhil"), None)
