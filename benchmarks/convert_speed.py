@@ -3,12 +3,13 @@
     python benchmarks/convert_speed.py [--minutes 60] [--scenario urban-ring] [--keep DIR] [--profile]
 
 The input is the raw dumps (no times) of firmware_sim's drive: IMU-440 S1 at 100 Hz, Superstar II #20 at
-1 Hz, KVH $HCHDM at 10 Hz, each device's bytes as its port delivered them. Prints the conversion time
-(and real-time factor, wall and CPU), the same conversion with the `mcap` package's writer building the
-records (which must give the same bytes), two baselines that decode the same bytes in the same 64 KiB
-pieces and write nothing (the registry's batch decoders, which convert uses, and its streaming decoders,
-which the logger uses), convert's ratio to the first, the size of the capture, and how far the rebuilt
-times are from the simulator's send times (after the constant offset each device's placement has).
+1 Hz, KVH $HCHDM at 10 Hz, each device's bytes as its port delivered them. Prints the conversion's CPU
+time (and wall time, real-time factor) beside two baselines that decode the same bytes in 64 KiB pieces
+into frames and write nothing (the registry's batch decoders and its streaming decoders, which the
+logger uses), each side the faster of two runs interleaved, convert's CPU ratio to the first, the same
+conversion with the `mcap` package's writer building the records (which must give the same bytes),
+the size of the capture, and how far the rebuilt times are from the simulator's send times (after the
+constant offset each device's placement has).
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from tools.capture.dumps.raw import CHUNK
 from tools.capture.reader import Capture
 
 
-def decode_only(paths: dict[str, Path], batch: bool = True) -> tuple[float, int]:
-    """Seconds and frames to decode every dump with its registry decoder (batch or streaming), nothing
-    written."""
-    start = time.perf_counter()
+def decode_only(paths: dict[str, Path], batch: bool = True) -> tuple[float, float, int]:
+    """Wall and CPU seconds and frames to decode every dump with its registry decoder (batch or
+    streaming) into frames, nothing written."""
+    start, cpu = time.perf_counter(), time.process_time()
     frames = 0
     for device, path in paths.items():
         data = path.read_bytes()
@@ -40,7 +41,14 @@ def decode_only(paths: dict[str, Path], batch: bool = True) -> tuple[float, int]
         for i in range(0, len(data), CHUNK):
             frames += len(dec.feed(data[i:i + CHUNK], 0.0))
         frames += len(dec.finish())
-    return time.perf_counter() - start, frames
+    return time.perf_counter() - start, time.process_time() - cpu, frames
+
+
+def timed_convert(paths: dict[str, Path], out: Path) -> tuple[float, float, dict]:
+    """Wall and CPU seconds of ``convert`` of the dumps, and its summary."""
+    start, cpu = time.perf_counter(), time.process_time()
+    summary = convert(list(paths.values()), out)
+    return time.perf_counter() - start, time.process_time() - cpu, summary
 
 
 def main() -> None:
@@ -61,11 +69,12 @@ def main() -> None:
             paths[dev].write_bytes(b"".join(data for _, data in writes))
             print(f"  {dev}: {paths[dev].stat().st_size / 1e6:.2f} MB, {len(writes)} writes")
         out = where / "capture.mcap"
-        base, base_frames = decode_only(paths)  # warms the decoders' imports too
-        streaming, _ = decode_only(paths, batch=False)
-        start, cpu = time.perf_counter(), time.process_time()
-        summary = convert(list(paths.values()), out)
-        conv, conv_cpu = time.perf_counter() - start, time.process_time() - cpu
+        timed_convert(paths, where / "warm.mcap")  # imports, numba's cached kernels loaded
+        # each side twice, interleaved, the faster of each kept: the machine is shared
+        runs = [(decode_only(paths), timed_convert(paths, out)) for _ in range(2)]
+        base, base_cpu, base_frames = min((r[0] for r in runs), key=lambda r: r[1])
+        conv, conv_cpu, summary = min((r[1] for r in runs), key=lambda r: r[1])
+        _, streaming_cpu, _ = decode_only(paths, batch=False)
         # the same conversion with the mcap package's writer building the records: same bytes, its time
         out_mcap = where / "capture-mcap-writer.mcap"
         os.environ["NAVHIL_MCAP_WRITER"] = "mcap"
@@ -78,17 +87,16 @@ def main() -> None:
         same = out.read_bytes() == out_mcap.read_bytes()
         if args.profile:
             profile(paths, where / "profiled.mcap")
-        base2, _ = decode_only(paths)
-        base = min(base, base2)
-        streaming = min(streaming, decode_only(paths, batch=False)[0])
         frames = sum(s["frames"] for s in summary["inputs"])
         span = float(d.truth["t"][-1])
-        print(f"convert: {conv:.1f} s for {span:.0f} s of drive ({span / conv:.0f}x real time), "
-              f"{frames} frames, capture {out.stat().st_size / 1e6:.1f} MB")
-        print(f"baseline, decoding the same bytes only: {base:.2f} s with the batch decoders ({base_frames} "
-              f"frames), {streaming:.2f} s with the streaming ones")
-        print(f"ratio convert / decode-only (batch): {conv / base:.2f}")
-        print(f"CPU: convert {conv_cpu:.1f} s; with the mcap package's writer {with_mcap_cpu:.1f} s "
+        print(f"convert: {conv_cpu:.2f} s CPU ({conv:.2f} s wall) for {span:.0f} s of drive "
+              f"({span / conv_cpu:.0f}x real time on one core), {frames} frames, capture "
+              f"{out.stat().st_size / 1e6:.1f} MB")
+        print(f"baseline, decoding the same bytes into frames only: {base_cpu:.2f} s CPU ({base:.2f} s wall) "
+              f"with the batch decoders ({base_frames} frames); {streaming_cpu:.2f} s CPU with the streaming "
+              "ones")
+        print(f"ratio convert / decode-only (batch), CPU: {conv_cpu / base_cpu:.2f}")
+        print(f"with the mcap package's writer building the records: {with_mcap_cpu:.1f} s CPU "
               f"({with_mcap:.1f} s wall), {'the same bytes' if same else 'OTHER BYTES'}")
         print("rebuilt times against the simulator's send times (each device's constant offset removed):")
         report_times(out, d.streams)
