@@ -111,7 +111,7 @@ class BatchMixin:
         with no_gc():
             fast = build(arr, self._pos[:k], self._code[:k]) if k else None
         del arr
-        self.stats.frames += (len(fast) if k else 0) + len(slow)
+        self.stats.frames += (0 if fast is None else len(fast)) + len(slow)
         # What is left goes into a new buffer rather than this one being resized: a view of it can
         # outlive the call (a compiler's traceback that only the cyclic collector frees can hold the
         # kernel's arguments), and a bytearray with a view cannot change size (BufferError, seen once
@@ -243,7 +243,7 @@ class Columns:
     def take(self, start: int) -> Columns:
         """Frames ``start`` to the end (only the groups they use kept, shared, not copied)."""
         group, row = self.group[start:].copy(), self.row[start:].copy()
-        groups = []
+        groups: list[Group] = []
         for g in np.unique(group[group >= 0]).tolist():
             group[self.group[start:] == g] = len(groups)
             groups.append(self.groups[g])

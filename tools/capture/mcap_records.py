@@ -229,17 +229,18 @@ class RecordWriter:
         length = len(body_head) + len(comp) + 8 + len(data)
         stream = self._stream
         chunk_start = stream.tell()
-        stream.write(b"".join((_RECORD_HEAD.pack(OP_CHUNK, length), body_head, comp, _U64.pack(len(data)),
-                               data)))
+        chunk = (_RECORD_HEAD.pack(OP_CHUNK, length), body_head, comp, _U64.pack(len(data)), data)
         chunk_length = 9 + length
         index_start = chunk_start + chunk_length
-        cids = np.concatenate([c for c, _, _ in self._index])
+        pieces = self._index
+        if len(pieces) == 1:
+            cids, logs, offs = pieces[0]
+        else:
+            cids, logs, offs = (np.concatenate([p[k] for p in pieces]) for k in range(3))
         chans = np.empty(len(cids), np.int64)
         per = np.empty(len(cids), np.int64)
-        records = np.empty(16 * len(cids) + 15 * len(cids), np.uint8)
-        nch, used = _kernels.message_indexes(cids, np.concatenate([lg for _, lg, _ in self._index]),
-                                             np.concatenate([o for _, _, o in self._index]), chans, per,
-                                             records)
+        records = np.empty(31 * len(cids), np.uint8)  # at most a 15-byte head and 16 bytes a message
+        nch, used = _kernels.message_indexes(cids, logs, offs, chans, per, records)
         counts = self._counts
         offsets = []
         at = 0
@@ -247,7 +248,7 @@ class RecordWriter:
             offsets.append(struct.pack("<HQ", cid, index_start + at))
             at += 15 + 16 * m
             counts[cid] = counts.get(cid, 0) + m  # the file's statistics, in each channel's first order
-        stream.write(records[:used].tobytes())
+        stream.write(b"".join((*chunk, records[:used].tobytes())))  # the chunk, then its message indexes
         if self._message_count:
             self._start, self._end = min(self._start, self._c_start), max(self._end, self._c_end)
         else:

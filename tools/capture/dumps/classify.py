@@ -41,11 +41,12 @@ def head(path: Path, n: int = HEAD) -> bytes:
 
 def guess_device(data: bytes) -> tuple[str | None, dict[str, dict[str, int]]]:
     """The registry device whose decoder reads ``data`` with frames and no checksum errors (most frames
-    wins; None when none does), and every decoder's statistics."""
+    wins; None when none does), and every decoder's statistics (the batch decoders': the streaming
+    ones', counted without building the frames where they can)."""
     scores = {}
     for name, dev in registry.DEVICES.items():
-        dec = dev.decoder(OFFSET_BAUD)
-        dec.feed(data, 0.0)
+        dec = dev.batch_decoder(OFFSET_BAUD)
+        getattr(dec, "feed_columns", dec.feed)(data, 0.0)
         dec.finish()
         scores[name] = dec.stats.as_dict()
     fits = [n for n, s in scores.items() if s["frames"] and not s["checksum_errors"]]
