@@ -677,3 +677,30 @@ class FeedWriter(CaptureWriter):
 
     def abandon(self) -> None:
         self.closed = True
+
+
+
+def warm() -> None:
+    """Compile the capture layer's numba kernels into their cache (IMU samples and headings serialised
+    one and many, records laid out, a dump retimed), so that a logger's first seconds or a first
+    convert do not wait for them."""
+    import io
+
+    from drivers import registry
+    from tools.capture.dumps.raw import Retimer
+
+    imu = ImuFrame("imu440", "S1", 0.0, (0.1, 0.2, 9.8), (0.01, 0.02, 0.03), temperature=25.0,
+                   rate_temperature=(25.0, 25.0, 25.0), seq=1)
+    heading = HeadingFrame("kvh", "HDM", 0.0, 1.0)
+    imu_bytes(imu, 1)
+    heading_bytes(heading, 1)
+    t_ns = np.ones(1, np.int64)
+    imu_payloads(t_ns, "imu440", "S1", np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros(1),
+                 np.zeros(1, np.int64), np.zeros(1))
+    heading_payloads(t_ns, "kvh", "HDM", np.zeros(1))
+    out = ChunkedWriter(io.BytesIO(), "warm")
+    out.messages([(1, 1, 1, b"x", 0), (1, 2, 2, b"y", 1)])
+    out.finish()
+    retimer = Retimer("imu440", registry.get("imu440").baud)
+    retimer.feed_columns(registry.get("imu440").encode(imu) * 2)
+    retimer.finish_columns()
