@@ -30,7 +30,7 @@ from tools.capture.codecs import LOG_LEVELS, can_message
 from tools.capture.dumps import InputError
 from tools.capture.dumps.canlog import read_can
 from tools.capture.dumps.classify import Source, classify
-from tools.capture.dumps.raw import PIECE, Retimer, chunks, first_utc
+from tools.capture.dumps.raw import Retimer, first_utc, pieces
 from tools.capture.dumps.timed import read_timed
 from tools.capture.reader import Capture
 from tools.capture.writer import CaptureWriter
@@ -182,7 +182,7 @@ def _raw(job: _Job, s: Source) -> dict[str, Any]:
     device = s.device
     retimer = Retimer(device, job.baud(device), utc_origin=job.utc_origin, rate=job.rates.get(device))
     t_end = 0.0
-    for piece in chunks(s.path, job.bar, PIECE):
+    for piece in pieces(s.path, job.bar):
         t_end = _or(w.decoded_columns(device, retimer.feed_columns(piece)), t_end)
     t_end = _or(w.decoded_columns(device, retimer.finish_columns()), t_end)
     stats = retimer.stats

@@ -271,11 +271,23 @@ def _stamp(frame: Frame, t: float) -> Frame:
     return frame
 
 
-def chunks(path: Path, progress: Any = None, size: int = CHUNK) -> Iterator[bytes]:
-    """The bytes of a file in pieces of ``size``, advancing ``progress`` (a tqdm bar) by each."""
+def pieces(path: Path, progress: Any = None, size: int = PIECE) -> Iterator[bytes]:
+    """The bytes of a file in pieces of ``size``, read in ``chunks`` (the progress bar advancing by each)."""
+    piece = bytearray()
+    for chunk in chunks(path, progress):
+        piece += chunk
+        if len(piece) >= size:
+            yield bytes(piece)
+            piece.clear()
+    if piece:
+        yield bytes(piece)
+
+
+def chunks(path: Path, progress: Any = None) -> Iterator[bytes]:
+    """The bytes of a file in pieces, advancing ``progress`` (a tqdm bar) by each."""
     try:
         with open(path, "rb") as f:
-            while chunk := f.read(size):
+            while chunk := f.read(CHUNK):
                 if progress is not None:
                     progress.update(len(chunk))
                 yield chunk
