@@ -21,10 +21,14 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
+from operator import itemgetter
 from typing import IO, Any
 
 import lz4.frame
+import numpy as np
 import zstandard
+
+from tools.capture import _kernels
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -37,6 +41,7 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 
 COMPRESSIONS = ("zstd", "lz4", "")
+_CID, _LOG, _PUB, _DATA, _SEQ = (itemgetter(k) for k in range(5))  # of (channel, log, publish, data, seq)
 
 
 def _string(s: str) -> bytes:
@@ -110,7 +115,8 @@ class RecordWriter:
         self._size = 0  # bytes of records in the chunk
         self._messages = 0
         self._c_start = self._c_end = 0
-        self._index: dict[int, list[int]] = {}  # per channel: log time, offset, log time, offset, ...
+        # per message of the chunk, in pieces: channel, log time, offset in the chunk's records
+        self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     # --- the calls of mcap.writer.Writer -------------------------------------------------------------
     def start(self, profile: str = "", library: str = "") -> None:
@@ -147,39 +153,50 @@ class RecordWriter:
         """Each ``(channel, log_time, publish_time, data, sequence)`` as ``add_message`` would write it.
         With ``cut_span_ns``, the chunk being built (when it holds messages) is closed first whenever
         the message would make its log times span more than that."""
-        parts, index = self._parts, self._index
-        size, n, c0, c1 = self._size, self._messages, self._c_start, self._c_end
-        limit = self._chunk_size
-        pack = _MESSAGE_HEAD.pack
-        for cid, log, pub, data, seq in messages:
-            if n:
-                lo = log if log < c0 else c0
-                hi = log if log > c1 else c1
-                if cut_span_ns is not None and hi - lo > cut_span_ns:
-                    self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
-                    self._close_chunk()
-                    parts, index = self._parts, self._index
-                    size = n = 0
-                    c0 = c1 = log
-                else:
-                    c0, c1 = lo, hi
-            else:
-                c0 = c1 = log
-            entries = index.get(cid)
-            if entries is None:
-                entries = index[cid] = []
-            entries.append(log)
-            entries.append(size)
-            parts.append(pack(OP_MESSAGE, 22 + len(data), cid, seq, log, pub))
-            parts.append(data)
-            size += 31 + len(data)
-            n += 1
-            if size > limit:
-                self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
-                self._close_chunk()
-                parts, index = self._parts, self._index
-                size, n = 0, 0
-        self._size, self._messages, self._c_start, self._c_end = size, n, c0, c1
+        rows = messages if isinstance(messages, list) else list(messages)
+        n = len(rows)
+        if not n:
+            return
+        datas = list(map(_DATA, rows))
+        ends = np.fromiter(map(len, datas), np.int64, n).cumsum()
+        starts = np.empty(n, np.int64)
+        starts[0] = 0
+        starts[1:] = ends[:-1]
+        def column(field: Any, dtype: Any) -> np.ndarray:
+            return np.fromiter(map(field, rows), dtype, n)
+
+        self.add_arrays(column(_CID, np.int64), column(_LOG, np.uint64), column(_PUB, np.uint64),
+                        column(_SEQ, np.uint64), b"".join(datas), starts, ends, cut_span_ns)
+
+    def add_arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray,
+                   blob: bytes | np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                   cut_span_ns: int | None = None) -> None:
+        """Messages as columns (message j's data is ``blob[starts[j]:ends[j]]``; ``logs``, ``pubs`` and
+        ``seqs`` uint64, ``cids``, ``starts`` and ``ends`` int64): the same records as ``add_messages``
+        of the same rows, laid out by one kernel call (which says where chunks close)."""
+        total = len(cids)
+        if not total:
+            return
+        data = np.frombuffer(blob, np.uint8) if isinstance(blob, bytes | bytearray | memoryview) else blob
+        out = np.empty(int((ends - starts).sum()) + _kernels.MESSAGE_HEAD * total, np.uint8)
+        offsets = np.empty(total, np.int64)
+        closes = np.empty((total + 1, 6), np.uint64)
+        r, size, n, c0, c1, used = _kernels.messages(
+            cids, logs, pubs, seqs, data, starts, ends, self._size, self._messages, np.uint64(self._c_start),
+            np.uint64(self._c_end), self._chunk_size, cut_span_ns is not None, np.uint64(cut_span_ns or 0),
+            out, offsets, closes)
+        i = at = 0
+        for j, end, *state in closes[:r].tolist():
+            if j > i:
+                self._parts.append(out[at:end].tobytes())
+                self._index.append((cids[i:j], logs[i:j], offsets[i:j]))
+            self._size, self._messages, self._c_start, self._c_end = state
+            self._close_chunk()
+            i, at = j, end
+        if total > i:
+            self._parts.append(out[at:used].tobytes())
+            self._index.append((cids[i:].copy(), logs[i:].copy(), offsets[i:]))
+        self._size, self._messages, self._c_start, self._c_end = size, n, int(c0), int(c1)
 
     @property
     def chunk_messages(self) -> int:
@@ -212,24 +229,26 @@ class RecordWriter:
         length = len(body_head) + len(comp) + 8 + len(data)
         stream = self._stream
         chunk_start = stream.tell()
-        stream.write(b"".join((_RECORD_HEAD.pack(OP_CHUNK, length), body_head, comp, _U64.pack(len(data)),
-                               data)))
+        chunk = (_RECORD_HEAD.pack(OP_CHUNK, length), body_head, comp, _U64.pack(len(data)), data)
         chunk_length = 9 + length
         index_start = chunk_start + chunk_length
-        offsets = []
-        records = []
-        at = 0
-        for cid, entries in self._index.items():
-            offsets.append(struct.pack("<HQ", cid, index_start + at))
-            n = len(entries)
-            rec = struct.pack(f"<BQHI{n}Q", OP_MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n, *entries)
-            records.append(rec)
-            at += len(rec)
-        stream.write(b"".join(records))
-        # the file's statistics from the chunk's: counts in the order of each channel's first message
+        pieces = self._index
+        if len(pieces) == 1:
+            cids, logs, offs = pieces[0]
+        else:
+            cids, logs, offs = (np.concatenate([p[k] for p in pieces]) for k in range(3))
+        chans = np.empty(len(cids), np.int64)
+        per = np.empty(len(cids), np.int64)
+        records = np.empty(31 * len(cids), np.uint8)  # at most a 15-byte head and 16 bytes a message
+        nch, used = _kernels.message_indexes(cids, logs, offs, chans, per, records)
         counts = self._counts
-        for cid, entries in self._index.items():
-            counts[cid] = counts.get(cid, 0) + len(entries) // 2
+        offsets = []
+        at = 0
+        for cid, m in zip(chans[:nch].tolist(), per[:nch].tolist(), strict=True):
+            offsets.append(struct.pack("<HQ", cid, index_start + at))
+            at += 15 + 16 * m
+            counts[cid] = counts.get(cid, 0) + m  # the file's statistics, in each channel's first order
+        stream.write(b"".join((*chunk, records[:used].tobytes())))  # the chunk, then its message indexes
         if self._message_count:
             self._start, self._end = min(self._start, self._c_start), max(self._end, self._c_end)
         else:
@@ -322,6 +341,14 @@ class McapPackageRecords:
                 self._c_start = self._c_end = log
             self._messages += 1
             self._tracked(self._w.add_message, cid, log, data, pub, seq)
+
+    def add_arrays(self, cids: np.ndarray, logs: np.ndarray, pubs: np.ndarray, seqs: np.ndarray,
+                   blob: bytes | np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                   cut_span_ns: int | None = None) -> None:
+        data = bytes(blob)
+        self.add_messages(zip(cids.tolist(), logs.tolist(), pubs.tolist(),
+                              [data[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)],
+                              seqs.tolist(), strict=True), cut_span_ns)
 
     @property
     def chunk_messages(self) -> int:
