@@ -19,6 +19,8 @@ $(STAMP): $(BIN)/python pyproject.toml
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from firmware_sim.streams import drive; from drivers import \
 	registry; d = drive('suburban', duration=3.0); [registry.get(n).batch_decoder(d.devices[n]['baud']) \
 	.feed(b''.join(x for _, x in s), 0.0) for n, s in d.streams.items()]"
+	# and the capture layer's (MCAP records, message bytes, the dumps' retimer), which the logger uses too
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -c "from tools.capture.writer import warm; warm()"
 	touch $(STAMP)
 
 # Each target's `## text` is its line in `make help`, which reads this file and needs nothing installed.
