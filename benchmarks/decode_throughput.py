@@ -6,10 +6,11 @@
   vendor's own Python tool for this protocol family; run on a slice, it is slow).
 - kvh: 10 Hz $HCHDM, against pynmea2 (line split + pynmea2.parse per sentence, no resync).
 - superstar2: see benchmarks/superstar2_vs_gpsdecode.py (against gpsd's C gpsdecode).
-Per device three of ours: the streaming decoder (``feed`` in 4 kB reads, as the logger reads a port),
-the batch decoder fed the whole stream (as ``navhil convert`` decodes a dump: the same frames and
-statistics, with resync), and the batch decoder's kernel alone (framing, checksums, counters; no frame
-objects built). Prints MB/s and frames/s for each and the baseline, and the ratios. Best of several runs.
+Per device four of ours: the streaming decoder (``feed`` in 4 kB reads, as the logger reads a port), the
+batch decoder fed the whole stream (the same frames and statistics, with resync), the same handing out
+columns (``feed_columns``: the common frames as arrays of their fields, as ``navhil convert`` decodes a
+dump), and the batch decoder's kernel alone (framing, checksums, counters; nothing built). Prints MB/s and
+frames/s for each and the baseline, and the ratios. Best of several runs.
 """
 
 from __future__ import annotations
@@ -64,6 +65,14 @@ def batch(device: str) -> Callable[[bytes], int]:
     def run(data: bytes) -> int:
         dec = DEVICES[device].batch_decoder()
         return len(dec.feed(data)) + len(dec.finish())
+    return run
+
+
+def columns(device: str) -> Callable[[bytes], int]:
+    """The batch decoder as convert uses it: the same frames, the common ones as field columns."""
+    def run(data: bytes) -> int:
+        dec = DEVICES[device].batch_decoder()
+        return len(dec.feed_columns(data)) + len(dec.finish())
     return run
 
 
@@ -126,7 +135,8 @@ def report(name: str, data: bytes, base_name: str, base: Callable[[bytes], int] 
     mb = len(data) / 1e6
     print(f"{name}: {mb:.1f} MB")
     rates = {}
-    runners = (("streaming", ours(name)), ("batch", batch(name)), ("batch kernel only", kernel_only(name)))
+    runners = (("streaming", ours(name)), ("batch", batch(name)), ("batch columns", columns(name)),
+               ("batch kernel only", kernel_only(name)))
     for what, fn in runners:
         t, n = best_of(fn, data, runs)
         rates[what] = mb / t
