@@ -231,8 +231,9 @@ class Recorder:
         self._n_fused += 1
 
     def fuse(self, now: float) -> None:
-        """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, in time order.
-        A navigator that fails is switched off with one line in /diagnostics: recording goes on."""
+        """Step the navigator through the frames stamped before ``now - FUSE_DELAY``, or before every
+        watched port is past (``watch``) when that is later, in time order. A navigator that fails is
+        switched off with one line in /diagnostics: recording goes on."""
         heap = self._to_fuse
         if self.navigator is None or not heap:
             return
@@ -295,7 +296,7 @@ class Recorder:
         if self.navigator is not None:
             for s in _solutions(self.navigator.finish()):
                 self._solution(s)
-            aid = getattr(getattr(self.navigator.parts, "corrector", None), "odometer", None)
+            aid = self._aid
             if aid is not None:
                 self.writer.log(self.t_last, "info", json.dumps({
                     "source": self.speed.describe(),
