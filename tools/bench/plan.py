@@ -21,6 +21,7 @@ from tools.errors import UserError
 
 SERIAL_DEVICES = ("imu440", "superstar2", "kvh")
 CAN = "can"
+DEVICES = (*SERIAL_DEVICES, CAN)  # every device the bench plays
 OUTPUTS = ("out-can",)  # the unit's outputs the bench makes with --ports-dir (and out-NAME of [outputs])
 # what a check on a serial output counts: its decoded frames of one type, or any
 FRAME_TYPES = ("ImuFrame", "ImuDeltaFrame", "GpsFrame", "HeadingFrame", "MessageFrame")
@@ -30,7 +31,7 @@ NUM = (int, float)
 # fault kind -> (devices it applies to, its own keys and their types)
 FAULTS: dict[str, tuple[tuple[str, ...], dict[str, tuple[type, ...]]]] = {
     "gps-outage": (("superstar2",), {}),
-    "silence": ((*SERIAL_DEVICES, CAN), {}),
+    "silence": (DEVICES, {}),
     "corrupt": (SERIAL_DEVICES, {"rate": NUM}),
     "garbage": (SERIAL_DEVICES, {"every": NUM, "length": (int,)}),
     "truncate": (SERIAL_DEVICES, {"rate": NUM}),
@@ -246,10 +247,9 @@ def output_name(name: str, where: str) -> str:
 
 def check_devices(names: Any, where: str) -> tuple[str, ...]:
     """A list of devices to play, each a device the bench knows, none twice."""
-    known = (*SERIAL_DEVICES, CAN)
     for d in names:
-        if d not in known:
-            raise UserError(f"{where}: unknown device {d!r} in devices (known: {', '.join(known)})")
+        if d not in DEVICES:
+            raise UserError(f"{where}: unknown device {d!r} in devices (known: {', '.join(DEVICES)})")
     if len(set(names)) != len(names):
         raise UserError(f"{where}: a device is named twice in devices")
     return tuple(names)
@@ -370,7 +370,7 @@ def check_placeholders(text: str, where: str, fields: tuple[str, ...] = (*PATH_F
         root, _, rest = name.partition("[")
         device = rest.removesuffix("]")
         if root not in fields or (root == BAUD) != bool(rest) or (
-                root == BAUD and (not rest.endswith("]") or device not in (*SERIAL_DEVICES, CAN))):
+                root == BAUD and (not rest.endswith("]") or device not in DEVICES)):
             raise UserError(f"{where}: unknown placeholder {{{name}}} (known: {KNOWN})")
 
 
@@ -380,9 +380,8 @@ def check_command(command: list[str], where: str) -> None:
     for k, item in enumerate(command):
         m = IF_PLAYED.fullmatch(item)
         if m is not None:
-            if m[1] not in (*SERIAL_DEVICES, CAN):
-                raise UserError(f"{where}: unknown device {m[1]!r} in {item!r} (known: "
-                                f"{', '.join((*SERIAL_DEVICES, CAN))})")
+            if m[1] not in DEVICES:
+                raise UserError(f"{where}: unknown device {m[1]!r} in {item!r} (known: {', '.join(DEVICES)})")
             if k + 1 == len(command):
                 raise UserError(f"{where}: {item!r} is last: it goes with the item after it")
             item = m[2]
