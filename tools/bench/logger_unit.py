@@ -20,8 +20,8 @@ from tools.bench.plan import Plan, load
 from tools.errors import UserError
 from tools.logger.bench import schedules
 
-__all__ = ["NO_FRAMES", "PLAN", "compare", "failed", "load_plan", "problems", "replay_into_logger",
-           "run", "schedules"]
+__all__ = ["NO_FRAMES", "PLAN", "compare", "failed", "finished", "load_plan", "problems",
+           "replay_into_logger", "run", "schedules"]
 
 PLAN = Path(__file__).resolve().parent / "hil-test.toml"
 SPLIT = ("--split-size", "--split-duration")
@@ -50,6 +50,15 @@ def run(options: bench.Options, prepared: bench.Prepared, workdir: Path) -> benc
     return bench.run(options, prepared, workdir, lambda ports: None)
 
 
+def finished(outcome: bench.Outcome) -> None:
+    """Ctrl-C (or a stop signal) during the run goes on as KeyboardInterrupt; a run that did not finish
+    is one line (``UserError``)."""
+    if outcome.interrupted:
+        raise KeyboardInterrupt
+    if outcome.notes:
+        raise UserError(f"the run did not finish: {'; '.join(outcome.notes)}")
+
+
 def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: Mapping[str, int],
                        speed: float, workdir: Path, extra: Sequence[str] = ()
                        ) -> tuple[bench.Outcome, dict[str, list[tuple[float, Any]]], str]:
@@ -64,10 +73,7 @@ def replay_into_logger(plan: Mapping[str, Sequence[tuple[float, Any]]], rates: M
     outcome = run(options, prepared, workdir)
     text = (workdir / "unit-stderr.txt").read_text(errors="replace") if (workdir / "unit-stderr.txt"
                                                                            ).exists() else ""
-    if outcome.interrupted:
-        raise KeyboardInterrupt
-    if outcome.notes:
-        raise UserError(f"the run did not finish: {'; '.join(outcome.notes)}")
+    finished(outcome)
     (check,) = options.plan.checks
     assert check.record is not None
     return outcome, read_record(check.record.format(**outcome.values), list(outcome.played)), text

@@ -19,7 +19,6 @@ import tempfile
 from pathlib import Path
 
 from tools.cli.arguments import number_arg
-from tools.errors import UserError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -43,10 +42,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="navhil-hil-") as tmp:
         outcome = logger_unit.run(options, prepared, Path(tmp))
         results = checks.evaluate(outcome, plan.checks)  # while the logger's capture is there
-    if outcome.interrupted:
-        raise KeyboardInterrupt
-    if outcome.notes:
-        raise UserError("; ".join(outcome.notes))
+    logger_unit.finished(outcome)
     (result,) = results
     devices = result.row["devices"]
     out: dict = {"devices": devices}
