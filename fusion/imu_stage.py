@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,6 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 from fusion.sliding import GUARD, HOP, WINDOW, SlidingDenoiser
 
 Array = NDArray[np.float64]
+# t (s), accel (m/s^2), gyro (rad/s): lists of three floats each. Any until the navigator's ImuStage
+# protocol, which says arrays, says what its INS takes (ArrayLike).
+Sample = tuple[float, Any, Any]
 
 
 def tilt_gyros(mount: ArrayLike) -> tuple[int, int]:
@@ -62,7 +66,7 @@ class DenoisingStage:
         return self.denoiser.latency / self.rate
 
     def push(self, t: float, accel: tuple[float, float, float], gyro: tuple[float, float, float]
-             ) -> list[tuple[float, Array, Array]]:
+             ) -> list[Sample]:
         """One sample in; the samples now final out, as (t, accel, gyro), oldest first."""
         self._times.append(t)
         row: tuple[float, ...] = (*accel, *gyro)
@@ -72,15 +76,17 @@ class DenoisingStage:
         values = self.denoiser.push_one(row)
         return self._out(values) if len(values) else []
 
-    def flush(self) -> list[tuple[float, Array, Array]]:
+    def flush(self) -> list[Sample]:
         """End of the data: every sample still held, de-noised."""
         return self._out(self.denoiser.flush())
 
-    def _out(self, values: Array) -> list[tuple[float, Array, Array]]:
+    def _out(self, values: Array) -> list[Sample]:
         times = self._times
         if self.raw and len(values):
             full = np.empty((values.shape[0], 6))
             full[:, self._denoised] = values
             full[:, self._raw] = [self._held.popleft() for _ in range(values.shape[0])]
             values = full
-        return [(times.popleft(), a, g) for a, g in zip(values[:, :3], values[:, 3:], strict=True)]
+        # Python floats, not rows of the array: the INS's epoch buffer unpacks each sample's values, and
+        # numpy scalars made one by one from array rows cost about four times as much there (same values).
+        return [(times.popleft(), row[:3], row[3:]) for row in values.tolist()]
