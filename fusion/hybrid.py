@@ -227,10 +227,11 @@ class Bounded:
     def __init__(self, model: Regressor, bound: Array) -> None:
         self.model = model
         self.bound = bound
+        self._low = -bound  # made once: predict runs for every row of every held-out window at a retrain
 
     def predict(self, g: Array) -> Array:
         y = np.asarray(self.model.predict(g), dtype=np.float64).reshape(3)
-        return np.clip(y, -self.bound, self.bound)
+        return np.clip(y, self._low, self.bound)
 
 
 def _bounded_fit(learner: str, opts: dict[str, Any], windows: list[tuple[Array, Array]]) -> Bounded:

@@ -230,28 +230,33 @@ def second_means(samples: ArrayLike, rate: int) -> NDArray[np.float64]:
 
 
 class SecondMean:
-    """Live twin of ``second_means``: ``add`` each IMU sample, ``take`` the mean since the last take."""
+    """Live twin of ``second_means``: ``add`` each IMU sample, ``take`` the mean since the last take.
+
+    Samples wait in a list and are summed at ``take``, strictly in their order from zero as adding them
+    one by one would (``accumulate`` adds left to right; a ``sum`` would pair them up): the same bits,
+    one numpy call a second instead of one per epoch."""
 
     def __init__(self, channels: int = N_IMU) -> None:
-        self._sum = np.zeros(channels)
+        self._zero = np.zeros((1, channels))
+        self._rows: list[NDArray[np.float64]] = []  # blocks of samples since the last take
         self._count = 0
 
     def add(self, sample: ArrayLike) -> None:
         """One sample (accel m/s^2, gyro rad/s, body axes, concatenated)."""
-        self._sum += np.asarray(sample, dtype=np.float64)
+        self._rows.append(np.asarray(sample, dtype=np.float64).reshape(1, -1))
         self._count += 1
 
     def add_rows(self, samples: NDArray[np.float64]) -> None:
-        """Several samples (rows) at once, summed in their order as ``add`` one by one would, to the bit:
-        ``accumulate`` adds strictly left to right (a ``sum`` would pair them up)."""
-        self._sum = np.add.accumulate(np.concatenate((self._sum[None], samples)), axis=0)[-1]
+        """Several samples (rows) at once."""
+        self._rows.append(samples)
         self._count += len(samples)
 
     def take(self) -> NDArray[np.float64]:
         """Mean of the samples added since the last take; raises RuntimeError if there were none."""
         if self._count == 0:
             raise RuntimeError("no IMU samples in this second")
-        mean = self._sum / self._count
-        self._sum = np.zeros_like(self._sum)
+        total = np.add.accumulate(np.concatenate((self._zero, *self._rows)), axis=0)[-1]
+        mean = total / self._count
+        self._rows = []
         self._count = 0
         return mean
