@@ -211,9 +211,9 @@ def free_run(model: Predictor, x: Array, q: int) -> Array:
     g = x.copy()
     y = np.zeros((x.shape[0], 3))
     for k in range(x.shape[0]):
-        for lag in range(1, min(k, q) + 1):
-            g[k, 3 * (lag - 1) : 3 * lag] = y[k - lag]
-        g[k, 3 * min(k, q) : 3 * q] = 0.0
+        lags = min(k, q)
+        g[k, : 3 * lags] = y[k - lags : k][::-1].reshape(-1)  # y[k - 1], y[k - 2], ... y[k - lags]
+        g[k, 3 * lags : 3 * q] = 0.0
         y[k] = model.predict(g[k])
     return y
 
@@ -231,7 +231,7 @@ class Bounded:
 
     def predict(self, g: Array) -> Array:
         y = np.asarray(self.model.predict(g), dtype=np.float64).reshape(3)
-        return np.clip(y, self._low, self.bound)
+        return y.clip(self._low, self.bound)  # what np.clip runs, without its dispatch: a third of the time
 
 
 def _bounded_fit(learner: str, opts: dict[str, Any], windows: list[tuple[Array, Array]]) -> Bounded:

@@ -232,7 +232,9 @@ class LSSVM:
         self.b_ = np.empty(m)
         self.alpha_ = np.empty((ya.shape[0], m))
         self.groups_: list[tuple[float, float, NDArray[np.intp]]] = []
-        self._groups: list[tuple[float, NDArray[np.intp], NDArray[np.float64]]] = []
+        # (1 / s^2, output columns, alpha): the columns as a slice where they are a run (one group for all
+        # outputs, the usual case), so that a prediction writes them without fancy indexing
+        self._groups: list[tuple[float, slice | NDArray[np.intp], NDArray[np.float64]]] = []
         for key in sorted(set(zip(i_bw.tolist(), i_r.tolist(), strict=True))):
             cols = np.flatnonzero((i_bw == key[0]) & (i_r == key[1]))
             s, r = bw_grid[key[0]], r_grid[key[1]]
@@ -240,7 +242,9 @@ class LSSVM:
             self.b_[cols] = b
             self.alpha_[:, cols] = alpha
             self.groups_.append((float(s), float(r), cols))
-            self._groups.append((1.0 / s**2, cols, np.ascontiguousarray(alpha)))
+            run = cols.size == cols[-1] - cols[0] + 1
+            self._groups.append((1.0 / s**2, slice(cols[0], cols[-1] + 1) if run else cols,
+                                 np.ascontiguousarray(alpha)))
         self.z_ = z
         return self
 
