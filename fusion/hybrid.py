@@ -57,6 +57,7 @@ from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, Sto
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
 from fusion.kf import metres_to_state
+from fusion.lssvm import Prepared
 from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
 from fusion.navigator import EpochView, MethodParts, NavConfig
@@ -234,10 +235,17 @@ class Bounded:
         return y.clip(self._low, self.bound)  # what np.clip runs, without its dispatch: a third of the time
 
 
-def _bounded_fit(learner: str, opts: dict[str, Any], windows: list[tuple[Array, Array]]) -> Bounded:
+def _rows(learner: str, windows: list[tuple[Array, Array]]) -> tuple[Any, Array, Array]:
+    """The training rows of ``windows`` as the learner's fit takes them (the LSSVM's ``Prepared``, shared
+    by the fits of every candidate), their targets, and the bound of those targets."""
+    x = np.vstack([w[0] for w in windows])
     y = np.vstack([w[1] for w in windows])
-    model = regressor(learner, **opts).fit(np.vstack([w[0] for w in windows]), y)
-    return Bounded(model, np.abs(y).max(axis=0))
+    return (Prepared(x) if learner == "lssvm" else x), y, np.abs(y).max(axis=0)
+
+
+def _bounded_fit(learner: str, opts: dict[str, Any], rows: tuple[Any, Array, Array]) -> Bounded:
+    x, y, bound = rows
+    return Bounded(regressor(learner, **opts).fit(x, y), bound)
 
 
 def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
@@ -262,10 +270,13 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
         return None, None
     best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
+    held_out: dict[int, tuple[Any, Array, Array]] = {}  # the other windows' rows, made when first needed
     for opts in candidates:
         sse = 0.0
         for i, (xw, yw) in enumerate(windows):
-            m = _bounded_fit(learner, opts, windows[:i] + windows[i + 1 :])
+            if i not in held_out:
+                held_out[i] = _rows(learner, windows[:i] + windows[i + 1 :])
+            m = _bounded_fit(learner, opts, held_out[i])
             sse += float(np.sum((free_run(m, xw, q) - yw)[:, :2] ** 2))
             if sse >= best:
                 break
@@ -273,7 +284,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
             best, best_opts = sse, opts
     if best_opts is None:
         return None, None
-    return _bounded_fit(learner, best_opts, windows), best_opts
+    return _bounded_fit(learner, best_opts, _rows(learner, windows)), best_opts
 
 
 def delta_p_e(view: EpochView) -> Array:

@@ -170,6 +170,29 @@ def warm_up() -> None:
     _k.kernel_sum(z, z, z, 1.0)
 
 
+class Prepared:
+    """Training rows as every fit of them needs them: validated, standardised, their squared distances,
+    and the kernel matrix of each bandwidth once asked for. Fits of the same rows at other settings (the
+    hybrid's candidates) pass one of these to ``LSSVM.fit`` instead of the rows, and compute each of these
+    once; each is the very array a fit of the rows would compute."""
+
+    def __init__(self, x: ArrayLike) -> None:
+        self.x = as_features(x)
+        self.scaler = Standardizer.fit(self.x)
+        self.z = np.ascontiguousarray(self.scaler.apply(self.x))
+        self.d2 = _k.sq_dists(self.z)
+        self._kernels: dict[float, NDArray[np.float64]] = {}
+
+    def kernel(self, s: float) -> NDArray[np.float64]:
+        """exp(-d2 / s^2): the kernel matrix at bandwidth ``s`` (read only: fits share it)."""
+        k = self._kernels.get(s)
+        if k is None:
+            k = np.exp(-self.d2 / s**2)
+            k.flags.writeable = False
+            self._kernels[s] = k
+        return k
+
+
 class LSSVM:
     """LSSVM regressor, RBF kernel, standardised features; r and bandwidth fixed or cross-validated.
 
@@ -204,14 +227,16 @@ class LSSVM:
             if grid is not None and (grid.ndim != 1 or grid.size == 0 or not np.all(grid > 0.0)):
                 raise ValueError("grids must be non-empty 1-D arrays of positive values")
 
-    def fit(self, x: ArrayLike, y: ArrayLike) -> Self:
-        """Train on rows ``x`` (N, d) and targets ``y`` (N,) or (N, m); returns self."""
-        xa = as_features(x)
+    def fit(self, x: ArrayLike | Prepared, y: ArrayLike) -> Self:
+        """Train on rows ``x`` (N, d) (or those rows ``Prepared``) and targets ``y`` (N,) or (N, m);
+        returns self."""
+        rows = x if isinstance(x, Prepared) else Prepared(x)
+        xa = rows.x
         ya = as_targets(y, xa.shape[0])
         self._one_output = np.ndim(y) == 1
-        self.scaler_ = Standardizer.fit(xa)
-        z = np.ascontiguousarray(self.scaler_.apply(xa))
-        d2 = _k.sq_dists(z)
+        self.scaler_ = rows.scaler
+        z = rows.z
+        d2 = rows.d2
         m = ya.shape[1]
         bw_grid = (
             np.array([self.bandwidth]) if self.bandwidth is not None
@@ -238,7 +263,7 @@ class LSSVM:
         for key in sorted(set(zip(i_bw.tolist(), i_r.tolist(), strict=True))):
             cols = np.flatnonzero((i_bw == key[0]) & (i_r == key[1]))
             s, r = bw_grid[key[0]], r_grid[key[1]]
-            b, alpha = lssvm_solve(np.exp(-d2 / s**2), ya[:, cols], r)
+            b, alpha = lssvm_solve(rows.kernel(s), ya[:, cols], r)
             self.b_[cols] = b
             self.alpha_[:, cols] = alpha
             self.groups_.append((float(s), float(r), cols))
