@@ -243,12 +243,12 @@ class SecondMean:
 
     def add(self, sample: ArrayLike) -> None:
         """One sample (accel m/s^2, gyro rad/s, body axes, concatenated)."""
-        self._rows.append(np.asarray(sample, dtype=np.float64).reshape(1, -1))
+        self._rows.append(np.array(sample, dtype=np.float64).reshape(1, -1))  # a copy: kept until take
         self._count += 1
 
     def add_rows(self, samples: NDArray[np.float64]) -> None:
         """Several samples (rows) at once."""
-        self._rows.append(samples)
+        self._rows.append(np.array(samples, dtype=np.float64))  # a copy: kept until take
         self._count += len(samples)
 
     def take(self) -> NDArray[np.float64]:
