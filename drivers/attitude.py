@@ -14,6 +14,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
@@ -41,8 +42,10 @@ def dcm(roll: ArrayLike, pitch: ArrayLike, yaw_: ArrayLike) -> Array:
     ], axis=-2)
 
 
+@njit(cache=True)
 def euler(c: Array) -> tuple[float, float, float]:
-    """(roll, pitch, heading) of one C_b^n; heading in [0, 2 pi)."""
+    """(roll, pitch, heading) of one C_b^n; heading in [0, 2 pi). Compiled (numba), so the fusion's
+    kernels call it too: one convention, one piece of code (the same libm functions as ``math``)."""
     pitch = math.asin(max(-1.0, min(1.0, c[2, 0])))
     roll = math.atan2(c[2, 1], c[2, 2])
     head = (0.5 * math.pi - math.atan2(c[1, 0], c[0, 0])) % (2 * math.pi)

@@ -37,6 +37,15 @@ def radii(lat: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def earth_radii(lat: float) -> tuple[float, float]:
+    """``fusion.earth.radii`` of one latitude to the bit: its cube is pow()'s, as numpy's is, where
+    ``radii`` (the INS's, kept as it is) multiplies, which differs in the last bit now and then."""
+    s2 = math.sin(lat) ** 2
+    w = math.sqrt(1.0 - E2 * s2)
+    return A * (1.0 - E2) / w**3.0, A / w
+
+
+@njit(cache=True)
 def gravity(lat: float, h: float) -> float:
     """Normal gravity (m/s^2), as fusion.earth.gravity."""
     s2 = math.sin(lat) ** 2
@@ -242,6 +251,50 @@ def propagate(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np.
     """One epoch: increments of the samples, then mechanization. Returns (mean f^n, epoch length)."""
     dv, dth, dt = increments(nav, samples, prev, mount)
     return mechanize(nav, dv, dth, dt), dt
+
+
+@njit(cache=True)
+def group(block: np.ndarray, rate: float, per_epoch: int, state: np.ndarray, first: np.ndarray,
+          pending: np.ndarray, out: np.ndarray, spans: np.ndarray, ends: np.ndarray) -> int:
+    """IMU samples into epochs of ``per_epoch`` periods of ``rate`` Hz (``fusion.ins.EpochBuffer`` says
+    the rule). ``block`` (n, 7): rows t (s), accel, gyro. Carried between calls: ``state`` [newest time (NaN
+    before the first sample), periods of the epoch in progress, its rows, missing periods, gaps],
+    ``pending`` (per_epoch, 7) its rows; the very first sample's accel and gyro go into ``first`` (6).
+    The rows (dt, accel, gyro) of the epochs completed here go into ``out`` (the pending ones first),
+    each epoch's [start, end) into ``spans`` and its newest sample's time into ``ends``. Returns how many
+    epochs were completed."""
+    t_last, periods_so_far, w = state[0], int(state[1]), int(state[2])
+    missing, gaps = int(state[3]), int(state[4])
+    out[:w] = pending[:w]
+    start = 0
+    done = 0
+    for i in range(block.shape[0]):
+        t = block[i, 0]
+        if math.isnan(t_last):
+            first[:] = block[i, 1:7]
+            t_last = t
+            continue
+        periods = int(np.rint((t - t_last) * rate))  # round half to even, as Python's round
+        t_last = t
+        if periods > 1:
+            missing += periods - 1
+            gaps += 1
+        elif periods < 1:
+            periods = 1
+        out[w, 0] = periods / rate
+        out[w, 1:7] = block[i, 1:7]
+        w += 1
+        periods_so_far += periods
+        if periods_so_far >= per_epoch:
+            spans[done, 0] = start
+            spans[done, 1] = w
+            ends[done] = t
+            done += 1
+            start = w
+            periods_so_far = 0
+    pending[: w - start] = out[start:w]
+    state[0], state[1], state[2], state[3], state[4] = t_last, periods_so_far, w - start, missing, gaps
+    return done
 
 
 @njit(cache=True)

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from drivers import attitude
 from drivers.numba_cache import refresh
 from fusion import _ins_kernels as ins
 
@@ -248,4 +249,17 @@ def keep(mean: np.ndarray, dt: float, samples: np.ndarray, last: np.ndarray, f_n
     return dt
 
 
-refresh(globals(), ins)
+@njit(cache=True)
+def solution(nav: np.ndarray, p: np.ndarray, lat: float, h: float) -> tuple[float, float, float, float, float,
+                                                                               float, float, float, float]:
+    """What a solution reports beside its position (``lat`` rad, ``h`` m: the INS's, or a corrector's):
+    the INS's ENU velocity, roll, pitch and heading (``drivers.attitude.euler``), and the 1-sigma
+    position east, north, up (m) of the filter's covariance ``p`` at that position. One kernel call an
+    epoch where the interpreter made six."""
+    roll, pitch, heading = attitude.euler(ins.quat_dcm(nav[6:10]))
+    rm, rn = ins.earth_radii(lat)
+    return (nav[3], nav[4], nav[5], roll, pitch, heading, math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat),
+            math.sqrt(p[0, 0]) * (rm + h), math.sqrt(p[2, 2]))
+
+
+refresh(globals(), ins, attitude)

@@ -77,53 +77,57 @@ def attitude(nav: Array) -> tuple[float, float, float]:
 class EpochBuffer:
     """Groups IMU samples into epochs of ``per_epoch`` periods of ``rate`` Hz.
 
-    ``add`` returns the epoch's samples (float64[n, 7]: dt, accel, gyro in sensor axes) when the epoch is
-    complete, else None. A sample's dt is the time since the previous sample in whole periods (at least
+    ``add_rows`` takes samples as rows (t, accel, gyro in sensor axes) and returns the epochs they
+    completed, each as (the time of its newest sample, its samples: float64[n, 7] dt, accel, gyro); ``add``
+    takes one sample. A sample's dt is the time since the previous sample in whole periods (at least
     one): timestamp jitter (under a quarter period either way) does not enter the integration, a lost
-    sample does. The very first sample only
-    starts the clock (``first``: its accel and gyro, the left end of the first trapezoid). ``missing``
-    counts the periods that had no sample, ``gaps`` the places where samples were lost.
+    sample does. The very first sample only starts the clock (``first``: its accel and gyro, the left end
+    of the first trapezoid). ``missing`` counts the periods that had no sample, ``gaps`` the places where
+    samples were lost. The arithmetic is one kernel (``_ins_kernels.group``) for a block of any length:
+    the live path hands it one sample, the batch path the samples between two aiding frames.
     """
 
     rate: float = 100.0
     per_epoch: int = 5
-    missing: int = 0
-    gaps: int = 0
 
     def __post_init__(self) -> None:
-        # the epoch's rows as tuples, one array built when it completes: per sample, a tuple costs less
-        # than writing into an array's row, and the array holds the same float64 values
-        self._rows: list[tuple[float, ...]] = []
-        self._periods = 0
-        self._t_last: float | None = None
+        self._state = np.array([math.nan, 0.0, 0.0, 0.0, 0.0])  # t_last, periods, rows, missing, gaps
+        self._pending = np.empty((self.per_epoch, 7))  # rows of the epoch in progress
+        self.first = np.zeros(6)
 
     @property
     def t_last(self) -> float | None:
         """Time of the newest sample (s)."""
-        return self._t_last
+        t = float(self._state[0])
+        return None if math.isnan(t) else t
+
+    @property
+    def missing(self) -> int:
+        return int(self._state[3])
+
+    @property
+    def gaps(self) -> int:
+        return int(self._state[4])
+
+    def add_rows(self, block: Array) -> list[tuple[float, Array]]:
+        """Add samples, rows (t s, accel, gyro; float64[n, 7]) in time order; returns the epochs completed:
+        (t of its newest sample, its samples), oldest first. Each call's epochs are views of one new
+        array, never written again."""
+        n = block.shape[0]
+        out = np.empty((int(self._state[2]) + n, 7))
+        spans = np.empty((n, 2), dtype=np.int64)
+        ends = np.empty(n)
+        done = _k.group(block, self.rate, self.per_epoch, self._state, self.first, self._pending, out, spans,
+                        ends)
+        if not done:
+            return []
+        return [(t, out[a:b]) for t, (a, b) in zip(ends[:done].tolist(), spans[:done].tolist(), strict=True)]
 
     def add(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> Array | None:
         """Add one sample at ``t`` (s); returns the completed epoch's samples or None."""
-        t_last = self._t_last
-        self._t_last = t
-        if t_last is None:
-            self.first = np.concatenate([accel, gyro]).astype(np.float64)
-            return None
-        periods = round((t - t_last) * self.rate)
-        if periods > 1:
-            self.missing += periods - 1
-            self.gaps += 1
-        elif periods < 1:
-            periods = 1
         # accel and gyro are 3-sequences (tuples or arrays); ArrayLike's stubs do not say it is iterable
-        self._rows.append((periods / self.rate, *accel, *gyro))  # type: ignore[misc]
-        self._periods += periods
-        if self._periods < self.per_epoch:
-            return None
-        out = np.array(self._rows, dtype=np.float64)
-        self._rows = []
-        self._periods = 0
-        return out
+        done = self.add_rows(np.array([(t, *accel, *gyro)], dtype=np.float64))  # type: ignore[misc]
+        return done[0][1] if done else None
 
 
 class Strapdown:

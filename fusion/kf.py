@@ -29,6 +29,9 @@ N = _k.N
 DEG = math.pi / 180.0
 HOUR = 3600.0
 G = 9.80665
+# solution(nav, p, lat, h): an epoch's reported velocity, attitude and 1-sigma position (the kernel itself:
+# called every epoch, a wrapper would cost as much as the arithmetic)
+solution = _k.solution
 
 
 @dataclass(frozen=True)

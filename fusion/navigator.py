@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import NamedTuple, Protocol
@@ -50,8 +50,8 @@ from drivers.frames import (
 from fusion import earth
 from fusion.align import AlignConfig, Aligner, Alignment
 from fusion.imu_noise import Identified, StandstillNoise
-from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, attitude, dcm
-from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance
+from fusion.ins import IMU440_TO_BODY, EpochBuffer, Strapdown, dcm
+from fusion.kf import AidingNoise, CompassWindow, ImuNoise, Kf, initial_covariance, solution
 
 Array = NDArray[np.float64]
 EPOCH_RATE = 20.0  # Hz: the INS epoch rate (the paper's 20 Hz strapdown)
@@ -237,14 +237,7 @@ class Navigator:
         # the flow runs on the gateway clock: every frame it uses is timed (the logger stamps them all)
         if type(frame) is ImuFrame:
             assert frame.t is not None, "an IMU sample without a time"
-            if self.noise_watch is not None:
-                self.noise_watch.imu(frame.t, frame.accel, frame.gyro)
-            stage = self.parts.imu_stage
-            if stage is None:
-                self._imu(frame.t, frame.accel, frame.gyro)
-            else:
-                for t, a, g in stage.push(frame.t, frame.accel, frame.gyro):
-                    self._imu(t, a, g)
+            self._imu_frames((frame,))
         elif type(frame) is GpsFrame:
             if frame.mode in NO_FIX or frame.lat is None or frame.height is None or frame.vel_enu is None:
                 return
@@ -285,18 +278,42 @@ class Navigator:
 
     def _flush(self) -> None:
         if self.parts.imu_stage is not None:
-            for t, a, g in self.parts.imu_stage.flush():
-                self._imu(t, a, g)
+            self._stage_out(self.parts.imu_stage.flush())
 
     # --- INS time -------------------------------------------------------------------------------------
 
-    def _imu(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> None:
-        if self.ins is None:
-            self._align(t, accel, gyro)
+    def _imu_frames(self, frames: Sequence[ImuFrame], rows: Array | None = None) -> None:
+        """Consecutive timed IMU frames: the live path's one, or the batch path's run of them between two
+        other frames, there with ``rows``, their ``_imu_rows`` already made."""
+        if self.noise_watch is not None:
+            for f in frames:
+                self.noise_watch.imu(f.t, f.accel, f.gyro)  # type: ignore[arg-type]
+        stage = self.parts.imu_stage
+        if stage is None:
+            self._samples(_imu_rows(frames) if rows is None else rows)
             return
-        samples = self._buffer.add(t, accel, gyro)
-        if samples is not None:
-            self._epoch(t, samples)  # the epoch ends at its newest sample, this one
+        for f in frames:
+            self._stage_out(stage.push(f.t, f.accel, f.gyro))  # type: ignore[arg-type]
+
+    def _stage_out(self, out: Iterable[tuple[float, Array, Array]]) -> None:
+        """What the IMU stage returned (time, accel, gyro each), into the INS."""
+        rows = [(t, *a, *g) for t, a, g in out]
+        if rows:
+            self._samples(np.array(rows, dtype=np.float64))
+
+    def _samples(self, rows: Array) -> None:
+        """IMU samples (rows t s, accel, gyro; sensor axes) for the INS: before it runs, one by one into
+        the alignment; then into the epoch buffer, and each epoch they complete runs (ending at its
+        newest sample)."""
+        i = 0
+        while self.ins is None:
+            if i == len(rows):
+                return
+            row = rows[i]
+            self._align(float(row[0]), row[1:4], row[4:7])
+            i += 1
+        for t, samples in self._buffer.add_rows(rows[i:] if i else rows):
+            self._epoch(t, samples)
 
     def _align(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> None:
         self._aligner.add_imu(t, accel, gyro)
@@ -377,12 +394,7 @@ class Navigator:
         if fixed is not None:
             lat, lon, h = fixed
             aiding = "predicted"
-        roll, pitch, heading = attitude(nav)
-        rm, rn = earth.radii(lat)
-        p = kf1.p
-        self._rows.append(Row(t, lat, lon, h, nav[3], nav[4], nav[5], roll, pitch, heading,
-                              math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat), math.sqrt(p[0, 0]) * (rm + h),
-                              math.sqrt(p[2, 2]), aiding))
+        self._rows.append(Row(t, lat, lon, h, *solution(nav, kf1.p, lat, h), aiding))
 
 
     def _heading_forward(self, heading: float, dt: float, samples: Array) -> float:
@@ -392,6 +404,11 @@ class Navigator:
         assert ins is not None, "headings are brought forward in epochs, after the INS started"
         w_n = dcm(ins.nav) @ (self._mount @ samples[:, 4:7].mean(axis=0) - ins.nav[13:16])
         return heading - w_n[2] * dt
+
+
+def _imu_rows(frames: Sequence[ImuFrame]) -> Array:
+    """IMU frames as rows t (s), accel, gyro (sensor axes): float64[n, 7]."""
+    return np.array([(f.t, *f.accel, *f.gyro) for f in frames], dtype=np.float64)
 
 
 def _forward(fix: Array, dt: float) -> Array:
@@ -410,11 +427,20 @@ def run(method: str, frames: Iterable[Frame], config: NavConfig = NavConfig()) -
     """The batch path: ``Navigator.step`` over every frame, then ``finish``; solutions as SOLUTION_DTYPE."""
     nav = Navigator(method, config)
     rows = []
+    imu: list[ImuFrame] = []  # the IMU frames since the last other frame, handed over as one run
     for frame in frames:
+        if type(frame) is ImuFrame:
+            imu.append(frame)
+            continue
+        if imu:
+            nav._imu_frames(imu, _imu_rows(imu))
+            imu = []
         nav._feed(frame)  # step without building SolutionFrames: the rows are the same
         if nav._rows:
             rows.extend(nav._rows)
             nav._rows.clear()
+    if imu:
+        nav._imu_frames(imu, _imu_rows(imu))
     nav._flush()
     rows.extend(nav._rows)
     out = np.zeros(len(rows), SOLUTION_DTYPE)
