@@ -12,7 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir  # type: ignore[import-untyped]
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 # WGS-84 (the figures of fusion.earth; numba needs them as module constants).
 A = 6378137.0
@@ -26,6 +29,43 @@ GAMMA_P = 9.8321849378
 K_SOMIGLIANA = B * GAMMA_P / (A * GAMMA_E) - 1.0
 M_GRAV = OMEGA_E**2 * A**2 * B / GM
 NAV_SIZE = 16
+
+
+def fma(a: float, b: float, c: float) -> float:
+    """a * b + c. Compiled, rounded once (the processor's fused multiply-add, as BLAS's kernels sum);
+    interpreted (the numpy twin), twice."""
+    return a * b + c
+
+
+@intrinsic
+def _fused(typingctx, a, b, c):
+    """llvm.fma.f64: a * b + c rounded once."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@overload(fma)
+def _fma_compiled(a, b, c):
+    def impl(a, b, c):
+        return _fused(float(a), float(b), float(c))  # type: ignore[call-arg]  # typingctx is numba's
+
+    return impl
+
+
+@njit(cache=True)
+def mat_vec3(m: np.ndarray, v0: float, v1: float, v2: float) -> tuple[float, float, float]:
+    """m @ (v0, v1, v2) for a 3 x 3 ``m`` without a BLAS call: each row summed as the BLAS's dgemv sums
+    it on this machine's kernels (m1 v1, then + m0 v0, then + m2 v2, fused), which gives its numbers to
+    the bit (a call cost about as much as the rest of a sample's arithmetic)."""
+    return (fma(m[0, 2], v2, fma(m[0, 0], v0, m[0, 1] * v1)),
+            fma(m[1, 2], v2, fma(m[1, 0], v0, m[1, 1] * v1)),
+            fma(m[2, 2], v2, fma(m[2, 0], v0, m[2, 1] * v1)))
 
 
 @njit(cache=True)
@@ -122,15 +162,15 @@ def increments(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np
     recursive sums over the samples plus each sample's own h^2 / 12 terms) are exact for such rates.
 
     Written out in scalars (the vector form allocated some thirty small arrays per sample); every sum and
-    product is the vector form's, in its order, so the numbers are the same to the bit. The mount's
-    products stay matrix-vector products (BLAS, whose rounding a loop would not reproduce).
+    product is the vector form's, in its order, so the numbers are the same to the bit; the mount's
+    products are ``mat_vec3``, BLAS's sums without its calls.
     """
     ab0, ab1, ab2 = nav[10], nav[11], nav[12]
     gb0, gb1, gb2 = nav[13], nav[14], nav[15]
-    f = mount @ prev[0:3]
-    w = mount @ prev[3:6]
-    f00, f01, f02 = f[0] - ab0, f[1] - ab1, f[2] - ab2
-    w00, w01, w02 = w[0] - gb0, w[1] - gb1, w[2] - gb2
+    f0, f1, f2 = mat_vec3(mount, prev[0], prev[1], prev[2])
+    g0, g1, g2 = mat_vec3(mount, prev[3], prev[4], prev[5])
+    f00, f01, f02 = f0 - ab0, f1 - ab1, f2 - ab2
+    w00, w01, w02 = g0 - gb0, g1 - gb1, g2 - gb2
     a0 = a1 = a2 = 0.0  # alpha: the angle increment so far
     v0 = v1 = v2 = 0.0  # vel: the velocity increment so far
     c0 = c1 = c2 = 0.0  # coning
@@ -138,10 +178,10 @@ def increments(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np
     total = 0.0
     for k in range(samples.shape[0]):
         dt = samples[k, 0]
-        f = mount @ samples[k, 1:4]
-        w = mount @ samples[k, 4:7]
-        f10, f11, f12 = f[0] - ab0, f[1] - ab1, f[2] - ab2
-        w10, w11, w12 = w[0] - gb0, w[1] - gb1, w[2] - gb2
+        f0, f1, f2 = mat_vec3(mount, samples[k, 1], samples[k, 2], samples[k, 3])
+        g0, g1, g2 = mat_vec3(mount, samples[k, 4], samples[k, 5], samples[k, 6])
+        f10, f11, f12 = f0 - ab0, f1 - ab1, f2 - ab2
+        w10, w11, w12 = g0 - gb0, g1 - gb1, g2 - gb2
         dv0, dv1, dv2 = 0.5 * (f00 + f10) * dt, 0.5 * (f01 + f11) * dt, 0.5 * (f02 + f12) * dt
         dh0, dh1, dh2 = 0.5 * (w00 + w10) * dt, 0.5 * (w01 + w11) * dt, 0.5 * (w02 + w12) * dt
         h12 = dt * dt / 12.0
@@ -194,8 +234,8 @@ def mechanize(nav: np.ndarray, dv_b: np.ndarray, dth_b: np.ndarray, dt: float) -
     ie1, ie2, en0, en1, en2 = _rates(lat, h, v00, v01)
     z0, z1, z2 = (0.0 + en0) * dt, (ie1 + en1) * dt, (ie2 + en2) * dt  # zeta = (w_ie + w_en) dt
     c_bn = quat_dcm(nav[6:10])
-    dv_n = c_bn @ dv_b
-    d0, d1, d2 = dv_n[0], dv_n[1], dv_n[2]
+    d0, d1, d2 = mat_vec3(c_bn, dv_b[0], dv_b[1], dv_b[2])
+    dv_n = np.empty(3)
     dv_n[0] = d0 - 0.5 * (z1 * d2 - z2 * d1)  # dv_n -= 0.5 * cross(zeta, dv_n)
     dv_n[1] = d1 - 0.5 * (z2 * d0 - z0 * d2)
     dv_n[2] = d2 - 0.5 * (z0 * d1 - z1 * d0)
@@ -254,17 +294,18 @@ def propagate(nav: np.ndarray, samples: np.ndarray, prev: np.ndarray, mount: np.
 
 
 @njit(cache=True)
-def group(block: np.ndarray, rate: float, per_epoch: int, state: np.ndarray, first: np.ndarray,
-          pending: np.ndarray, out: np.ndarray, spans: np.ndarray, ends: np.ndarray) -> int:
-    """IMU samples into epochs of ``per_epoch`` periods of ``rate`` Hz (``fusion.ins.EpochBuffer`` says
-    the rule). ``block`` (n, 7): rows t (s), accel, gyro. Carried between calls: ``state`` [newest time (NaN
-    before the first sample), periods of the epoch in progress, its rows, missing periods, gaps],
-    ``pending`` (per_epoch, 7) its rows; the very first sample's accel and gyro go into ``first`` (6).
-    The rows (dt, accel, gyro) of the epochs completed here go into ``out`` (the pending ones first),
-    each epoch's [start, end) into ``spans`` and its newest sample's time into ``ends``. Returns how many
-    epochs were completed."""
-    t_last, periods_so_far, w = state[0], int(state[1]), int(state[2])
-    missing, gaps = int(state[3]), int(state[4])
+def group(block: np.ndarray, work: np.ndarray, out: np.ndarray, marks: np.ndarray) -> int:
+    """IMU samples into epochs (``fusion.ins.EpochBuffer`` says the rule). ``block`` (n, 7): rows t (s),
+    accel, gyro. ``work`` carries everything between calls: [rate (Hz), periods an epoch, newest time
+    (NaN before the first sample), periods of the epoch in progress, its rows, missing periods, gaps],
+    then the very first sample's accel and gyro (6), then the rows of the epoch in progress (periods an
+    epoch x 7). The rows (dt, accel, gyro) of the epochs completed here go into ``out`` (the pending ones
+    first) and per epoch [start, end, time of its newest sample] into ``marks`` (n, 3). Returns how many
+    epochs were completed. (One array of state, not seven: a kernel call costs per argument.)"""
+    rate, per_epoch, t_last = work[0], int(work[1]), work[2]
+    periods_so_far, w, missing, gaps = int(work[3]), int(work[4]), int(work[5]), int(work[6])
+    first = work[7:13]
+    pending = work[13:].reshape((per_epoch, 7))
     out[:w] = pending[:w]
     start = 0
     done = 0
@@ -286,14 +327,14 @@ def group(block: np.ndarray, rate: float, per_epoch: int, state: np.ndarray, fir
         w += 1
         periods_so_far += periods
         if periods_so_far >= per_epoch:
-            spans[done, 0] = start
-            spans[done, 1] = w
-            ends[done] = t
+            marks[done, 0] = start
+            marks[done, 1] = w
+            marks[done, 2] = t
             done += 1
             start = w
             periods_so_far = 0
     pending[: w - start] = out[start:w]
-    state[0], state[1], state[2], state[3], state[4] = t_last, periods_so_far, w - start, missing, gaps
+    work[2], work[3], work[4], work[5], work[6] = t_last, periods_so_far, w - start, missing, gaps
     return done
 
 

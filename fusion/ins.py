@@ -91,37 +91,39 @@ class EpochBuffer:
     per_epoch: int = 5
 
     def __post_init__(self) -> None:
-        self._state = np.array([math.nan, 0.0, 0.0, 0.0, 0.0])  # t_last, periods, rows, missing, gaps
-        self._pending = np.empty((self.per_epoch, 7))  # rows of the epoch in progress
-        self.first = np.zeros(6)
+        # the grouping kernel's state (``_ins_kernels.group``): rate, periods an epoch, newest time,
+        # periods and rows of the epoch in progress, missing, gaps; the first sample; the pending rows
+        self._work = np.zeros(13 + 7 * self.per_epoch)
+        self._work[0:3] = self.rate, self.per_epoch, math.nan
+        self.first = self._work[7:13]
+        self._marks = np.empty((16, 3))  # per epoch completed in a call: start, end, newest time
 
     @property
     def t_last(self) -> float | None:
         """Time of the newest sample (s)."""
-        t = float(self._state[0])
+        t = float(self._work[2])
         return None if math.isnan(t) else t
 
     @property
     def missing(self) -> int:
-        return int(self._state[3])
+        return int(self._work[5])
 
     @property
     def gaps(self) -> int:
-        return int(self._state[4])
+        return int(self._work[6])
 
     def add_rows(self, block: Array) -> list[tuple[float, Array]]:
         """Add samples, rows (t s, accel, gyro; float64[n, 7]) in time order; returns the epochs completed:
         (t of its newest sample, its samples), oldest first. Each call's epochs are views of one new
         array, never written again."""
         n = block.shape[0]
-        out = np.empty((int(self._state[2]) + n, 7))
-        spans = np.empty((n, 2), dtype=np.int64)
-        ends = np.empty(n)
-        done = _k.group(block, self.rate, self.per_epoch, self._state, self.first, self._pending, out, spans,
-                        ends)
+        if n > len(self._marks):
+            self._marks = np.empty((n, 3))
+        out = np.empty((int(self._work[4]) + n, 7))
+        done = _k.group(block, self._work, out, self._marks)
         if not done:
             return []
-        return [(t, out[a:b]) for t, (a, b) in zip(ends[:done].tolist(), spans[:done].tolist(), strict=True)]
+        return [(t, out[int(a):int(b)]) for a, b, t in self._marks[:done].tolist()]
 
     def add(self, t: float, accel: ArrayLike, gyro: ArrayLike) -> Array | None:
         """Add one sample at ``t`` (s); returns the completed epoch's samples or None."""
