@@ -242,6 +242,18 @@ def epoch(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray, la
 
 
 @njit(cache=True)
+def epoch_pair(nav: np.ndarray, x: np.ndarray, p: np.ndarray, last: np.ndarray, f_n: np.ndarray,
+               mount: np.ndarray, qc: np.ndarray, tau_a: float, tau_g: float, nav2: np.ndarray,
+               x2: np.ndarray, p2: np.ndarray, last2: np.ndarray, f_n2: np.ndarray, mount2: np.ndarray,
+               qc2: np.ndarray, tau_a2: float, tau_g2: float, samples: np.ndarray) -> float:
+    """``epoch`` of two filters over the same samples (KF1 with the INS, KF2 with the A-INS), the first's
+    arguments and then the second's; returns dt (s). One kernel call an epoch where there were two."""
+    dt = epoch(nav, x, p, samples, last, f_n, mount, qc, tau_a, tau_g)
+    epoch(nav2, x2, p2, samples, last2, f_n2, mount2, qc2, tau_a2, tau_g2)
+    return dt
+
+
+@njit(cache=True)
 def keep(mean: np.ndarray, dt: float, samples: np.ndarray, last: np.ndarray, f_n: np.ndarray) -> float:
     """``mean`` into ``f_n`` and the newest of ``samples`` into ``last``; returns ``dt``."""
     f_n[:] = mean

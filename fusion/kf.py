@@ -160,6 +160,20 @@ class Kf:
         return self.kernels.epoch(ins.nav, self.x, self.p, samples, ins.last, ins.f_n, ins.mount, self.qc,
                                   noise.accel_bias_tau, noise.gyro_bias_tau)
 
+    def propagate_beside(self, ins: Strapdown, samples: Array, other: Kf, other_ins: Strapdown) -> float:
+        """``propagate`` of this filter on ``ins`` and of ``other`` on ``other_ins`` (KF2 beside KF1) over
+        the same samples, in one kernel call when both run this filter's kernels and they have one
+        (``epoch_pair``); returns dt (s)."""
+        pair = getattr(self.kernels, "epoch_pair", None)
+        if pair is None or other.kernels is not self.kernels:
+            dt = self.propagate(ins, samples)
+            other.propagate(other_ins, samples)
+            return dt
+        a, b = self.noise, other.noise
+        return pair(ins.nav, self.x, self.p, ins.last, ins.f_n, ins.mount, self.qc, a.accel_bias_tau,
+                    a.gyro_bias_tau, other_ins.nav, other.x, other.p, other_ins.last, other_ins.f_n,
+                    other_ins.mount, other.qc, b.accel_bias_tau, b.gyro_bias_tau, samples)
+
     def update_gps(self, nav: Array, fix: Array, sigma: Array) -> bool:
         """GPS position (lat, lon rad, h m) and ENU velocity update; ``sigma`` (6): their 1-sigma in m
         and m/s (east, north, up). False when gated out."""
