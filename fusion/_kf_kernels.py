@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from drivers import attitude
 from drivers.numba_cache import refresh
 from fusion import _ins_kernels as ins
 
@@ -241,6 +242,18 @@ def epoch(nav: np.ndarray, x: np.ndarray, p: np.ndarray, samples: np.ndarray, la
 
 
 @njit(cache=True)
+def epoch_pair(nav: np.ndarray, x: np.ndarray, p: np.ndarray, last: np.ndarray, f_n: np.ndarray,
+               mount: np.ndarray, qc: np.ndarray, tau_a: float, tau_g: float, nav2: np.ndarray,
+               x2: np.ndarray, p2: np.ndarray, last2: np.ndarray, f_n2: np.ndarray, mount2: np.ndarray,
+               qc2: np.ndarray, tau_a2: float, tau_g2: float, samples: np.ndarray) -> float:
+    """``epoch`` of two filters over the same samples (KF1 with the INS, KF2 with the A-INS), the first's
+    arguments and then the second's; returns dt (s). One kernel call an epoch where there were two."""
+    dt = epoch(nav, x, p, samples, last, f_n, mount, qc, tau_a, tau_g)
+    epoch(nav2, x2, p2, samples, last2, f_n2, mount2, qc2, tau_a2, tau_g2)
+    return dt
+
+
+@njit(cache=True)
 def keep(mean: np.ndarray, dt: float, samples: np.ndarray, last: np.ndarray, f_n: np.ndarray) -> float:
     """``mean`` into ``f_n`` and the newest of ``samples`` into ``last``; returns ``dt``."""
     f_n[:] = mean
@@ -248,4 +261,17 @@ def keep(mean: np.ndarray, dt: float, samples: np.ndarray, last: np.ndarray, f_n
     return dt
 
 
-refresh(globals(), ins)
+@njit(cache=True)
+def solution(nav: np.ndarray, p: np.ndarray, lat: float, h: float) -> tuple[float, float, float, float, float,
+                                                                               float, float, float, float]:
+    """What a solution reports beside its position (``lat`` rad, ``h`` m: the INS's, or a corrector's):
+    the INS's ENU velocity, roll, pitch and heading (``drivers.attitude.euler``), and the 1-sigma
+    position east, north, up (m) of the filter's covariance ``p`` at that position. One kernel call an
+    epoch where the interpreter made six."""
+    roll, pitch, heading = attitude.euler(ins.quat_dcm(nav[6:10]))
+    rm, rn = ins.earth_radii(lat)
+    return (nav[3], nav[4], nav[5], roll, pitch, heading, math.sqrt(p[1, 1]) * (rn + h) * math.cos(lat),
+            math.sqrt(p[0, 0]) * (rm + h), math.sqrt(p[2, 2]))
+
+
+refresh(globals(), ins, attitude)

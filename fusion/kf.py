@@ -29,6 +29,9 @@ N = _k.N
 DEG = math.pi / 180.0
 HOUR = 3600.0
 G = 9.80665
+# solution(nav, p, lat, h): an epoch's reported velocity, attitude and 1-sigma position (the kernel itself:
+# called every epoch, a wrapper would cost as much as the arithmetic)
+solution = _k.solution
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,20 @@ class Kf:
         noise = self.noise
         return self.kernels.epoch(ins.nav, self.x, self.p, samples, ins.last, ins.f_n, ins.mount, self.qc,
                                   noise.accel_bias_tau, noise.gyro_bias_tau)
+
+    def propagate_beside(self, ins: Strapdown, samples: Array, other: Kf, other_ins: Strapdown) -> float:
+        """``propagate`` of this filter on ``ins`` and of ``other`` on ``other_ins`` (KF2 beside KF1) over
+        the same samples, in one kernel call when both run this filter's kernels and they have one
+        (``epoch_pair``); returns dt (s)."""
+        pair = getattr(self.kernels, "epoch_pair", None)
+        if pair is None or other.kernels is not self.kernels:
+            dt = self.propagate(ins, samples)
+            other.propagate(other_ins, samples)
+            return dt
+        a, b = self.noise, other.noise
+        return pair(ins.nav, self.x, self.p, ins.last, ins.f_n, ins.mount, self.qc, a.accel_bias_tau,
+                    a.gyro_bias_tau, other_ins.nav, other.x, other.p, other_ins.last, other_ins.f_n,
+                    other_ins.mount, other.qc, b.accel_bias_tau, b.gyro_bias_tau, samples)
 
     def update_gps(self, nav: Array, fix: Array, sigma: Array) -> bool:
         """GPS position (lat, lon rad, h m) and ENU velocity update; ``sigma`` (6): their 1-sigma in m
