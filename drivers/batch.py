@@ -184,16 +184,24 @@ def _merge(fast: list[Frame], slow: list[tuple[int, Frame]]) -> list[Frame]:
 @dataclasses.dataclass
 class Group:
     """Frames of one class, device and kind as columns: ``columns`` per field an array of n values
-    (n x 3 for a vector); fields not there take their default."""
+    (n x 3 for a vector); fields not there take their default. ``unset`` names the columns where NaN
+    stands for a field the frame leaves None. A group whose frames hold more than plain field values
+    (a device's ``extra``, a mode named from codes) has ``make(group, rows, times)`` build them; its
+    columns then also hold what ``make`` needs, under names that are no field."""
 
     cls: type
     device: str
     kind: str
     n: int
     columns: dict[str, np.ndarray]
+    unset: frozenset[str] = frozenset()
+    make: Any = None
 
     def frames(self, rows: np.ndarray, times: Sequence[float | None]) -> list[Frame]:
         """The frames of ``rows``, first-byte times ``times``: the ones the decoder's ``feed`` gives."""
+        if self.make is not None:
+            out: list[Frame] = self.make(self, rows, times)
+            return out
         attrs: dict[str, Any] = {"device": repeat(self.device), "kind": repeat(self.kind), "t": times}
         for key, col in self.columns.items():
             values = col[rows].tolist()
@@ -264,6 +272,32 @@ class Columns:
                        np.concatenate([self.row, row]), self.groups + other.groups,
                        self.frames + other.frames)
 
+    def objects_except(self, kept: tuple[type, ...]) -> Columns:
+        """These frames with the groups of classes other than ``kept`` turned into frame objects."""
+        if all(issubclass(g.cls, kept) for g in self.groups):
+            return self
+        objects = self.group < 0
+        turned = np.zeros(len(self.groups), np.bool_)
+        turned[[k for k, g in enumerate(self.groups) if not issubclass(g.cls, kept)]] = True
+        objects |= (self.group >= 0) & turned[np.maximum(self.group, 0)]
+        out: list[Frame | None] = [None] * len(self.t)
+        for j in np.flatnonzero(self.group < 0).tolist():
+            out[j] = self.frames[int(self.row[j])]
+        for g in np.flatnonzero(turned).tolist():
+            sel = np.flatnonzero(self.group == g)
+            times = [None if v != v else v for v in self.t[sel].tolist()]
+            for j, f in zip(sel.tolist(), self.groups[g].frames(self.row[sel], times), strict=True):
+                out[j] = f
+        where = np.flatnonzero(objects)
+        group = np.where(objects, -1, self.group).astype(np.int16)
+        row = self.row.copy()
+        row[where] = np.arange(len(where))
+        keep = [g for g in range(len(self.groups)) if not turned[g]]
+        renumber = np.full(len(self.groups), -1, np.int16)
+        renumber[keep] = np.arange(len(keep))
+        group[~objects] = renumber[self.group[~objects]]
+        return Columns(self.t, group, row, [self.groups[g] for g in keep], [out[j] for j in where.tolist()])
+
     def frame(self, j: int) -> Frame:
         """Frame j as an object (as ``feed`` gives it)."""
         g, r = int(self.group[j]), int(self.row[j])
@@ -274,8 +308,8 @@ class Columns:
 
     def as_frames(self) -> list[Frame]:
         out: list[Frame | None] = [None] * len(self.t)
-        for r, j in enumerate(np.flatnonzero(self.group < 0).tolist()):
-            out[j] = self.frames[r]
+        for j in np.flatnonzero(self.group < 0).tolist():
+            out[j] = self.frames[int(self.row[j])]
         for g, grp in enumerate(self.groups):
             sel = np.flatnonzero(self.group == g)
             times = [None if v != v else v for v in self.t[sel].tolist()]

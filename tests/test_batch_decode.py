@@ -1,7 +1,8 @@
 """The batch decoders (``drivers/*/batch.py``) give what the streaming decoders give, bit for bit: the
 same frames (==, first-byte times included), the same statistics and device counters, on clean traffic,
 on the corruptions of ``tests/streamcheck.py``, on pieces of real packets spliced with noise, and on
-pure garbage, whether the batch decoder is fed whole or in the streaming decoder's pieces."""
+pure garbage, whether the batch decoder is fed whole or in the streaming decoder's pieces, and as
+frames or as the columns convert takes (``feed_columns``, turned back into frames)."""
 
 from __future__ import annotations
 
@@ -86,16 +87,25 @@ def stream(device: str) -> StreamDecoder:
     return registry.get(device).decoder()
 
 
-def run(dec: StreamDecoder, data: bytes, cuts: list[int], timed: bool) -> tuple[list, StreamDecoder]:
+def run(dec: StreamDecoder, data: bytes, cuts: list[int], timed: bool, columns: bool = False
+        ) -> tuple[list, StreamDecoder]:
     """Feed ``data`` split at ``cuts``; with ``timed``, each read stamped at its first byte's offset
-    at the baud plus a little jitter (the same for both decoders: the same cuts give the same times)."""
+    at the baud plus a little jitter (the same for both decoders: the same cuts give the same times).
+    With ``columns``, through ``feed_columns`` (convert's path): each feed's columns turned back into
+    frames, the whole and one frame at a time."""
     frames = []
     prev = 0
     for c in [*sorted(set(cuts)), len(data)]:
         if c <= prev:
             continue
         t = prev * dec._byte_time + 1e-4 * math.sin(prev) + 1000.0 if timed else None
-        frames += dec.feed(data[prev:c], t)
+        if columns:
+            cols = dec.feed_columns(data[prev:c], t)  # type: ignore[attr-defined]
+            whole = cols.as_frames()
+            assert repr([cols.frame(j) for j in range(len(cols))]) == repr(whole)
+            frames += whole
+        else:
+            frames += dec.feed(data[prev:c], t)
         prev = c
     frames += dec.finish()
     return frames, dec
@@ -111,14 +121,21 @@ def equal(got: list, want: list) -> None:
 
 def same(device: str, data: bytes, cuts: list[int], whole_cuts: list[int] | None = None) -> None:
     """Batch and streaming agree on ``data``: both split at ``cuts`` with times, and (untimed) the
-    batch decoder at ``whole_cuts`` (default: fed whole) against the streaming one at ``cuts``."""
+    batch decoder at ``whole_cuts`` (default: fed whole) against the streaming one at ``cuts``; each
+    batch run also through ``feed_columns``."""
     want, ds = run(stream(device), data, cuts, True)
     got, db = run(batch(device), data, cuts, True)
     equal(got, want)
     assert db.stats == ds.stats
     assert db.pending == ds.pending == 0
+    got, db = run(batch(device), data, cuts, True, columns=True)
+    equal(got, want)
+    assert db.stats == ds.stats
     want, ds = run(stream(device), data, cuts, False)
     got, db = run(batch(device), data, whole_cuts or [], False)
+    equal(got, want)
+    assert db.stats == ds.stats
+    got, db = run(batch(device), data, whole_cuts or [], False, columns=True)
     equal(got, want)
     assert db.stats == ds.stats
 

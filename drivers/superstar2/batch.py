@@ -10,6 +10,7 @@ requests and the other binary messages go through the streaming ``_read``."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from itertools import repeat
 from typing import Any
 
@@ -27,7 +28,11 @@ from drivers.batch import (
     ST_RESYNCS,
     ST_UNKNOWN,
     BatchMixin,
+    Columns,
+    Group,
     build_frames,
+    gather,
+    table_dtype,
 )
 from drivers.frames import Frame, GpsFrame
 from drivers.nmea_kernels import hex_digit, is_alpha
@@ -441,18 +446,95 @@ class Decoder(BatchMixin, codec.Decoder):
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
         times = self._times(pos)
         out: list[Any] = [None] * len(pos)
-        buf = self._buf  # the bytes arr views
-        decode = codec._decode_nav
-        starts = pos.tolist()
-        for s in np.flatnonzero(code == NAV_LLA).tolist():
-            out[s] = decode(buf, starts[s], times[s])
-        for which, make in ((_GGA, _gga), (_RMC, _rmc)):
-            sel = np.flatnonzero(code == which)
-            if len(sel):
-                idx = sel.tolist()
-                for s, f in zip(idx, make(buf, [times[s] for s in idx], self._vals[sel]), strict=True):
-                    out[s] = f
+        for sel, grp in self._groups(arr, pos, code):
+            idx = sel.tolist()
+            for s, f in zip(idx, grp.frames(np.arange(len(idx)), [times[s] for s in idx]), strict=True):
+                out[s] = f
         return out
+
+    def _build_columns(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
+        n = len(pos)
+        group = np.empty(n, np.int16)
+        row = np.empty(n, np.int64)
+        groups: list[Group] = []
+        for sel, grp in self._groups(arr, pos, code):
+            group[sel] = len(groups)
+            row[sel] = np.arange(len(sel))
+            groups.append(grp)
+        return Columns(self._time_array(pos), group, row, groups, [])
+
+    def _groups(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[tuple[np.ndarray, Group]]:
+        """(the items of each kind, their columns): #20 from its payload, GGA and RMC from the numbers
+        the kernel read."""
+        out = []
+        for which in (NAV_LLA, _GGA, _RMC):
+            sel = np.flatnonzero(code == which)
+            if not len(sel):
+                continue
+            if which == NAV_LLA:
+                grp = _nav_group(gather(arr, pos[sel] + 4, _NAV_DTYPE.itemsize).view(_NAV_DTYPE).reshape(-1))
+            elif which == _GGA:
+                grp = _gga_group(self._buf, self._vals[sel])
+            else:
+                grp = _rmc_group(self._vals[sel])
+            out.append((sel, grp))
+        return out
+
+
+# -- the frames of each kind as columns ------------------------------------------------------------------
+_NAV_DTYPE = table_dtype(codec._NAV.format)
+assert _NAV_DTYPE is not None
+(_HOURS, _MINUTE, _SEC, _DAY, _MONTH, _YEAR, _LAT, _LON, _ALT, _SPEED, _TRACK, _VN, _VE, _VU, _HFOM, _VFOM,
+ _HDOP, _VDOP, _NAVMODE, _SVS, _OPMODE, _RESERVED) = _NAV_DTYPE.names or ()  # the fields in wire order
+_MODE_NAMES = np.array(codec._MODES, object)
+
+
+def _nav_group(rec: np.ndarray) -> Group:
+    """#20s (the payload records) as ``codec._decode_nav`` reads each."""
+    hours = rec[_HOURS].astype(np.int64)
+    hour, minute, sec = hours & 0x1F, rec[_MINUTE].astype(np.int64), rec[_SEC].astype(np.float64)
+    year, month, day = rec[_YEAR].astype(np.int64), rec[_MONTH].astype(np.int64), rec[_DAY].astype(np.int64)
+    dates = year * 10000 + month * 100 + day
+    uniq, inv = np.unique(dates, return_inverse=True)
+    mids = [codec._midnight(d // 10000, d // 100 % 100, d % 100) for d in uniq.tolist()]
+    midnight = np.array([np.nan if m is None else m for m in mids], np.float64)[inv.reshape(-1)]
+    valid = ~np.isnan(midnight) & (hour <= 23) & (minute <= 59) & (sec >= 0.0) & (sec < 61.0)
+    utc = np.where(valid, midnight + (hour * 3600 + minute * 60).astype(np.float64) + sec, np.nan)
+    nav, svs = rec[_NAVMODE].astype(np.int64), rec[_SVS].astype(np.int64)
+    columns = {
+        "lat": rec[_LAT], "lon": rec[_LON], "height": rec[_ALT],
+        "vel_enu": np.stack([rec[_VE], rec[_VN], rec[_VU]], axis=1), "speed": rec[_SPEED],
+        "track": rec[_TRACK], "hfom": rec[_HFOM], "vfom": rec[_VFOM],
+        "hdop": rec[_HDOP].astype(np.float64) * 0.1, "vdop": rec[_VDOP].astype(np.float64) * 0.1,
+        "sats": svs & 0x0F, "mode": _MODE_NAMES[nav & 0x1F], "utc": utc,
+        # what goes to ``extra``
+        "hours": hours, "minute": minute, "sec": sec, "day": day, "month": month, "year": year,
+        "nav_mode": nav, "svs": svs, "op_mode": rec[_OPMODE], "reserved": rec[_RESERVED]}
+    return Group(GpsFrame, codec.DEVICE, codec._KIND20, len(rec), columns, frozenset({"utc"}), _nav_frames)
+
+
+def _nav_frames(g: Group, rows: np.ndarray, times: Sequence[float | None]) -> list[GpsFrame]:
+    c = {k: col[rows] for k, col in g.columns.items()}
+    nav, svs = c["nav_mode"], c["svs"]
+    extras = [{"utc_uncorrected": bool(h & 0x20), "hours_reserved": h >> 6, "utc_seconds": s, "nav_mode": m,
+               "confidence": k, "sv_flags": f, "op_mode": o, "reserved": r}
+              for h, s, m, k, f, o, r in zip(c["hours"].tolist(), c["sec"].tolist(), (nav & 0x1F).tolist(),
+                                             (nav >> 5).tolist(), (svs >> 4).tolist(), c["op_mode"].tolist(),
+                                             c["reserved"].tolist(), strict=True)]
+    utc = c["utc"]
+    bad = np.flatnonzero(np.isnan(utc))
+    for j, y, mo, d, h, mi in zip(bad.tolist(), c["year"][bad].tolist(), c["month"][bad].tolist(),
+                                  c["day"][bad].tolist(), (c["hours"][bad] & 0x1F).tolist(),
+                                  c["minute"][bad].tolist(), strict=True):
+        extras[j]["utc_invalid"] = (y, mo, d, h, mi)
+    ve = c["vel_enu"]
+    return build_frames(GpsFrame, len(rows), {
+        "device": repeat(codec.DEVICE), "kind": repeat(codec._KIND20), "t": times, "lat": c["lat"].tolist(),
+        "lon": c["lon"].tolist(), "height": c["height"].tolist(),
+        "vel_enu": list(zip(ve[:, 0].tolist(), ve[:, 1].tolist(), ve[:, 2].tolist(), strict=True)),
+        "speed": c["speed"].tolist(), "track": c["track"].tolist(), "hfom": c["hfom"].tolist(),
+        "vfom": c["vfom"].tolist(), "hdop": c["hdop"].tolist(), "vdop": c["vdop"].tolist(),
+        "sats": c["sats"].tolist(), "mode": c["mode"].tolist(), "utc": _column(utc), "extra": extras})
 
 
 _TALKERS: dict[int, str] = {}
@@ -479,38 +561,68 @@ def _ints(col: np.ndarray) -> list[int | None]:
     return [None if v != v else int(v) for v in col.tolist()]
 
 
-def _talkers(col: np.ndarray) -> list[str]:
-    codes = col.astype(np.int64)
-    names = {c: _talker(c) for c in np.unique(codes).tolist()}
-    return [names[c] for c in codes.tolist()]
+def _names(col: np.ndarray, name: Any) -> np.ndarray:
+    """``name(code)`` of each code of ``col``, called once per distinct code."""
+    uniq, inv = np.unique(col, return_inverse=True)
+    names = np.empty(len(uniq), object)
+    names[:] = [name(c) for c in uniq.tolist()]
+    return names[inv.reshape(-1)]
 
 
-def _gga(buf: bytearray, times: list[float | None], v: np.ndarray) -> list[GpsFrame]:
-    n = len(times)
-    quality = _ints(v[:, 3])
-    height = _column(v[:, 6])
-    stations = [buf[int(a):int(b)].decode("ascii") if b > a else None for a, b in v[:, 9:11].tolist()]
-    extras = [{"talker": t, "quality": q, "geoid_sep": g, "dgps_age": a, "dgps_station": s}
-              for t, q, g, a, s in zip(_talkers(v[:, _NV - 1]), quality, _column(v[:, 7]), _column(v[:, 8]),
-                                       stations, strict=True)]
-    modes = list(map(_gga_mode, quality, [h is not None for h in height]))
-    return build_frames(GpsFrame, n, {
-        "device": repeat(codec.DEVICE), "kind": repeat("GGA"), "t": times, "lat": _column(v[:, 1]),
-        "lon": _column(v[:, 2]), "height": height, "hdop": _column(v[:, 5]), "sats": _ints(v[:, 4]),
-        "mode": modes, "tod": _column(v[:, 0]), "extra": extras})
+_GGA_UNSET = frozenset({"tod", "lat", "lon", "quality", "sats", "hdop", "height", "geoid_sep", "dgps_age"})
+_RMC_UNSET = frozenset({"tod", "lat", "lon", "speed", "track", "utc", "magvar"})
 
 
-def _rmc(buf: bytearray, times: list[float | None], v: np.ndarray) -> list[GpsFrame]:
-    n = len(times)
-    status = ["" if c < 0 else chr(int(c)) for c in v[:, 7].tolist()]
-    faa = [None if c == -2 else ("" if c < 0 else chr(int(c))) for c in v[:, 8].tolist()]
+def _gga_group(buf: bytearray, v: np.ndarray) -> Group:
+    """GGAs from the numbers the kernel read (``_NV`` a row) and the station texts in ``buf``."""
+    stations = np.full(len(v), None, object)
+    for j in np.flatnonzero(v[:, 10] > v[:, 9]).tolist():
+        stations[j] = buf[int(v[j, 9]):int(v[j, 10])].decode("ascii")
+    quality = v[:, 3]
+    has_alt = ~np.isnan(v[:, 6])
+    # the mode of each (quality, altitude given): the few distinct pairs looked up once
+    key = np.where(np.isnan(quality), -1.0, quality) * 2 + has_alt
+    modes = _names(key, lambda k: _gga_mode(None if k < 0 else int(k // 2), bool(k % 2)))
+    columns = {"tod": v[:, 0], "lat": v[:, 1], "lon": v[:, 2], "quality": quality, "sats": v[:, 4],
+               "hdop": v[:, 5], "height": v[:, 6], "geoid_sep": v[:, 7], "dgps_age": v[:, 8],
+               "talker": _names(v[:, _NV - 1], _talker), "dgps_station": stations, "mode": modes}
+    return Group(GpsFrame, codec.DEVICE, "GGA", len(v), columns, _GGA_UNSET, _gga_frames)
+
+
+def _gga_frames(g: Group, rows: np.ndarray, times: Sequence[float | None]) -> list[GpsFrame]:
+    c = {k: col[rows] for k, col in g.columns.items()}
+    extras = [{"talker": t, "quality": q, "geoid_sep": s, "dgps_age": a, "dgps_station": st}
+              for t, q, s, a, st in zip(c["talker"].tolist(), _ints(c["quality"]), _column(c["geoid_sep"]),
+                                        _column(c["dgps_age"]), c["dgps_station"].tolist(), strict=True)]
+    return build_frames(GpsFrame, len(rows), {
+        "device": repeat(codec.DEVICE), "kind": repeat("GGA"), "t": times, "lat": _column(c["lat"]),
+        "lon": _column(c["lon"]), "height": _column(c["height"]), "hdop": _column(c["hdop"]),
+        "sats": _ints(c["sats"]), "mode": c["mode"].tolist(), "tod": _column(c["tod"]), "extra": extras})
+
+
+def _rmc_group(v: np.ndarray) -> Group:
+    """RMCs from the numbers the kernel read."""
+    status = _names(v[:, 7], lambda c: "" if c < 0 else chr(int(c)))
+    faa = _names(v[:, 8], lambda c: None if c == -2 else ("" if c < 0 else chr(int(c))))
+    # the mode of each (status, FAA mode): status + 2 and FAA + 2 (-2: none, -1: empty) in one number
+    modes = _names((v[:, 7] + 2) * 1000 + v[:, 8] + 2, lambda k: _rmc_mode(
+        "" if k < 2000 else chr(int(k // 1000) - 2),
+        None if k % 1000 == 0 else ("" if k % 1000 == 1 else chr(int(k % 1000) - 2))))
+    columns = {"tod": v[:, 0], "lat": v[:, 1], "lon": v[:, 2], "speed": v[:, 3], "track": v[:, 4],
+               "utc": v[:, 5], "magvar": v[:, 6], "status": status, "faa_mode": faa,
+               "talker": _names(v[:, _NV - 1], _talker), "mode": modes}
+    return Group(GpsFrame, codec.DEVICE, "RMC", len(v), columns, _RMC_UNSET, _rmc_frames)
+
+
+def _rmc_frames(g: Group, rows: np.ndarray, times: Sequence[float | None]) -> list[GpsFrame]:
+    c = {k: col[rows] for k, col in g.columns.items()}
     extras = [{"talker": t, "status": s, "magvar": m, "faa_mode": f}
-              for t, s, m, f in zip(_talkers(v[:, _NV - 1]), status, _column(v[:, 6]), faa, strict=True)]
-    return build_frames(GpsFrame, n, {
-        "device": repeat(codec.DEVICE), "kind": repeat("RMC"), "t": times, "lat": _column(v[:, 1]),
-        "lon": _column(v[:, 2]), "speed": _column(v[:, 3]), "track": _column(v[:, 4]),
-        "mode": list(map(_rmc_mode, status, faa)), "utc": _column(v[:, 5]), "tod": _column(v[:, 0]),
-        "extra": extras})
+              for t, s, m, f in zip(c["talker"].tolist(), c["status"].tolist(), _column(c["magvar"]),
+                                    c["faa_mode"].tolist(), strict=True)]
+    return build_frames(GpsFrame, len(rows), {
+        "device": repeat(codec.DEVICE), "kind": repeat("RMC"), "t": times, "lat": _column(c["lat"]),
+        "lon": _column(c["lon"]), "speed": _column(c["speed"]), "track": _column(c["track"]),
+        "mode": c["mode"].tolist(), "utc": _column(c["utc"]), "tod": _column(c["tod"]), "extra": extras})
 
 
 refresh(globals(), nmea_kernels)

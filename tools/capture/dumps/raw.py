@@ -19,11 +19,15 @@ import numpy as np
 
 from drivers import registry
 from drivers.batch import Columns
-from drivers.frames import Frame, GpsFrame
+from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame
 from tools.capture import _kernels
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
+# The frames ``CaptureWriter.decoded_columns`` writes from columns; other groups are handed to it as
+# frame objects, which it writes one by one (GPS fixes: ``codecs.gps_column_payloads`` has their bytes
+# in bulk for when it takes them).
+WRITTEN_IN_BULK: tuple[type, ...] = (ImuFrame, HeadingFrame)
 PIECE = 1 << 22  # bytes convert retimes at once (22 minutes of a 100 Hz IMU-440): memory stays bounded
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
 
@@ -172,7 +176,8 @@ class Retimer:
                 times, f0 = np.append(times, self.t_start), np.append(f0, n)
             if self._mode != k_.BY_BAUD and not st[k_.S_TAGGED] and st[k_.S_FRAMES]:  # placed by the baud
                 self.placement.method += "; no time tag found: every frame by byte offset"
-        placed = Placed(buf, offset, starts, ends, times, f0, cols, t_out, n_out)
+        placed = Placed(buf, offset, starts, ends, times, f0, cols.objects_except(WRITTEN_IN_BULK), t_out,
+                        n_out)
         keep = int(st[k_.S_BASE]) - offset if not finish else len(buf)
         self._data = buf[keep:].copy() if keep < len(buf) else np.empty(0, np.uint8)
         self._carry = cols.take(n_out) if n_out < n else None
@@ -201,6 +206,13 @@ class Retimer:
                 if col.dtype.kind in "iu":
                     has_seq[sel] = True
                     seq[sel] = col[cols.row[sel]]
+            if issubclass(grp.cls, GpsFrame):  # UTC and time of day, NaN where the frame has None
+                for name, has, value in (("utc", has_utc, utc), ("tod", has_tod, tod)):
+                    if name in grp.columns:
+                        v = grp.columns[name][cols.row[sel]].astype(np.float64)
+                        given = ~np.isnan(v) if name in grp.unset else np.ones(len(v), np.bool_)
+                        has[sel] = given
+                        value[sel] = np.where(given, v, 0.0)
             if self._frame is not None and issubclass(grp.cls, self._frame):
                 rated[sel] = True
         for r, j in enumerate(np.flatnonzero(cols.group < 0).tolist()):
