@@ -18,9 +18,12 @@ from hypothesis import strategies as st
 
 from drivers import imu440, registry
 from drivers.clock import counter_step
-from drivers.frames import Frame, GpsFrame, HeadingFrame, ImuFrame
+from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame
 from tests.test_batch_decode_convert import damage
 from tools.capture.codecs import (
+    gps_column_payloads,
+    gps_message,
+    gps_payloads,
     heading_bytes,
     heading_message,
     heading_payloads,
@@ -272,3 +275,63 @@ def test_headings_in_bulk_are_protobufs_bytes(rows: list[tuple], device: str, ki
                                   [f.deviation for f in frames], [f.variation for f in frames])
     starts = [0, *ends[:-1].tolist()]
     assert [blob[a:b].tobytes() for a, b in zip(starts, ends.tolist(), strict=True)] == want
+
+
+
+_vec3 = st.none() | st.tuples(_double, _double, _double)
+_modes = st.sampled_from(["3d", "2d", "dgps-3d", "dead-reckoning", "base", ""])
+
+
+def _bulk(t_ns: np.ndarray, device: str, frames: list[GpsFrame]) -> tuple[np.ndarray, np.ndarray]:
+    return gps_payloads(t_ns, device, [f.lat for f in frames], [f.lon for f in frames],
+                        [f.mode for f in frames], [f.height for f in frames], [f.hfom for f in frames],
+                        [f.vfom for f in frames], [f.vel_enu for f in frames], [f.track for f in frames],
+                        [f.sats for f in frames])
+
+
+@settings(max_examples=200, deadline=None)
+@given(rows=st.lists(st.tuples(_double, _double, _opt, _opt, _opt, _vec3, _opt,
+                               st.none() | st.integers(0, 10**6), _modes, st.integers(0, 2**62)),
+                     min_size=1, max_size=8),
+       device=st.sampled_from(["superstar2", "", "é" * 70]))
+def test_fixes_in_bulk_are_protobufs_bytes(rows: list[tuple], device: str) -> None:
+    """``gps_payloads`` gives ``gps_message``'s bytes for fixes with any field unset, NaN, infinite,
+    -0.0 or huge (a covariance that does not square to a finite number is left out, as one by one)."""
+    frames = [GpsFrame(device, "ss2-20", 0.0, lat=la, lon=lo, height=h, hfom=hf, vfom=vf, vel_enu=v, track=tr,
+                       sats=sv, mode=m) for la, lo, h, hf, vf, v, tr, sv, m, _ in rows]
+    t_ns = np.array([r[-1] for r in rows], np.int64)
+    try:
+        want = [gps_message(f, int(t)).SerializeToString()
+                for f, t in zip(frames, t_ns.tolist(), strict=True)]
+    except OverflowError:  # a figure of merit whose square is no double: an error both ways
+        with pytest.raises(OverflowError):
+            _bulk(t_ns, device, frames)
+        return
+    blob, ends = _bulk(t_ns, device, frames)
+    starts = [0, *ends[:-1].tolist()]
+    assert [blob[a:b].tobytes() for a, b in zip(starts, ends.tolist(), strict=True)] == want
+
+
+@pytest.mark.parametrize("variant", ["", "-damaged", "-headless"])
+def test_gps_groups_in_bulk_are_the_frames_bytes(dumps: dict[str, bytes], variant: str) -> None:
+    """The Superstar II's columns (#20, GGA, RMC) as ``/gps/fix`` bytes: the fixes are the frames that
+    ``CaptureWriter.frame`` puts on ``/gps/fix``, and their bytes ``gps_message``'s."""
+    from tests.test_superstar2 import _mixed_stream
+
+    data = dumps["superstar2" + variant] + b"".join(_mixed_stream(random.Random(4), 200))
+    dec = registry.get("superstar2").batch_decoder()
+    cols = dec.feed_columns(data, 1000.0)
+    assert {g.kind for g in cols.groups} == {"ss2-20", "GGA", "RMC"}
+    for g, grp in enumerate(cols.groups):
+        sel = np.flatnonzero(cols.group == g)
+        t = np.empty(grp.n)
+        t[cols.row[sel]] = cols.t[sel]  # the first-byte time of each row of the group
+        frames = grp.frames(np.arange(grp.n), t.tolist())
+        t_ns = np.rint(t * 1e9).astype(np.int64) + 1_700_000_000_000_000_000
+        fix, blob, ends = gps_column_payloads(t_ns, grp.device, grp.columns, grp.unset)
+        is_fix = [f.lat is not None and f.lon is not None and f.mode not in NO_FIX for f in frames]
+        assert fix.tolist() == is_fix and any(is_fix)
+        want = [gps_message(f, int(ns)).SerializeToString()
+                for f, ns, ok in zip(frames, t_ns.tolist(), is_fix, strict=True) if ok]
+        starts = [0, *ends[:-1].tolist()]
+        assert [blob[a:b].tobytes() for a, b in zip(starts, ends.tolist(), strict=True)] == want

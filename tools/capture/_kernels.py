@@ -132,6 +132,12 @@ def _copy(out, p, src):  # pragma: no cover - compiled
 @numba.njit(cache=True, inline="always")
 def _timestamp(out, p, t_ns):  # pragma: no cover - compiled
     """Field 1, a ``google.protobuf.Timestamp`` of POSIX ns ``t_ns`` (>= 0)."""
+    return _timestamp_as(out, p, 0x0A, t_ns)
+
+
+@numba.njit(cache=True, inline="always")
+def _timestamp_as(out, p, tag, t_ns):  # pragma: no cover - compiled
+    """A ``google.protobuf.Timestamp`` field of tag ``tag``, POSIX ns ``t_ns`` (>= 0)."""
     sec = t_ns // 1_000_000_000
     nanos = t_ns - sec * 1_000_000_000
     body = 0
@@ -139,7 +145,7 @@ def _timestamp(out, p, t_ns):  # pragma: no cover - compiled
         body += 1 + _varint_len(sec)
     if nanos:
         body += 1 + _varint_len(nanos)
-    p = _field(out, p, 0x0A, body)
+    p = _field(out, p, tag, body)
     if sec:
         p = _field(out, p, 0x08, sec)
     if nanos:
@@ -246,6 +252,57 @@ def heading_message(out, t_ns, names, heading, true_north, has_dev, dev, has_var
     bits = values.view(np.uint8).reshape(1, 3, 8)
     return _heading(out, 0, t_ns, names, bits[:, 0:1], true_north, has_dev, bits[:, 1:2], has_var,
                     bits[:, 2:3], 0)
+
+
+@numba.njit(cache=True)
+def location_fixes(t_ns, names, values, has_cov, has_track, has_vel, meta, meta_ends, out,
+                   ends):  # pragma: no cover - compiled
+    """``foxglove.LocationFix`` of each row into ``out`` (the end of each in ``ends``; returns the bytes
+    used), its fields in protobuf's order: latitude, longitude, altitude (``values[j, 0:3]``, doubles as
+    bytes), the diagonal covariance ``values[j, 3:5]`` (east = north, up) where ``has_cov``, the
+    timestamp, ``names`` (the frame_id field's bytes, the same for all), the metadata fields of row j
+    (``meta[meta_ends[j - 1]:meta_ends[j]]``), heading ``values[j, 5]`` where ``has_track``, velocity
+    ``values[j, 6:9]`` where ``has_vel``."""
+    p = 0
+    m0 = 0
+    for j in range(t_ns.shape[0]):
+        for c in range(3):
+            if _nonzero(values, j, c):
+                p = _double(out, p, 0x09 + 8 * c, values, j, c)
+        if has_cov[j]:
+            out[p] = 0x22
+            out[p + 1] = 72
+            p += 2
+            for k in range(9):
+                src = 3 if k == 0 or k == 4 else (4 if k == 8 else -1)
+                for b in range(8):
+                    out[p + b] = values[j, src, b] if src >= 0 else 0
+                p += 8
+            out[p] = 0x28
+            out[p + 1] = 2  # DIAGONAL_KNOWN
+            p += 2
+        p = _timestamp_as(out, p, 0x32, t_ns[j])
+        p = _copy(out, p, names)
+        m1 = meta_ends[j]
+        for b in range(m0, m1):
+            out[p] = meta[b]
+            p += 1
+        m0 = m1
+        if has_track[j]:
+            p = _double(out, p, 0x51, values, j, 5)
+        if has_vel[j]:
+            body = 0
+            for c in range(6, 9):
+                if _nonzero(values, j, c):
+                    body += 9
+            out[p] = 0x5A
+            out[p + 1] = body
+            p += 2
+            for c in range(6, 9):
+                if _nonzero(values, j, c):
+                    p = _double(out, p, 0x09 + 8 * (c - 6), values, j, c)
+        ends[j] = p
+    return p
 
 
 # -- a raw dump's times (dumps.raw.Retimer's rules, over columns) --------------------------------------------

@@ -9,7 +9,7 @@ an origin (the capture's first solution), the body x forward, y left, z up.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable, Mapping
 from typing import Any
 
 import can
@@ -20,7 +20,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
 from drivers import attitude
-from drivers.frames import GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools.capture import _kernels
 from tools.capture.schemas import Heading, Imu
 
@@ -56,14 +56,7 @@ def imu_message(f: ImuFrame, t_ns: int) -> Imu:
 def _pb_string(tag: int, s: str) -> bytes:
     """A proto3 string field (left out when empty)."""
     b = s.encode()
-    if not b:
-        return b""
-    n, head = len(b), bytearray((tag,))
-    while n >= 0x80:
-        head.append((n & 0x7F) | 0x80)
-        n >>= 7
-    head.append(n)
-    return bytes(head) + b
+    return _pb_bytes(tag, b) if b else b""
 
 
 def _bits(col: Any, n: int, width: int) -> np.ndarray:
@@ -190,6 +183,128 @@ def gps_message(f: GpsFrame, t_ns: int) -> LocationFix:
     if f.sats is not None:
         msg.metadata.add(key="sats", value=str(f.sats))
     return msg
+
+
+def gps_payloads(t_ns: np.ndarray, device: str, lat: Any, lon: Any, mode: Any, height: Any = None,
+                 hfom: Any = None, vfom: Any = None, vel_enu: Any = None, track: Any = None, sats: Any = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``gps_message(...).SerializeToString()`` of many fixes of one device at once, the same bytes,
+    without building the messages: (all the bytes, the end of each message). ``lat``, ``lon`` (rad) and
+    ``mode`` (its name) of each; the optional fields an array (all set), a sequence with Nones, or None
+    (none set); ``vel_enu`` (n, 3) or a sequence of triples and Nones."""
+    n = len(t_ns)
+    has_vel, vel = np.zeros(n, np.bool_), np.zeros((n, 3))
+    if isinstance(vel_enu, np.ndarray):
+        has_vel[:], vel[:] = True, vel_enu
+    elif vel_enu is not None:
+        for j, v in enumerate(vel_enu):
+            if v is not None:
+                has_vel[j], vel[j] = True, v
+    return _location_fixes(t_ns, device, lat, lon, mode, _present(height, n), _present(hfom, n),
+                           _present(vfom, n), (has_vel, vel), _present(track, n), _present(sats, n))
+
+
+GPS_COLUMNS = ("height", "hfom", "vfom", "vel_enu", "track", "sats")  # the optional fields a fix's bytes use
+
+
+def gps_column_payloads(t_ns: np.ndarray, device: str, columns: Mapping[str, np.ndarray],
+                        unset: Collection[str] = ()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A GPS frame group's columns (``drivers.batch.Group``: NaN stands for None in the columns of
+    ``unset``, a column not there is None throughout) as ``writer.frame`` writes them: (the rows that
+    are fixes, which go onto ``/gps/fix``, their ``gps_message`` bytes, the end of each). The other rows
+    (no position, or a mode that is no fix) are logged as frames."""
+    n = len(t_ns)
+
+    def given(name: str) -> tuple[np.ndarray, np.ndarray]:
+        col = columns.get(name)
+        if col is None:
+            return np.zeros(n, np.bool_), np.zeros((n, 3) if name == "vel_enu" else n)
+        if name not in unset:
+            return np.ones(n, np.bool_), col
+        has = ~np.isnan(col) if col.ndim == 1 else ~np.isnan(col).any(axis=1)
+        return has, np.where(has if col.ndim == 1 else has[:, None], col, 0)
+
+    mode = np.asarray(columns["mode"], object)
+    has_lat, _ = given("lat")
+    has_lon, _ = given("lon")
+    fix = has_lat & has_lon & ~np.isin(mode, list(NO_FIX))
+    rows = np.flatnonzero(fix)
+    opt = [given(name) for name in GPS_COLUMNS]
+    opt = [(h[rows], v[rows]) for h, v in opt]
+    blob, ends = _location_fixes(np.asarray(t_ns)[rows], device, columns["lat"][rows], columns["lon"][rows],
+                                 mode[rows], *opt)
+    return fix, blob, ends
+
+
+def _location_fixes(t_ns: Any, device: str, lat: Any, lon: Any, mode: Any, height: tuple, hfom: tuple,
+                    vfom: tuple, vel: tuple, track: tuple, sats: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """``gps_payloads`` with each optional field as (set, values)."""
+    n = len(t_ns)
+    values = np.zeros((n, 9))
+    with np.errstate(over="ignore"):  # math.degrees of a huge angle is inf too
+        values[:, 0] = np.degrees(np.asarray(lat, np.float64))  # math.degrees, the same double
+        values[:, 1] = np.degrees(np.asarray(lon, np.float64))
+    values[:, 2] = np.where(height[0], height[1], np.nan)
+    hs = np.asarray(hfom[1], np.float64) / math.sqrt(2.0)
+    vf = np.asarray(vfom[1], np.float64)
+    has_cov = hfom[0] & vfom[0] & np.isfinite(hs) & np.isfinite(vf)
+    if has_cov.any():  # squared as Python squares them (C pow, which differs from x * x in the last bit)
+        values[has_cov, 3] = [x ** 2 for x in hs[has_cov].tolist()]
+        values[has_cov, 4] = [x ** 2 for x in vf[has_cov].tolist()]
+    has_track = np.asarray(track[0], np.bool_)
+    values[:, 5] = np.where(has_track, track[1], 0.0)
+    has_vel = np.asarray(vel[0], np.bool_)
+    values[:, 6:9] = np.where(has_vel[:, None], vel[1], 0.0)
+    sv = [int(x) if k else None for k, x in zip(np.asarray(sats[0]).tolist(), np.asarray(sats[1]).tolist(),
+                                               strict=True)]
+    meta, meta_ends = _metadata(np.asarray(mode, object).tolist(), sv)
+    names = _frame_id(device)
+    out = np.empty(n * (len(names) + 180) + len(meta), np.uint8)
+    ends = np.empty(n, np.int64)
+    bits = np.ascontiguousarray(values).view(np.uint8).reshape(n, 9, 8)
+    used = _kernels.location_fixes(np.asarray(t_ns, np.int64), names, bits, has_cov, has_track, has_vel, meta,
+                                   meta_ends, out, ends)
+    return out[:used], ends
+
+
+def _pb_bytes(tag: int, b: bytes) -> bytes:
+    """A length-delimited field, present even when empty (a submessage)."""
+    n, head = len(b), bytearray((tag,))
+    while n >= 0x80:
+        head.append((n & 0x7F) | 0x80)
+        n >>= 7
+    head.append(n)
+    return bytes(head) + b
+
+
+_meta_of: dict[tuple[str, int | None], bytes] = {}
+
+
+def _metadata(modes: list[str], sats: list[int | None]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``metadata`` fields of ``gps_message`` (mode, and sats where given) of each row, as one
+    array of bytes and the end of each row's."""
+    parts = []
+    for key in zip(modes, sats, strict=True):
+        b = _meta_of.get(key)
+        if b is None:
+            mode, sv = key
+            b = _pb_bytes(0x4A, _pb_string(0x0A, "mode") + _pb_string(0x12, mode))
+            if sv is not None:
+                b += _pb_bytes(0x4A, _pb_string(0x0A, "sats") + _pb_string(0x12, str(sv)))
+            _meta_of[key] = b
+        parts.append(b)
+    ends = np.cumsum([len(b) for b in parts], dtype=np.int64) if parts else np.zeros(0, np.int64)
+    return np.frombuffer(b"".join(parts), np.uint8), ends
+
+
+_frame_ids: dict[str, np.ndarray] = {}
+
+
+def _frame_id(device: str) -> np.ndarray:
+    names = _frame_ids.get(device)
+    if names is None:
+        names = _frame_ids[device] = np.frombuffer(_pb_string(0x3A, device), np.uint8)
+    return names
 
 
 def solution_fix(s: SolutionFrame, t_ns: int) -> LocationFix:
