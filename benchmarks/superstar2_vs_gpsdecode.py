@@ -3,11 +3,19 @@
     python benchmarks/superstar2_vs_gpsdecode.py [--minutes 60] [--runs 7]
 
 Streams of a one-hour drive: "mixed" is what the rig's port carries at 1 Hz (message #20, GGA, RMC);
-"binary" is #20 alone. Ours: the streaming ``Decoder.feed`` in 4 kB reads, in this process, and the batch
-decoder (``drivers.superstar2.batch``, what ``navhil convert`` uses) fed the whole stream: the same
-frames and statistics, resync included. gpsdecode: ``gpsdecode -j`` as a subprocess, bytes on stdin,
-wall time including its start-up (about 1.5 ms here) and its JSON output. They run in turn, best of
-``--runs`` each.
+"binary" is #20 alone. Ours, in this process: the streaming ``Decoder.feed`` in 4 kB reads; the batch
+decoder (``drivers.superstar2.batch``) fed the whole stream, handing out frame objects (``feed``); and
+the same decoder handing out columns (``feed_columns``: each kind's fields as arrays, no frame objects),
+which is what ``navhil convert`` takes. All three give the same frames and statistics, resync included.
+gpsdecode: ``gpsdecode -j`` as a subprocess, bytes on stdin, wall time including its start-up (about
+1.5 ms here) and its JSON output. Every one runs in turn, ``--runs`` times; printed are the best and the
+median of each and the ratios of gpsdecode's to ours (best to best, median to median), since gpsdecode's
+time as a subprocess moves most between runs.
+
+Which comparison is fair: gpsdecode decodes every sentence into its fields and prints them, so a
+consumer has each fix as a record it can read. Our frames row does the same (a ``GpsFrame`` per message
+with every field and ``extra``); the columns row stops at arrays of the fields, which is all convert
+needs, and is the lighter job.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import argparse
 import calendar
 import math
 import shutil
+import statistics
 import subprocess
 import time
 from collections.abc import Callable
@@ -64,6 +73,11 @@ def ours_batch(data: bytes) -> int:
     return len(dec.feed(data)) + len(dec.finish())
 
 
+def ours_columns(data: bytes) -> int:
+    dec = BatchDecoder()
+    return len(dec.feed_columns(data)) + len(dec.finish())
+
+
 def gpsdecode(exe: str) -> Callable[[bytes], int]:
     def run(data: bytes) -> int:
         out = subprocess.run([exe, "-j"], input=data, capture_output=True, check=True).stdout
@@ -84,27 +98,37 @@ def main() -> None:
     args = ap.parse_args()
     exe = shutil.which("gpsdecode")
     secs = int(args.minutes * 60)
+    runners: list[tuple[str, Callable[[bytes], int]]] = [
+        ("streaming", ours), ("batch frames", ours_batch), ("batch columns", ours_columns)]
+    if exe is not None:
+        runners.append(("gpsdecode", gpsdecode(exe)))
+    else:
+        print("gpsdecode: not installed (Debian gpsd-clients)")
     for name, nmea in (("mixed", True), ("binary", False)):
         data = drive(secs, nmea)
         mb = len(data) / 1e6
-        t = tb = tg = math.inf
-        n = nb = ng = 0
+        times: dict[str, list[float]] = {r: [] for r, _ in runners}
+        counts: dict[str, int] = {}
+        for _, fn in runners:  # once unmeasured: imports, numba's cached kernels loaded
+            fn(data)
         for _ in range(args.runs):  # in turn, so a busy machine slows all alike
-            dt, n = timed(ours, data)
-            t = min(t, dt)
-            dt, nb = timed(ours_batch, data)
-            tb = min(tb, dt)
-            if exe is not None:
-                dt, ng = timed(gpsdecode(exe), data)
-                tg = min(tg, dt)
-        assert nb == n, "the batch decoder gives the streaming decoder's frames"
-        line = (f"{name:6s} {mb:.2f} MB | streaming {mb / t:6.2f} MB/s {t * 1e3:7.1f} ms | "
-                f"batch {mb / tb:6.2f} MB/s {tb * 1e3:7.1f} ms ({n} frames) | ")
-        if exe is None:
-            print(line + "gpsdecode: not installed (Debian gpsd-clients)")
-            continue
-        print(line + f"gpsdecode {mb / tg:6.2f} MB/s {tg * 1e3:7.1f} ms ({ng} TPV) | "
-                     f"streaming/gpsdecode {tg / t:.2f}x, batch/gpsdecode {tg / tb:.2f}x")
+            for r, fn in runners:
+                dt, counts[r] = timed(fn, data)
+                times[r].append(dt)
+        assert counts["batch frames"] == counts["batch columns"] == counts["streaming"], \
+            "the batch decoder gives the streaming decoder's frames"
+        print(f"{name}: {mb:.2f} MB, {counts['streaming']} frames, {args.runs} runs each in turn")
+        g = times.get("gpsdecode")
+        for r, _ in runners:
+            best, med = min(times[r]), statistics.median(times[r])
+            line = (f"  {r:13s} best {best * 1e3:7.1f} ms {mb / best:6.2f} MB/s | median {med * 1e3:7.1f} ms"
+                    f" | spread {max(times[r]) / best:.2f}x")
+            if g is not None and r != "gpsdecode":
+                line += (f" | gpsdecode/ours best {min(g) / best:.2f}x, median "
+                         f"{statistics.median(g) / med:.2f}x")
+            elif r == "gpsdecode":
+                line += f" ({counts[r]} TPV)"
+            print(line)
 
 
 if __name__ == "__main__":

@@ -296,7 +296,8 @@ class Columns:
         renumber = np.full(len(self.groups), -1, np.int16)
         renumber[keep] = np.arange(len(keep))
         group[~objects] = renumber[self.group[~objects]]
-        return Columns(self.t, group, row, [self.groups[g] for g in keep], [out[j] for j in where.tolist()])
+        frames: list[Frame] = [out[j] for j in where.tolist()]  # type: ignore[misc]  # every one set above
+        return Columns(self.t, group, row, [self.groups[g] for g in keep], frames)
 
     def frame(self, j: int) -> Frame:
         """Frame j as an object (as ``feed`` gives it)."""

@@ -5,7 +5,11 @@ GGA and RMC it reads itself, field by field, into numbers (no Python object per 
 in the plain spelling the receiver prints (digits, one point, a sign where one may be; at most 15
 digits) is the double ``float`` gives, as an integer over an exact power of ten, and the range checks of
 ``nmea_sentences`` (angles, time of day, date) are the same. A sentence spelled any other way, VTG, GSA,
-requests and the other binary messages go through the streaming ``_read``."""
+requests and the other binary messages go through the streaming ``_read``.
+
+What the kernel recorded comes out per kind as a ``Group`` of columns (``feed_columns``, what convert
+takes: #20's payload fields as arrays, GGA's and RMC's numbers with NaN where a field was empty), and
+``feed``'s frames are built from the same columns, so the two cannot differ."""
 
 from __future__ import annotations
 
@@ -482,8 +486,9 @@ class Decoder(BatchMixin, codec.Decoder):
 
 
 # -- the frames of each kind as columns ------------------------------------------------------------------
-_NAV_DTYPE = table_dtype(codec._NAV.format)
-assert _NAV_DTYPE is not None
+_nav_dtype = table_dtype(codec._NAV.format)
+assert _nav_dtype is not None
+_NAV_DTYPE: np.dtype = _nav_dtype
 (_HOURS, _MINUTE, _SEC, _DAY, _MONTH, _YEAR, _LAT, _LON, _ALT, _SPEED, _TRACK, _VN, _VE, _VU, _HFOM, _VFOM,
  _HDOP, _VDOP, _NAVMODE, _SVS, _OPMODE, _RESERVED) = _NAV_DTYPE.names or ()  # the fields in wire order
 _MODE_NAMES = np.array(codec._MODES, object)
