@@ -448,13 +448,13 @@ class Decoder(BatchMixin, codec.Decoder):
         self._vals = np.empty((cap, _NV), np.float64)
 
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
-        times = self._times(pos)
-        out: list[Any] = [None] * len(pos)
+        times = np.empty(len(pos), object)
+        times[:] = self._times(pos)
+        out = np.empty(len(pos), object)
         for sel, grp in self._groups(arr, pos, code):
-            idx = sel.tolist()
-            for s, f in zip(idx, grp.frames(np.arange(len(idx)), [times[s] for s in idx]), strict=True):
-                out[s] = f
-        return out
+            out[sel] = grp.frames(np.arange(len(sel)), times[sel].tolist())
+        frames: list[Frame] = out.tolist()
+        return frames
 
     def _build_columns(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
         n = len(pos)
@@ -556,14 +556,26 @@ def _talker(code: float) -> str:
 
 def _column(col: np.ndarray) -> list[float | None]:
     """A column of numbers with NaN for an empty field: floats, None where empty."""
-    values: list[float | None] = col.tolist()
-    if np.isnan(col).any():
-        values = [None if v != v else v for v in values]
-    return values
+    return _unset(col, col)
 
 
 def _ints(col: np.ndarray) -> list[int | None]:
-    return [None if v != v else int(v) for v in col.tolist()]
+    """A column of whole numbers with NaN for an empty field: ints, None where empty."""
+    return _unset(col, np.where(np.isnan(col), 0.0, col).astype(np.int64))
+
+
+def _unset(col: np.ndarray, values: np.ndarray) -> list[Any]:
+    """``values`` as Python numbers, None where ``col`` is NaN (most columns have none or all)."""
+    empty = np.isnan(col)
+    if not empty.any():
+        out: list[Any] = values.tolist()
+        return out
+    if empty.all():
+        return [None] * len(col)
+    out = values.tolist()
+    for j in np.flatnonzero(empty).tolist():
+        out[j] = None
+    return out
 
 
 def _names(col: np.ndarray, name: Any) -> np.ndarray:
