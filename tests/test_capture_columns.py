@@ -194,6 +194,25 @@ def test_the_kernel_places_frames_as_the_per_frame_rules_do(dumps: dict[str, byt
                 assert got_r.placement.clamped > len(got) // 2
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_gps_columns_are_placed_as_the_frames(seed: int) -> None:
+    """The Superstar II's mixed port (#20, GGA with a time of day only, RMC with a date, and GSA, #23
+    and #33 that the streaming reader decodes), damaged and cut: the UTC and time of day the retimer
+    reads from the columns place every message where the per-frame rules place it."""
+    from tests.test_superstar2 import _mixed_stream
+
+    rng = random.Random(seed)
+    data = damage(b"".join(_mixed_stream(rng, 300)), rng)
+    data = data[len(data) // 7:]  # a GGA first, dated only by a later fix
+    for kw in ({}, {"utc_origin": 1.7e9}):
+        for piece in (1 << 16, 997):
+            got_r, want_r = Retimer("superstar2", 19200, **kw), PerFrameRetimer("superstar2", 19200, **kw)
+            got, want = _fed(got_r, data, piece), _fed(want_r, data, piece)
+            assert got == want and got_r.placement == want_r.placement and got_r.stats == want_r.stats
+            if kw:
+                assert got_r.placement.tagged > 600
+
+
 def _s0(k: int) -> bytes:
     """An S0 packet: no counter, so no time tag for the IMU-440's dump timing."""
     return imu440.encode(ImuFrame("imu440", "S0", None, (0.01 * k, 0.2, -9.8), (0.01, 0.002, 0.03),
