@@ -5,7 +5,8 @@ IMU-440 S1 at 100 Hz (115200 baud), Superstar II #20 at 1 Hz (19200), KVH HDM at
 46 s into the drive so that the GPS has a fix and the fusion runs. Side by side, one after the other:
 
 - ``bare``: the floor. A process with one ``TimedReader`` thread per port that only reads (and decodes
-  the IMU for its stamps): what reading the ports costs at all.
+  the IMU for its stamps): what reading the ports costs at all. ``bare-settled`` reads the same way with
+  settled reads, as the logger does without ``--can-out`` (a message in one or two reads).
 - ``log``: ``navhil log --method none`` (raw + decoded channels, flushed every second).
 - ``kf`` (or any other fusion method's name): ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
 
@@ -14,7 +15,9 @@ machine's other load (it is shared) weighs on them alike; by default ``bare`` be
 ``bare`` beside ``kf``.
 
 CPU = process time (user + system, all threads) / wall time over the streaming window, as a share of
-one core; the goal is under 10 %. Stamp error = an IMU frame's ``t`` minus when its first byte was
+one core; the goal is under 10 %, and the logger with ``kf`` at most 1.3x ``bare``. ``--threads`` adds
+each thread's share (the main thread first, then the readers in the order started: IMU-440, Superstar
+II, KVH). Stamp error = an IMU frame's ``t`` minus when its first byte was
 scheduled onto the line (includes the writer's lateness); p50 / p99 / max in ms. If the GIL hurt the
 logger's reader threads (a reader waiting for the decoding thread), its p99 would stand out from the
 bare reader's.
@@ -59,13 +62,27 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICK
 
 
-def bare_read(paths: dict[str, str], stop: Any, stamps_out: str) -> None:
-    """The floor: one reader thread per port, reads thrown away; IMU stamps as (seq, t) to a file."""
+def thread_seconds(pid: int) -> dict[int, float]:
+    """User + system time of each thread of ``pid`` (s), by thread id (ids grow in the order the
+    threads were started: the main thread's is ``pid``)."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended between the listing and the read
+            continue
+        out[int(task.name)] = (int(fields[11]) + int(fields[12])) / TICK
+    return out
+
+
+def bare_read(paths: dict[str, str], stop: Any, stamps_out: str, settle: bool = False) -> None:
+    """The floor: one reader thread per port, reads thrown away; IMU stamps as (seq, t) to a file.
+    ``settle``: settled reads, as the logger reads without CAN output (``drivers.ports.TimedReader``)."""
     imu: list[tuple[int, float]] = []
 
     def read(name: str, path: str) -> None:
         baud = registry.get(name).baud
-        reader = ports.TimedReader(ports.open_serial(path, baud), baud)
+        reader = ports.TimedReader(ports.open_serial(path, baud), baud, settle=settle)
         dec = imu440.Decoder(baud) if name == "imu440" else None
         while not stop.is_set():
             data, t = reader.read()
@@ -112,10 +129,11 @@ class Variant:
         self.out = tmp / f"{file}.mcap"
         kind, _, tree = kind.partition("@")
         root = Path(tree).resolve() if tree else ROOT
-        if kind == "bare":
+        if kind in ("bare", "bare-settled"):
             ctx = mp.get_context("fork")
             self.stop = ctx.Event()
-            self.proc = ctx.Process(target=bare_read, args=(paths, self.stop, str(self.stamps_file)))
+            self.proc = ctx.Process(target=bare_read, args=(paths, self.stop, str(self.stamps_file),
+                                                            kind == "bare-settled"))
             self.proc.start()
         else:
             method = "none" if kind == "log" else kind
@@ -134,7 +152,7 @@ class Variant:
     def finish(self) -> tuple[np.ndarray, int]:
         """(seq, t) of the IMU frames it stamped, and the solutions it logged."""
         try:
-            if self.kind == "bare":
+            if self.kind.startswith("bare"):
                 self.stop.set()
                 self.proc.join(15)
                 return np.load(self.stamps_file), 0
@@ -163,20 +181,23 @@ def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int) -
     writers = [w for v in variants for w in v.stream(streams, t0)]
     time.sleep(max(0.0, t0 - time.monotonic()))
     c0, w0 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
+    th0 = [thread_seconds(v.pid) for v in variants]
     time.sleep(seconds)
     c1, w1 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
+    th1 = [thread_seconds(v.pid) for v in variants]
     for w in writers:
         w.join(5)
     time.sleep(0.5)
     out = {}
-    for v, a, b in zip(variants, c0, c1, strict=True):
+    for v, a, b, ta, tb in zip(variants, c0, c1, th0, th1, strict=True):
         seq_t, solutions = v.finish()
         # the drive's S1 counter is the sample index; its first byte was scheduled at t0 + (t_k - START)
         sched = t0 + d.imu.t[seq_t[:, 0].astype(int)] - START
         err_ms = (seq_t[:, 1] - sched) * 1e3
         out[v.kind] = {"cpu": (b - a) / (w1 - w0), "frames": len(seq_t),
                        "p50": float(np.percentile(err_ms, 50)), "p99": float(np.percentile(err_ms, 99)),
-                       "max": float(err_ms.max()), "solutions": solutions}
+                       "max": float(err_ms.max()), "solutions": solutions,
+                       "threads": [(tb[k] - ta.get(k, 0.0)) / (w1 - w0) for k in sorted(tb)]}
     return out
 
 
@@ -185,6 +206,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="streaming window per round (s)")
     ap.add_argument("--rounds", default="bare+log,bare+kf",
                     help="comma-separated rounds; in a round, variants joined by + run at the same time")
+    ap.add_argument("--threads", action="store_true",
+                    help="also each thread's CPU (% of a core, main thread first, then in the order started)")
     args = ap.parse_args()
     scenario = scenario_from_dict({
         "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
@@ -204,6 +227,8 @@ def main() -> None:
                 ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
                 print(f"{run:<6d} {kind:18} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
                       f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
+                if args.threads:
+                    print(f"{'':6} {'  threads':18} " + " ".join(f"{100 * c:.1f}" for c in r["threads"]))
             print(f"       (load average {os.getloadavg()[0]:.1f} after the round)", flush=True)
 
 
