@@ -67,7 +67,8 @@ class DeliveryGranularity:
     A port that delivers bytes as they come shows about 0 (while a message is on the line, each read's
     bytes fill the wait before it); one that holds bytes back, as a USB adapter's latency timer does (16
     ms by default), shows about that period less the bytes' line time, since every read then waits for
-    it. First-byte stamps (read time minus line time) are off by up to that much."""
+    it. First-byte stamps (read time minus line time) are off by up to that much. Settled reads are only
+    counted (``count``): the logger reads unsettled until the port is judged."""
 
     def __init__(self, byte_time: float) -> None:
         self.byte_time = byte_time
@@ -81,6 +82,17 @@ class DeliveryGranularity:
         if self._last is not None:
             self._waits.append(max(0.0, t_read - self._last - n_bytes * self.byte_time))
         self._last = t_read
+
+    def count(self) -> None:
+        """One settled read (``TimedReader``): counted, not judged. It waits for a message's rest itself,
+        so the time between reads says nothing of how the port hands bytes over."""
+        self.reads += 1
+        self._last = None
+
+    @property
+    def judged(self) -> bool:
+        """Enough reads to give a value."""
+        return len(self._waits) >= GRANULARITY_READS
 
     @property
     def value(self) -> float | None:
@@ -96,6 +108,11 @@ def _reason(e: Exception) -> str:
     return text.splitlines()[0] if text else type(e).__name__
 
 
+SETTLE_BYTES = 40  # a settled read waits until this many bytes could have come after its first ...
+SETTLE_MAX = 0.02  # ... but never longer (s): a slow port's message still comes in a few reads
+SETTLE_GAP = 2.0  # byte times: bytes stamped later than this after the read's end came after a pause
+
+
 class TimedReader:
     """Reads what a port has and says when its first byte arrived (seconds on ``clock``).
 
@@ -106,17 +123,30 @@ class TimedReader:
     """
 
     def __init__(self, port: serial.SerialBase, baud: int | None = None, clock: Clock = time.monotonic,
-                 max_read: int = 4096) -> None:
+                 max_read: int = 4096, settle: bool = False, sleep: Callable[[float], None] = time.sleep
+                 ) -> None:
         self.port = port
+        self.sleep = sleep  # the settle wait (on ``clock``'s time)
         baud = baud or port.baudrate
         self.baud = baud
         self.byte_time = 10.0 / baud if baud else 0.0
         self.clock = clock
         self.max_read = max_read
+        # ``settle``: after the first byte of a read, wait until SETTLE_BYTES more could have come (at most
+        # SETTLE_MAX) and take them in the same read, so a message comes in one or two reads, not one
+        # every few bytes (``_settled``)
+        self.settle = 0.0
+        self.settle_reads(settle)
         self.last_empty = clock()
         self._line_free = -math.inf  # when the previous read's bytes were through the line (s)
         self.bytes_read = 0
         self.read_before_empty = 0
+        self._held: tuple[bytes, float, float] | None = None  # a settled read's later bytes, see _settled
+        self.settled_first: int | None = None  # bytes in when the last read woke, if it was settled
+
+    def settle_reads(self, on: bool) -> None:
+        """Settled reads on or off (see ``__init__``)."""
+        self.settle = min(SETTLE_BYTES * self.byte_time, SETTLE_MAX) if on else 0.0
 
     def read(self) -> tuple[bytes, float]:
         """Block up to the port's timeout for data; return (bytes, arrival time of the first byte).
@@ -127,6 +157,10 @@ class TimedReader:
     def receive(self) -> tuple[bytes, float, float]:
         """As ``read``, and the time the read returned the bytes (for empty bytes: when the port was
         found empty, as the stamp)."""
+        self.settled_first = None
+        if self._held is not None:  # bytes a settled read found after a pause: a read of their own
+            held, self._held = self._held, None
+            return held
         try:
             first = self.port.read(1)
             if not first:
@@ -134,23 +168,63 @@ class TimedReader:
                 self.read_before_empty = self.bytes_read
                 return b"", self.last_empty, self.last_empty
             waiting = self.port.in_waiting
+            if self.settle:
+                return self._settled(first, waiting)
             rest = self.port.read(min(waiting, self.max_read - 1)) if waiting else b""
         except (serial.SerialException, OSError) as e:
             raise PortError(f"{self.port.name}: {_reason(e)}") from None
         now = self.clock()
         data = first + rest
-        line_time = len(data) * self.byte_time
+        t_first = self._stamp(len(data), now)
+        if not waiting:
+            self.last_empty = now  # the port was drained by this read
+            self.read_before_empty = self.bytes_read
+        return data, t_first, now
+
+    def _stamp(self, n: int, now: float) -> float:
+        """The first-byte time of ``n`` bytes that were in by ``now``, and the line's state after them."""
+        line_time = n * self.byte_time
         # A read that waited (a busy thread, the GIL) holds more bytes, and "read time minus line time"
         # can then fall before the previous read's bytes were through; its first byte came after them.
         # Bytes that come faster than the baud (a pty, an adapter, the wrong baud) would push that bound
         # past the clock: no byte arrived after the read that returned it.
         t_first = min(max(now - line_time, self.last_empty, self._line_free), now)
         self._line_free = min(t_first + line_time, now)
-        self.bytes_read += len(data)
+        self.bytes_read += n
+        return t_first
+
+    def _settled(self, first: bytes, waiting: int) -> tuple[bytes, float, float]:
+        """A settled read: the first byte and the ``waiting`` bytes behind it are stamped as any read
+        (read time minus line time), then the read waits until the settle time after that first byte
+        and takes what came meanwhile too. Those later bytes join the read only when they went on
+        without a pause: stamped as a read of their own, they would begin within ``SETTLE_GAP`` byte
+        times of the end of the first bytes on the line, so spread on from there (``drivers.stream``)
+        each byte keeps about the time it would have had. Otherwise (a pause, a new message, a thread
+        that woke late) they are a read of their own, returned next."""
+        now = self.clock()
+        n0 = self.settled_first = 1 + min(waiting, self.max_read - 1)
+        t_first = self._stamp(n0, now)
         if not waiting:
-            self.last_empty = now  # the port was drained by this read
+            self.last_empty = now
             self.read_before_empty = self.bytes_read
-        return data, t_first, now
+        wait = t_first + self.settle - now
+        if wait > 0:
+            self.sleep(wait)
+        try:
+            data = first + self.port.read(min(self.port.in_waiting, self.max_read - 1))  # all there is
+        except (serial.SerialException, OSError) as e:
+            raise PortError(f"{self.port.name}: {_reason(e)}") from None
+        later = self.clock()
+        if len(data) == n0:  # nothing came in the wait: the port was found empty
+            self.last_empty = later
+            self.read_before_empty = self.bytes_read
+            return data, t_first, later
+        line_free = self._line_free
+        t_more = self._stamp(len(data) - n0, later)
+        if t_more > line_free + SETTLE_GAP * self.byte_time:
+            self._held = (data[n0:], t_more, later)
+            return data[:n0], t_first, now
+        return data, t_first, later
 
     def chunks(self, until: float | None = None) -> Iterator[tuple[bytes, float]]:
         """Each non-empty read as (bytes, arrival time of the first byte), until ``clock`` passes

@@ -99,12 +99,17 @@ class SerialReader(threading.Thread):
     """Reads ``device``'s port at ``url``. With ``setup`` it first finds and configures the device
     (``device_setup``) at ``baud`` and ``rate_hz``; every read, during setup too, goes onto ``out``.
     Once setup is over, bytes that come faster than the port's baud carries them are reported
-    (``drivers.ports.LineRateCheck``), once per baud.
+    (``drivers.ports.LineRateCheck``), once per baud, and ``settle`` makes reads settled (a message in
+    one or two reads: ``drivers.ports.TimedReader``).
     The port is opened here, so a port that cannot be opened at start is the caller's error."""
 
     def __init__(self, device: str, url: str, baud: int, rate_hz: float, out: queue.SimpleQueue,
-                 stop: threading.Event, setup: bool = True) -> None:
+                 stop: threading.Event, setup: bool = True, settle: bool = True) -> None:
         super().__init__(name=f"read {device}", daemon=True)
+        # settled reads (``drivers.ports.TimedReader``) once set up and once the port's delivery
+        # granularity is judged, which takes reads of its own (``DeliveryGranularity``)
+        self.settle = settle
+        self._settle_due = False
         self.device, self.url, self.baud, self.rate_hz = device, url, baud, rate_hz
         self.configured_baud = baud  # where a search starts, also after a loss in the middle of one
         self.out, self.stop, self.setup = out, stop, setup
@@ -148,7 +153,13 @@ class SerialReader(threading.Thread):
             self.quiet = self._reader.last_empty
         else:
             self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
-            self._delivery.add(t_read, len(data))
+            if self._reader.settled_first is None:
+                self._delivery.add(t_read, len(data))
+                if self._settle_due and self._delivery.judged:  # the port judged: settled from now on
+                    self._settle_due = False
+                    self._reader.settle_reads(True)
+            else:
+                self._delivery.count()
             n = self._delivery.reads
             if n % GRANULARITY_EVERY == 0 or n == GRANULARITY_READS + 1:  # first judged, then now and then
                 self._tell_delivery(t_read)
@@ -193,11 +204,16 @@ class SerialReader(threading.Thread):
 
     def _set_up(self, search: bool) -> SetupResult | None:
         self._judging = False
+        self._settle_due = False
+        self._reader.settle_reads(False)
         try:
             return self._set_up_device(search)
         finally:
             self._judging = True
             self._rate = LineRateCheck(self._reader)  # a window of the baud the port stays at
+            # a message in one or two reads instead of one every few bytes: fewer wake-ups here and
+            # fewer reads for the recorder; not during setup, whose baud changes start a new reader
+            self._settle_due = self.settle
 
     def _set_up_device(self, search: bool) -> SetupResult | None:
         plan = self.plan
@@ -220,6 +236,7 @@ class SerialReader(threading.Thread):
         self._port = reopen(lambda: ports.open_serial(self.url, self.baud), self.stop)
         self.low_latency = ports.set_low_latency(self._port)
         self._new_reader()
+        self._settle_due = self.settle  # once the port is judged again; a setup that follows waits too
 
     def close(self) -> None:
         """Close the port (a reader that is never started must be closed by its owner)."""

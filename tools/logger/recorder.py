@@ -597,7 +597,10 @@ def _start_readers(session: Session, out: queue.SimpleQueue,
     readers: list[SerialReader | CanReader] = []
     try:
         for d, spec in session.devices.items():
-            readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup))
+            # with CAN output each read goes at once: the output's latency is promised; without it a
+            # read waits for the rest of its message, which costs fewer wake-ups and reads
+            readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup,
+                                        settle=session.can_out is None))
         if session.can:
             readers.append(CanReader(session.can, out, stop))
     except ports.PortError:
@@ -784,7 +787,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 status_file.write(live, now, t_start)
                 next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
             if pace and (rest := pace - (time.monotonic() - woke)) > 0:
-                stop.wait(rest)
+                time.sleep(rest)  # cheaper than stop.wait (no lock made each time); a stop is seen after it
         _stop(readers, stop)
         _drain(q, live.handle)
         path = live.close(time.monotonic())
