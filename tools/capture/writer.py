@@ -182,6 +182,7 @@ class CaptureWriter:
         self._schemas: dict[str, int] = {}
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}
         self._channels: dict[str, int] = {}
+        self._raw_ids: dict[str, int] = {}  # device -> its raw channel, once registered
         self._seq: dict[int, int] = {}
         # messages not yet handed to the record builder: handed over in one call (at most _BATCH, and
         # before anything that ends a chunk or writes outside one), the same bytes as one by one
@@ -263,8 +264,11 @@ class CaptureWriter:
         so that a capture without delivery times, publish time = log time, is told apart)."""
         t_ns = self._ns(t)
         publish_ns = None if t_read is None else max(self._ns(t_read), t_ns + 1)
-        self._add(self._channel(raw_topic(device), RAW_ENCODING, metadata={"device": device}),
-                  t_ns, bytes(data), publish_ns)
+        channel = self._raw_ids.get(device)
+        if channel is None:
+            channel = self._raw_ids[device] = self._channel(raw_topic(device), RAW_ENCODING,
+                                                            metadata={"device": device})
+        self._add(channel, t_ns, data if type(data) is bytes else bytes(data), publish_ns)
 
     def can(self, t: float, msg: can.Message) -> None:
         """One CAN frame, stored as its candump text (``18F02A80#0011...``), replayable and readable."""
@@ -289,10 +293,14 @@ class CaptureWriter:
             self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
 
     def _imu_channel(self) -> int:
-        return self._channel("/imu", "protobuf", self._schema(Imu.DESCRIPTOR))
+        channel = self._channels.get("/imu")  # the live path asks for it with every sample
+        return self._channel("/imu", "protobuf", self._schema(Imu.DESCRIPTOR)) if channel is None else channel
 
     def _heading_channel(self) -> int:
-        return self._channel("/compass/heading", "protobuf", self._schema(Heading.DESCRIPTOR))
+        channel = self._channels.get("/compass/heading")
+        if channel is None:
+            channel = self._channel("/compass/heading", "protobuf", self._schema(Heading.DESCRIPTOR))
+        return channel
 
     def json_message(self, topic: str, t: float, value: Mapping[str, Any], schema_name: str,
                      schema: Mapping[str, Any]) -> None:
@@ -500,9 +508,11 @@ class CaptureWriter:
         if self._origin_llh is None:
             self._origin_llh = (s.lat, s.lon, s.height)
         self._proto(f"{prefix}/fix", solution_fix(s, t_ns), t_ns, {"method": s.kind})
-        lat0, lon0, h0 = self._origin_llh
-        origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)), "lon0_deg": repr(math.degrees(lon0)),
-                  "h0_m": repr(h0)}
+        origin = None
+        if f"{prefix}/pose" not in self._channels:  # the metadata only goes with the channel's record
+            lat0, lon0, h0 = self._origin_llh
+            origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
+                      "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
         self._proto(f"{prefix}/pose", solution_pose(s, t_ns, self._origin_llh), t_ns, origin)
 
     def transform(self, s: SolutionFrame) -> None:
