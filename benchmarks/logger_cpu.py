@@ -6,7 +6,7 @@ IMU-440 S1 at 100 Hz (115200 baud), Superstar II #20 at 1 Hz (19200), KVH HDM at
 
 - ``bare``: the floor. A process with one ``TimedReader`` thread per port that only reads (and decodes
   the IMU for its stamps): what reading the ports costs at all. ``bare-settled`` reads the same way with
-  settled reads, as the logger does without ``--can-out`` (a message in one or two reads).
+  settled reads, as the logger does without ``--can-out`` and ``--live`` (a message in one or two reads).
 - ``log``: ``navhil log --method none`` (raw + decoded channels, flushed every second).
 - ``kf`` (or any other fusion method's name): ``navhil log --method kf`` (live fusion, /nav/* at 20 Hz).
 

@@ -597,10 +597,11 @@ def _start_readers(session: Session, out: queue.SimpleQueue,
     readers: list[SerialReader | CanReader] = []
     try:
         for d, spec in session.devices.items():
-            # with CAN output each read goes at once: the output's latency is promised; without it a
-            # read waits for the rest of its message, which costs fewer wake-ups and reads
+            # with CAN output or a live view each read goes at once: their latency is promised; without
+            # them a read waits for the rest of its message, which costs fewer wake-ups and reads
+            settle = session.can_out is None and session.live is None
             readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup,
-                                        settle=session.can_out is None))
+                                        settle=settle))
         if session.can:
             readers.append(CanReader(session.can, out, stop))
     except ports.PortError:
