@@ -215,7 +215,7 @@ class TimedReader:
         except (serial.SerialException, OSError) as e:
             raise PortError(f"{self.port.name}: {_reason(e)}") from None
         later = self.clock()
-        if len(data) == n0:  # nothing came in the wait: the port was found empty
+        if len(data) <= n0:  # nothing came in the wait: the port was found empty
             self.last_empty = later
             self.read_before_empty = self.bytes_read
             return data, t_first, later
