@@ -597,7 +597,11 @@ def _start_readers(session: Session, out: queue.SimpleQueue,
     readers: list[SerialReader | CanReader] = []
     try:
         for d, spec in session.devices.items():
-            readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup))
+            # with CAN output or a live view each read goes at once: their latency is promised; without
+            # them a read waits for the rest of its message, which costs fewer wake-ups and reads
+            settle = session.can_out is None and session.live is None
+            readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup,
+                                        settle=settle))
         if session.can:
             readers.append(CanReader(session.can, out, stop))
     except ports.PortError:
@@ -784,7 +788,7 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
                 status_file.write(live, now, t_start)
                 next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
             if pace and (rest := pace - (time.monotonic() - woke)) > 0:
-                stop.wait(rest)
+                time.sleep(rest)  # cheaper than stop.wait (no lock made each time); a stop is seen after it
         _stop(readers, stop)
         _drain(q, live.handle)
         path = live.close(time.monotonic())
