@@ -24,6 +24,7 @@ from typing import IO, TYPE_CHECKING, Any, Protocol
 import can
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message_factory import GetMessageClass
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -35,7 +36,9 @@ from tools.capture.atomic import commit, lock, part_path, temporary
 from tools.capture.codecs import (
     LOG_LEVELS,
     can_text,
+    gps_column_payloads,
     gps_message,
+    gps_payloads,
     heading_bytes,
     heading_payloads,
     imu_bytes,
@@ -302,6 +305,9 @@ class CaptureWriter:
             channel = self._channel("/compass/heading", "protobuf", self._schema(Heading.DESCRIPTOR))
         return channel
 
+    def _gps_channel(self) -> int:
+        return self._channel("/gps/fix", "protobuf", self._schema(LocationFix.DESCRIPTOR))
+
     def json_message(self, topic: str, t: float, value: Mapping[str, Any], schema_name: str,
                      schema: Mapping[str, Any]) -> None:
         """One JSON message at ``t`` on ``topic``, whose JSON Schema ``schema`` is registered as
@@ -405,6 +411,17 @@ class CaptureWriter:
                 blob, bends = heading_payloads(frame_ns[sel], grp.device, grp.kind, c["heading"],
                                                c.get("true"), c.get("deviation"), c.get("variation"))
                 key = self._heading_channel
+            elif grp.cls is GpsFrame:  # the fixes in bulk; no-fix epochs as frames, in JSON
+                fix, blob, bends = gps_column_payloads(frame_ns[sel], grp.device, c, grp.unset)
+                others = sel[~fix]
+                for j, f in zip(others.tolist(), grp.frames(rows[~fix], placed.t[others].tolist()),
+                                strict=True):
+                    objects[int(at_frame[j])] = f
+                which[at_frame[others]] = -1
+                sel = sel[fix]
+                if not len(sel):
+                    continue
+                key = self._gps_channel
             else:
                 for j, f in zip(sel.tolist(), grp.frames(rows, placed.t[sel].tolist()), strict=True):
                     objects[int(at_frame[j])] = f
@@ -708,6 +725,7 @@ def warm() -> None:
     imu_payloads(t_ns, "imu440", "S1", np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros(1),
                  np.zeros(1, np.int64), np.zeros(1))
     heading_payloads(t_ns, "kvh", "HDM", np.zeros(1))
+    gps_payloads(t_ns, "superstar2", np.zeros(1), np.zeros(1), ["3d"])
     out = ChunkedWriter(io.BytesIO(), "warm")
     out.messages([(1, 1, 1, b"x", 0), (1, 2, 2, b"y", 1)])
     out.finish()

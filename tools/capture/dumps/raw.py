@@ -24,10 +24,9 @@ from tools.capture import _kernels
 from tools.capture.dumps import InputError
 
 CHUNK = 1 << 16
-# The frames ``CaptureWriter.decoded_columns`` writes from columns; other groups are handed to it as
-# frame objects, which it writes one by one (GPS fixes: ``codecs.gps_column_payloads`` has their bytes
-# in bulk for when it takes them).
-WRITTEN_IN_BULK: tuple[type, ...] = (ImuFrame, HeadingFrame)
+# The frames ``CaptureWriter.decoded_columns`` writes from columns (a GPS group's fixes in bulk, its
+# no-fix epochs one by one); other groups are handed to it as frame objects, written one by one.
+WRITTEN_IN_BULK: tuple[type, ...] = (ImuFrame, HeadingFrame, GpsFrame)
 PIECE = 1 << 22  # bytes convert retimes at once (22 minutes of a 100 Hz IMU-440): memory stays bounded
 OFFSET_BAUD = 10  # a decoder at 10 baud (10 bits a byte) fed t_rx = 0 stamps each frame with its byte offset
 
