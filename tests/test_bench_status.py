@@ -64,5 +64,5 @@ def test_the_status_line_shows_p99_sent_and_progress(tmp_path: Path) -> None:
     assert int(lines[-1].group(3)) == 100
     for name, p in last.items():
         late = rep["sent"][name]["late_us"]  # the report's figures, from every item's own lateness
-        p99 = float(p.group(3)) * 1e3
-        assert max(late["p50"], 0.0) / BIN <= p99 <= max(late["max"], 1.0) * BIN + 10, (name, p99, late)
+        p99 = float(p.group(3)) * 1e3  # us, printed to 0.01 ms: within 5 us of the histogram's figure
+        assert max(late["p50"], 0.0) / BIN - 5 <= p99 <= max(late["max"], 1.0) * BIN + 10, (name, p99, late)
