@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import select
 import struct
 import termios
 import threading
@@ -24,6 +25,17 @@ def _adapter(tmp_path: Path) -> tuple[int, int, str]:
     link = tmp_path / "out-can"
     link.symlink_to(os.ttyname(slave))
     return master, slave, f"slcan:{link}@500000"
+
+
+def _read_until(fd: int, want: bytes, timeout: float = 5.0) -> bytes:
+    """What the pty's other end gives until ``want`` is in it (a pty hands written bytes over a little
+    later, so one read may come before the last write's bytes) or ``timeout`` s pass."""
+    got = b""
+    deadline = time.monotonic() + timeout
+    while want not in got and time.monotonic() < deadline:
+        if select.select([fd], [], [], 0.05)[0]:
+            got += os.read(fd, 4096)
+    return got
 
 
 def _waiting(fd: int) -> int:
@@ -65,7 +77,7 @@ def test_the_adapters_answers_are_thrown_away(tmp_path: Path) -> None:
         assert _waiting(slave) == 4000
         out.imu(SAMPLE)
         assert _waiting(slave) == 0 and out.sent == 2 and out.failed == 0
-        assert b"T" in os.read(master, 4096)  # and the frames went out
+        assert b"T" in _read_until(master, b"T")  # and the frames went out
     finally:
         out.close()
         os.close(master)
