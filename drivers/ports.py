@@ -164,12 +164,11 @@ class TimedReader:
         try:
             first = self.port.read(1)
             if not first:
-                self.last_empty = self.clock()
-                self.read_before_empty = self.bytes_read
+                self._found_empty(self.clock())
                 return b"", self.last_empty, self.last_empty
             waiting = self.port.in_waiting
             if self.settle:
-                return self._settled(first, waiting)
+                return self._settled(first, waiting)  # its reads raise into the except below
             rest = self.port.read(min(waiting, self.max_read - 1)) if waiting else b""
         except (serial.SerialException, OSError) as e:
             raise PortError(f"{self.port.name}: {_reason(e)}") from None
@@ -177,9 +176,13 @@ class TimedReader:
         data = first + rest
         t_first = self._stamp(len(data), now)
         if not waiting:
-            self.last_empty = now  # the port was drained by this read
-            self.read_before_empty = self.bytes_read
+            self._found_empty(now)  # the port was drained by this read
         return data, t_first, now
+
+    def _found_empty(self, t: float) -> None:
+        """The port held no more bytes at ``t``: no byte read later arrived before it."""
+        self.last_empty = t
+        self.read_before_empty = self.bytes_read
 
     def _stamp(self, n: int, now: float) -> float:
         """The first-byte time of ``n`` bytes that were in by ``now``, and the line's state after them."""
@@ -205,19 +208,14 @@ class TimedReader:
         n0 = self.settled_first = 1 + min(waiting, self.max_read - 1)
         t_first = self._stamp(n0, now)
         if not waiting:
-            self.last_empty = now
-            self.read_before_empty = self.bytes_read
+            self._found_empty(now)
         wait = t_first + self.settle - now
         if wait > 0:
             self.sleep(wait)
-        try:
-            data = first + self.port.read(min(self.port.in_waiting, self.max_read - 1))  # all there is
-        except (serial.SerialException, OSError) as e:
-            raise PortError(f"{self.port.name}: {_reason(e)}") from None
+        data = first + self.port.read(min(self.port.in_waiting, self.max_read - 1))  # all there is
         later = self.clock()
         if len(data) <= n0:  # nothing came in the wait: the port was found empty
-            self.last_empty = later
-            self.read_before_empty = self.bytes_read
+            self._found_empty(later)
             return data, t_first, later
         line_free = self._line_free
         t_more = self._stamp(len(data) - n0, later)
