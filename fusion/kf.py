@@ -236,10 +236,11 @@ class CompassWindow:
         assert self.ains is not None and self.kf is not None, "no window before the first restart"
         return self.ains, self.kf
 
-    def propagate(self, samples: Array) -> None:
-        """One epoch of the A-INS and KF2's time update."""
+    def propagate_beside(self, kf1: Kf, ins: Strapdown, samples: Array) -> None:
+        """One epoch of KF1's time update on the INS and, beside it, of the A-INS and KF2's (one kernel call
+        where the filters have one: ``Kf.propagate_beside``)."""
         ains, kf = self._running()
-        kf.propagate(ains, samples)
+        kf1.propagate_beside(ins, samples, kf, ains)
 
     def update_heading(self, heading: float) -> bool:
         """KF2's compass update (true heading, rad)."""

@@ -347,9 +347,8 @@ class Navigator:
         ins, kf1, window = self.ins, self.kf1, self.window
         # an epoch comes only after _start: it set the INS and KF1 and began the window
         assert ins is not None and kf1 is not None and window.start is not None
-        ains, kf2 = window.ains, window.kf
-        if ains is not None and kf2 is not None:  # the window runs: KF1 and KF2 in one kernel call
-            kf1.propagate_beside(ins, samples, kf2, ains)
+        if window.active:
+            window.propagate_beside(kf1, ins, samples)
         else:
             kf1.propagate(ins, samples)
         aiding = "none"
