@@ -36,7 +36,8 @@ from fusion.eitf import hurst
 from fusion.sliding import GUARD, HOP, WINDOW, denoise_windows
 
 RATE = 100.0  # Hz
-DATA = Path(__file__).resolve().parents[2] / "shared/data/rtklibexplorer-drive0708"
+# BSD-3 data, kept in the repository with its licence
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "rtklibexplorer-drive0708"
 OUT = Path(__file__).resolve().parent / "out"
 METHODS = ("none", "wavelet", "emd-pr", "emd-st", "eitf")
 COLOURS = {"none": "0.75", "wavelet": "tab:blue", "emd-pr": "tab:green", "emd-st": "tab:orange",
@@ -128,7 +129,7 @@ def band(x: np.ndarray, hz: float, kind: str) -> np.ndarray:
 
 def part_b(geometry: dict[str, int]) -> None:
     if not (DATA / "imu_1934.csv").exists():
-        print("(b) skipped: the rtklibexplorer drive is not in ../shared/data")
+        print(f"(b) skipped: the rtklibexplorer drive is not in {DATA}")
         return
     gyro, speed = real_drive()
     still = signal.medfilt((speed < 0.05).astype(float), 501) > 0.5  # stops of 5 s or more

@@ -37,7 +37,8 @@ from tools.cli.tables import outage_table as table
 HYBRIDS = [m.name for m in registry.composed() if not m.plain]  # the hybrid builds these
 PAPER_METHODS = ("kf", "ukf", "rbf-kf", "lssvm-narx-kf", "wavelet-lssvm-narx-kf", "eitf-lssvm-narx-kf",
                  "eitf-lssvm-narx-kf-nhc", "lssvm-narx-kf-nhc")
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "rtklibexplorer-drive0708"
+# BSD-3 data, kept in the repository with its licence
+REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "rtklibexplorer-drive0708"
 
 
 def frames_of(d: Drive) -> list:
