@@ -135,8 +135,15 @@ def wait_drained(port: Port, timeout: float = 10.0) -> None:
 
 
 def stop_logger(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, str]:
+    """Send ``sig`` and wait for the logger's end; one that does not end is killed, so that it cannot
+    go on reopening its port's path and take the ptys of the tests after it."""
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=20)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
     return proc.returncode, err
 
 
