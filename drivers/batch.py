@@ -69,6 +69,81 @@ class BatchMixin:
         fast, slow = self._walk(data, t_rx, t_end, self._build_columns)
         return (fast or Columns.of_frames([])).with_frames(slow)
 
+    def feed_reads(self: Any, data: bytes, ends: np.ndarray, t_rx: np.ndarray, t_end: np.ndarray
+                   ) -> tuple[Columns, np.ndarray]:
+        """Many reads at once, each taken as ``feed`` of it alone would take it: ``data`` is their bytes
+        joined, read r ending at ``ends[r]``, its first byte at ``t_rx[r]``, delivered by ``t_end[r]``
+        (NaN: not known). Returns the frames that ``feed`` of each read in turn gives, all of them in
+        order as columns, and per read how many of them had come once it was fed (``done[r]``: read r
+        completed frames ``done[r - 1]`` to ``done[r]``).
+
+        The kernel walks the joined buffer read by read, stopping at each read's end as the streaming
+        decoder stops at the end of what it was given, so every decision is taken with the bytes the
+        streaming decoder had when it took it; the streaming ``_read`` is handed the very buffer the
+        streaming decoder would hold at that moment."""
+        ends = np.asarray(ends, np.int64)
+        n_reads = len(ends)
+        if not self._batch_ok or not hasattr(self, "_kernel_reads"):
+            return _reads_one_by_one(self, data, ends, t_rx, t_end)
+        done = np.zeros(n_reads, np.int64)
+        if not n_reads:
+            return Columns.of_frames([]), done
+        self._add_chunks(ends, np.asarray(t_rx, np.float64), np.asarray(t_end, np.float64))
+        buf0 = len(self._buf)
+        self._buf += data
+        buf = self._buf
+        if not buf:
+            return Columns.of_frames([]), done
+        arr = self._start_walk(buf)
+        stops = np.zeros(n_reads, np.int64)  # where the walk stood at the end of each read
+        at = ends + buf0  # each read's end in the buffer
+        slow: list[tuple[int, Frame]] = []
+        slow_reads: list[int] = []
+        r, i, k = 0, 0, 0
+        in_sync = self._in_sync
+        while r < n_reads:
+            r, i, in_sync, stop, k = self._kernel_reads(arr, at, r, i, in_sync, k, done, stops)
+            if stop != SLOW:
+                break
+            lo = int(stops[r - 1]) if r else 0  # the streaming decoder's buffer starts here
+            took, frame, in_sync = self._slow_step(buf[lo:int(at[r])], i - lo, self._time_at(i), in_sync)
+            if not took:  # this read ends here; the next one goes on from the same byte
+                done[r], stops[r] = k, i
+                r += 1
+            i += took
+            if frame is not None:
+                slow.append((k, frame))
+                slow_reads.append(r)
+        self._in_sync = in_sync
+        self._settle()
+        with no_gc():
+            fast = self._build_columns(arr, self._pos[:k], self._code[:k]) if k else None
+        del arr
+        cols = (fast or Columns.of_frames([])).with_frames(slow)
+        self.stats.frames += len(cols)
+        if slow_reads:
+            done += np.searchsorted(np.asarray(slow_reads, np.int64), np.arange(n_reads), side="right")
+        self._buf = buf[i:]  # a new buffer, as in _walk
+        if i:
+            self._base += i
+            self._prune_chunks()
+        return cols, done
+
+    def _add_chunks(self: Any, ends: np.ndarray, t_rx: np.ndarray, t_end: np.ndarray) -> None:
+        """``_add_chunk`` of each read (its bytes ending at ``ends``), the same offsets and times."""
+        starts = np.concatenate([np.zeros(1, np.int64), ends[:-1]])
+        lens = ends - starts
+        given = np.flatnonzero(lens > 0)  # an empty read adds no chunk
+        lens, tr, te = lens[given], t_rx[given], t_end[given]
+        bt = np.full(len(given), self._byte_time)
+        with np.errstate(invalid="ignore"):
+            squeeze = ~np.isnan(te) & ~np.isnan(tr) & (tr + lens * self._byte_time > te)
+        bt[squeeze] = np.maximum(te[squeeze] - tr[squeeze], 0.0) / lens[squeeze]
+        self._chunk_off += (starts[given] + (self._base + len(self._buf))).tolist()
+        self._chunk_t += [None if v != v else v for v in tr.tolist()]
+        self._chunk_bt += bt.tolist()
+        self.stats.bytes_in += int(lens.sum())
+
     def _walk(self: Any, data: bytes, t_rx: float | None, t_end: float | None, build: Any
               ) -> tuple[Any, list[tuple[int, Frame]]]:
         """The kernel over the buffer with ``data`` added: ``build(arr, pos, code)`` of the items it
@@ -78,12 +153,7 @@ class BatchMixin:
         buf = self._buf
         if not buf:
             return None, []
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        cap = len(buf) // self.MIN_PACKET + 2
-        self._pos = np.empty(cap, np.int64)
-        self._code = np.empty(cap, np.int64)
-        self._alloc(cap)
-        self._st = np.zeros(N_COMMON + len(self.COUNTERS), np.int64)
+        arr = self._start_walk(buf)
         slow: list[tuple[int, Frame]] = []  # (fast items before it, frame) of each step taken slowly
         i, k = 0, 0
         in_sync = self._in_sync
@@ -91,21 +161,12 @@ class BatchMixin:
             i, in_sync, stop, k = self._kernel(arr, i, in_sync, k)
             if stop != SLOW:
                 break
-            self._in_sync = in_sync
-            self._settle()
-            n, frame = self._read(buf, i, self._time_at(i))
-            if n == NEED_MORE:
-                in_sync = self._in_sync
+            took, frame, in_sync = self._slow_step(buf, i, self._time_at(i), in_sync)
+            if not took:
                 break
-            if n == BAD:
-                self._discard(1)
-                i += 1
-            else:
-                self._in_sync = True
-                i += n
-                if frame is not None:
-                    slow.append((k, frame))
-            in_sync = self._in_sync
+            i += took
+            if frame is not None:
+                slow.append((k, frame))
         self._in_sync = in_sync
         self._settle()
         with no_gc():
@@ -121,6 +182,32 @@ class BatchMixin:
             self._base += i
             self._prune_chunks()
         return fast, slow
+
+    def _slow_step(self: Any, buf: bytearray, j: int, t: float | None, in_sync: bool
+                   ) -> tuple[int, Frame | None, bool]:
+        """The streaming ``_read`` at ``buf[j]`` (first byte at ``t``) where a kernel stopped, with the
+        streaming decoder's bookkeeping: (bytes it took, 0 when it waits for more; the frame it gave or
+        None; whether the decoder is in sync after it)."""
+        self._in_sync = in_sync
+        self._settle()
+        n, frame = self._read(buf, j, t)
+        if n == NEED_MORE:
+            return 0, None, self._in_sync
+        if n == BAD:
+            self._discard(1)
+            return 1, None, self._in_sync
+        self._in_sync = True
+        return n, frame, True
+
+    def _start_walk(self: Any, buf: bytearray) -> np.ndarray:
+        """The kernel's view of ``buf``, with room for all it can record there."""
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        cap = len(buf) // self.MIN_PACKET + 2
+        self._pos = np.empty(cap, np.int64)
+        self._code = np.empty(cap, np.int64)
+        self._alloc(cap)
+        self._st = np.zeros(N_COMMON + len(self.COUNTERS), np.int64)
+        return arr
 
     def _build_columns(self: Any, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> Columns:
         """``_build``'s frames as columns; a device whose frames are few keeps them as frames."""
@@ -165,6 +252,21 @@ class BatchMixin:
         t0 = np.asarray(ts, dtype=np.float64)[c]
         bt = np.asarray(self._chunk_bt, dtype=np.float64)[c]
         return t0 + (off - co[c]).astype(np.float64) * bt
+
+
+def _reads_one_by_one(dec: Any, data: bytes, ends: np.ndarray, t_rx: np.ndarray, t_end: np.ndarray
+                      ) -> tuple[Columns, np.ndarray]:
+    """``feed_reads`` by ``feed`` of each read in turn (a decoder without ``_kernel_reads``, or with
+    options no kernel covers)."""
+    frames: list[Frame] = []
+    done = np.zeros(len(ends), np.int64)
+    a = 0
+    for r, (b, t, te) in enumerate(zip(ends.tolist(), np.asarray(t_rx, np.float64).tolist(),
+                                       np.asarray(t_end, np.float64).tolist(), strict=True)):
+        frames += dec.feed(data[a:b], None if t != t else t, None if te != te else te)
+        done[r] = len(frames)
+        a = b
+    return Columns.of_frames(frames), done
 
 
 def _merge(fast: list[Frame], slow: list[tuple[int, Frame]]) -> list[Frame]:

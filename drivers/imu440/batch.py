@@ -153,6 +153,21 @@ def _scan(d, i, in_sync, k, pos, code, st, last_seq, kind_of, fixed, minlen, fas
     return i, in_sync, END, k
 
 
+@numba.njit(cache=True)
+def _scan_reads(d, ends, r, i, in_sync, k, done, stops, pos, code, st, last_seq, kind_of, fixed, minlen, fast,
+                counted, seq_off, crc_table):  # pragma: no cover - compiled
+    """``_scan`` read by read (``BatchMixin.feed_reads``): up to each read's end in turn."""
+    while r < ends.shape[0]:
+        i, in_sync, stop, k = _scan(d[:ends[r]], i, in_sync, k, pos, code, st, last_seq, kind_of, fixed,
+                                    minlen, fast, counted, seq_off, crc_table)
+        if stop == SLOW:
+            return r, i, in_sync, stop, k
+        done[r] = k
+        stops[r] = i
+        r += 1
+    return r, i, in_sync, END, k
+
+
 class Decoder(BatchMixin, codec.Decoder):
     """The IMU-440 decoder, fastest fed whole; the same frames and statistics as ``codec.Decoder``."""
 
@@ -174,6 +189,19 @@ class Decoder(BatchMixin, codec.Decoder):
             if st[ci] >= 0:
                 self._last_seq[kind] = int(st[ci])
         return int(i), bool(in_sync), int(stop), int(k)
+
+    def _kernel_reads(self, arr: np.ndarray, ends: np.ndarray, r: int, i: int, in_sync: bool, k: int,
+                      done: np.ndarray, stops: np.ndarray) -> tuple[int, int, bool, int, int]:
+        st = self._seq_state
+        for ci, kind in enumerate(codec.COUNTED):
+            st[ci] = self._last_seq.get(kind, -1)
+        r, i, in_sync, stop, k = _scan_reads(arr, ends, r, i, in_sync, k, done, stops, self._pos, self._code,
+                                             self._st, st, _KIND_OF, _FIXED, _MINLEN, _FAST, _COUNTED,
+                                             _SEQ_OFF, _CRC)
+        for ci, kind in enumerate(codec.COUNTED):
+            if st[ci] >= 0:
+                self._last_seq[kind] = int(st[ci])
+        return int(r), int(i), bool(in_sync), int(stop), int(k)
 
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
         times = self._times(pos)

@@ -153,6 +153,19 @@ def _scan(d, i, in_sync, k, pos, code, st, known, hdm):  # pragma: no cover - co
     return i, in_sync, END, k
 
 
+@numba.njit(cache=True)
+def _scan_reads(d, ends, r, i, in_sync, k, done, stops, pos, code, st, known, hdm):  # pragma: no cover
+    """``_scan`` read by read (``BatchMixin.feed_reads``): up to each read's end in turn."""
+    while r < ends.shape[0]:
+        i, in_sync, stop, k = _scan(d[:ends[r]], i, in_sync, k, pos, code, st, known, hdm)
+        if stop == SLOW:
+            return r, i, in_sync, stop, k
+        done[r] = k
+        stops[r] = i
+        r += 1
+    return r, i, in_sync, END, k
+
+
 class Decoder(BatchMixin, codec.Decoder):
     """The C100 decoder, fastest fed whole; the same frames and statistics as ``codec.Decoder``."""
 
@@ -166,6 +179,12 @@ class Decoder(BatchMixin, codec.Decoder):
     def _kernel(self, arr: np.ndarray, i: int, in_sync: bool, k: int) -> tuple[int, bool, int, int]:
         i, in_sync, stop, k = _scan(arr, i, in_sync, k, self._pos, self._code, self._st, _KNOWN, _HDM)
         return int(i), bool(in_sync), int(stop), int(k)
+
+    def _kernel_reads(self, arr: np.ndarray, ends: np.ndarray, r: int, i: int, in_sync: bool, k: int,
+                      done: np.ndarray, stops: np.ndarray) -> tuple[int, int, bool, int, int]:
+        r, i, in_sync, stop, k = _scan_reads(arr, ends, r, i, in_sync, k, done, stops, self._pos, self._code,
+                                             self._st, _KNOWN, _HDM)
+        return int(r), int(i), bool(in_sync), int(stop), int(k)
 
     def _build(self, arr: np.ndarray, pos: np.ndarray, code: np.ndarray) -> list[Frame]:
         # float of "ddd.d" is tenths / 10 exactly: both are the double nearest the decimal number

@@ -432,6 +432,21 @@ def _scan(d, i, in_sync, k, pos, code, st, length, soh, nav, request_bit, max_re
     return i, in_sync, END, k
 
 
+@numba.njit(cache=True)
+def _scan_reads(d, ends, r, i, in_sync, k, done, stops, pos, code, st, length, soh, nav, request_bit,
+                max_request, m_head, m_size, vals, formatters, pow10, deg_rad, knot):  # pragma: no cover
+    """``_scan`` read by read (``BatchMixin.feed_reads``): up to each read's end in turn."""
+    while r < ends.shape[0]:
+        i, in_sync, stop, k = _scan(d[:ends[r]], i, in_sync, k, pos, code, st, length, soh, nav, request_bit,
+                                    max_request, m_head, m_size, vals, formatters, pow10, deg_rad, knot)
+        if stop == SLOW:
+            return r, i, in_sync, stop, k
+        done[r] = k
+        stops[r] = i
+        r += 1
+    return r, i, in_sync, END, k
+
+
 class Decoder(BatchMixin, codec.Decoder):
     """The Superstar II decoder, fastest fed whole; the same frames and statistics as ``codec.Decoder``."""
 
@@ -443,6 +458,14 @@ class Decoder(BatchMixin, codec.Decoder):
                                     NAV_LLA, REQUEST_BIT, MAX_REQUEST_DATA, MEASUREMENT_HEADER,
                                     MEASUREMENT_SIZE, self._vals, _FORMATTERS, _POW10, _DEG, _KNOT)
         return int(i), bool(in_sync), int(stop), int(k)
+
+    def _kernel_reads(self, arr: np.ndarray, ends: np.ndarray, r: int, i: int, in_sync: bool, k: int,
+                      done: np.ndarray, stops: np.ndarray) -> tuple[int, int, bool, int, int]:
+        r, i, in_sync, stop, k = _scan_reads(arr, ends, r, i, in_sync, k, done, stops, self._pos, self._code,
+                                             self._st, _LENGTH, SOH, NAV_LLA, REQUEST_BIT, MAX_REQUEST_DATA,
+                                             MEASUREMENT_HEADER, MEASUREMENT_SIZE, self._vals, _FORMATTERS,
+                                             _POW10, _DEG, _KNOT)
+        return int(r), int(i), bool(in_sync), int(stop), int(k)
 
     def _alloc(self, cap: int) -> None:
         self._vals = np.empty((cap, _NV), np.float64)

@@ -205,7 +205,7 @@ def _or(t: float | None, before: float) -> float:
 def _timed(job: _Job, s: Source) -> dict[str, Any]:
     w = job.w
     device = s.device
-    dec = registry.get(device).decoder(job.baud(device))
+    dec = registry.get(device).batch_decoder(job.baud(device))
     t_last = w.raw_through(device, dec, ((job.t(ts), None, data) for ts, data in read_timed(s.path)))
     t = 0.0 if t_last is None else t_last
     job.bar.update(s.size)
@@ -255,7 +255,7 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
                 reads = ((t + shift, None if t_read is None else t_read + shift, data)
                          for t, t_read, data in c.reads(device))
                 try:
-                    dec = registry.get(device).decoder(c.devices.get(device, {}).get("baud"))
+                    dec = registry.get(device).batch_decoder(c.devices.get(device, {}).get("baud"))
                 except registry.UnknownDevice:  # kept byte for byte; this version cannot decode it
                     for t, t_read, data in reads:
                         w.raw(device, t, data, t_read)

@@ -375,7 +375,11 @@ class CaptureWriter:
             return None
         cols, n = placed.frames, placed.n
         if not cols.groups:  # frames only (few): one by one
-            return self.decoded_many(device, placed.messages())
+            if placed.publish is None:
+                return self.decoded_many(device, placed.messages())
+            for (t, data, frames), t_read in zip(placed.messages(), placed.publish.tolist(), strict=True):
+                self.decoded(device, t, data, frames, None if t_read != t_read else t_read)
+            return float(placed.times[-1])
         # the order written: read k, then its frames
         f0 = placed.f0
         at_raw = np.arange(k) + f0
@@ -389,6 +393,14 @@ class CaptureWriter:
                                                  metadata={"device": device})]
         which[at_raw] = 0
         t_ns[at_raw] = self._ns_array(placed.times)
+        pub_ns = t_ns
+        if placed.publish is not None:  # as ``raw``: at least 1 ns after the log time
+            pub_ns = np.empty(total, np.uint64)
+            given = ~np.isnan(placed.publish)
+            raw_ns = t_ns[at_raw]
+            pub_raw = raw_ns.copy()
+            pub_raw[given] = np.maximum(self._ns_array(placed.publish[given]), raw_ns[given] + 1)
+            pub_ns[at_raw] = pub_raw
         starts[at_raw] = placed.starts - placed.offset
         ends[at_raw] = placed.ends - placed.offset
         blobs = [placed.data]
@@ -430,6 +442,8 @@ class CaptureWriter:
             which[at_frame[sel]] = len(keys)
             keys.append(key)
             t_ns[at_frame[sel]] = frame_ns[sel]
+            if pub_ns is not t_ns:
+                pub_ns[at_frame[sel]] = frame_ns[sel]
             starts[at_frame[sel]] = np.concatenate([[0], bends[:-1]]) + size
             ends[at_frame[sel]] = bends + size
             blobs.append(blob)
@@ -437,7 +451,7 @@ class CaptureWriter:
         for j in np.flatnonzero(group < 0).tolist():
             objects[int(at_frame[j])] = placed.frame(j)
             which[at_frame[j]] = -1
-        self._write_columns(keys, which, t_ns, np.concatenate(blobs), starts, ends, objects)
+        self._write_columns(keys, which, t_ns, np.concatenate(blobs), starts, ends, objects, pub_ns)
         return float(placed.times[-1])
 
     def _ns_array(self, t: np.ndarray) -> np.ndarray:
@@ -447,10 +461,13 @@ class CaptureWriter:
         return np.maximum(0, self.origin_ns + np.rint(t * 1e9).astype(np.int64)).astype(np.uint64)
 
     def _write_columns(self, keys: list[Any], which: np.ndarray, t_ns: np.ndarray, blob: np.ndarray,
-                       starts: np.ndarray, ends: np.ndarray, objects: dict[int, Frame]) -> None:
+                       starts: np.ndarray, ends: np.ndarray, objects: dict[int, Frame],
+                       pub_ns: np.ndarray | None = None) -> None:
         """Messages in order: message i on the channel ``keys[which[i]]()`` gives (registered when its
-        first message comes, as one by one), data ``blob[starts[i]:ends[i]]``; where ``which`` is -1, the
-        frame ``objects[i]`` through ``frame``."""
+        first message comes, as one by one), data ``blob[starts[i]:ends[i]]``, publish time ``pub_ns[i]``
+        (default the log time); where ``which`` is -1, the frame ``objects[i]`` through ``frame``."""
+        if pub_ns is None:
+            pub_ns = t_ns
         total = len(which)
         cids = np.full(len(keys), -1, np.int64)
         firsts = [np.flatnonzero(which == q) for q in range(len(keys))]
@@ -476,7 +493,7 @@ class CaptureWriter:
                     self._seq[c] = s0 + int(m.sum())
                 self._drain()
                 try:
-                    self._out.arrays(ch, t_ns[seg], t_ns[seg], seqs, blob, starts[seg], ends[seg])
+                    self._out.arrays(ch, t_ns[seg], pub_ns[seg], seqs, blob, starts[seg], ends[seg])
                 except OSError as e:
                     raise self._failed(e) from None
                 if self.tap is not None:
@@ -512,10 +529,31 @@ class CaptureWriter:
         ``Capture.reads`` gives them), then ``finish_decoder``. Returns the time of the last read (None:
         there was none)."""
         t = None
-        for t, t_read, data in reads:
-            self.read(device, decoder, t, data, t_read)
+        if not hasattr(decoder, "feed_reads"):
+            for t, t_read, data in reads:
+                self.read(device, decoder, t, data, t_read)
+        else:  # many reads at once through the batch decoder: the same frames, each after its read
+            for group in _read_groups(reads):
+                t = self._reads_columns(device, decoder, group)
         self.finish_decoder(decoder)
         return t
+
+    def _reads_columns(self, device: str, decoder: Any, reads: list[tuple[float, float | None, bytes]]
+                       ) -> float:
+        """``read`` of each of ``reads`` in turn (the same messages), through ``decoder.feed_reads``
+        and ``decoded_columns``."""
+        from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
+
+        data = b"".join([d for _, _, d in reads])
+        ends = np.cumsum(np.fromiter(map(len, [d for _, _, d in reads]), np.int64, len(reads)))
+        t = np.array([r[0] for r in reads], np.float64)
+        t_read = np.array([math.nan if r[1] is None else r[1] for r in reads], np.float64)
+        cols, done = decoder.feed_reads(data, ends, t, t_read)
+        f0 = np.concatenate([np.zeros(1, np.int64), done[:-1]])
+        placed = Placed(np.frombuffer(data, np.uint8), 0, ends - np.diff(ends, prepend=0), ends, t, f0,
+                        cols.objects_except(WRITTEN_IN_BULK), cols.t, len(cols), t_read)
+        self.decoded_columns(device, placed)
+        return float(t[-1])
 
     def solution(self, s: SolutionFrame) -> None:
         """``/truth/fix`` + ``/truth/pose`` for simulation truth, ``/nav/fix`` + ``/nav/pose`` otherwise.
@@ -634,6 +672,24 @@ class CaptureWriter:
             self.close()
         else:
             self.abandon()
+
+
+READS_AT_ONCE = 1 << 22  # bytes of reads fed to a batch decoder at once (memory stays bounded)
+
+
+def _read_groups(reads: Iterable[tuple[float, float | None, bytes]]
+                 ) -> Iterable[list[tuple[float, float | None, bytes]]]:
+    """``reads`` in lists of about ``READS_AT_ONCE`` bytes."""
+    group: list[tuple[float, float | None, bytes]] = []
+    size = 0
+    for r in reads:
+        group.append(r)
+        size += len(r[2])
+        if size >= READS_AT_ONCE:
+            yield group
+            group, size = [], 0
+    if group:
+        yield group
 
 
 class _NoRecords:

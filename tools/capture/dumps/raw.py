@@ -233,7 +233,8 @@ class Retimer:
 class Placed:
     """The messages of a dump one feed completed: message k is the dump's bytes ``[starts[k], ends[k])``
     (``data`` holds them from dump offset ``offset``) at ``times[k]``, holding frames ``f0[k]`` up to
-    the next one's (the last: up to ``n``) of ``frames``, whose rebuilt times are ``t``."""
+    the next one's (the last: up to ``n``) of ``frames``, whose rebuilt times are ``t``; a capture's reads
+    also have their delivery times, ``publish``."""
 
     data: np.ndarray
     offset: int
@@ -244,6 +245,7 @@ class Placed:
     frames: Columns
     t: np.ndarray
     n: int
+    publish: np.ndarray | None = None  # when each read was delivered (s, NaN: not known); None: none is
 
     @classmethod
     def empty(cls, data: np.ndarray, offset: int, frames: Columns) -> Placed:
