@@ -319,14 +319,32 @@ def solution_fix(s: SolutionFrame, t_ns: int) -> LocationFix:
 
 
 def solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, float]) -> PoseInFrame:
-    from fusion.earth import llh_to_enu  # the one LLH -> ENU in the project
+    from fusion.earth import llh_to_ecef  # the one LLH -> ECEF in the project
 
     msg = PoseInFrame(frame_id="enu")
     stamp(msg, t_ns)
-    _vec(msg.pose.position, np.asarray(llh_to_enu(s.lat, s.lon, s.height, *origin)).reshape(3))
+    ecef0, to_enu = _enu_frame(origin)
+    # fusion.earth.llh_to_enu's steps, the origin's part made once: the same numbers
+    _vec(msg.pose.position, ((np.asarray(llh_to_ecef(s.lat, s.lon, s.height), dtype=float) - ecef0)
+                             @ to_enu).reshape(3))
     q = msg.pose.orientation
     q.x, q.y, q.z, q.w = attitude.quaternion(s.roll, s.pitch, s.heading)
     return msg
+
+
+_enu_frames: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _enu_frame(origin: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The ECEF position of an ENU frame's origin and the matrix that takes ECEF offsets into it
+    (``fusion.earth.ecef_to_enu``'s, from the same calls)."""
+    frame = _enu_frames.get(origin)
+    if frame is None:
+        from fusion.earth import ecef_to_enu_matrix, llh_to_ecef
+
+        lat0, lon0, h0 = origin
+        frame = _enu_frames[origin] = (llh_to_ecef(lat0, lon0, h0), ecef_to_enu_matrix(lat0, lon0).T)
+    return frame
 
 
 def can_text(msg: can.Message) -> bytes:

@@ -192,6 +192,7 @@ class CaptureWriter:
         self._pending: list[tuple[int, int, int, bytes, int]] = []
         self._origin_llh: tuple[float, float, float] | None = enu_origin
         self._json_schema_id: int | None = None
+        self._last_pose: tuple[SolutionFrame, tuple[float, float, float], Any] | None = None
 
     @property
     def enu_origin(self) -> tuple[float, float, float] | None:
@@ -568,7 +569,9 @@ class CaptureWriter:
             lat0, lon0, h0 = self._origin_llh
             origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
                       "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
-        self._proto(f"{prefix}/pose", solution_pose(s, t_ns, self._origin_llh), t_ns, origin)
+        pose = solution_pose(s, t_ns, self._origin_llh)
+        self._last_pose = (s, self._origin_llh, pose)  # a transform of the same solution takes it again
+        self._proto(f"{prefix}/pose", pose, t_ns, origin)
 
     def transform(self, s: SolutionFrame) -> None:
         """``/truth/tf`` or ``/nav/tf``: a ``foxglove.FrameTransform`` from ``enu`` (origin: the first
@@ -577,7 +580,11 @@ class CaptureWriter:
         t_ns = self._ns(s.t)
         if self._origin_llh is None:
             self._origin_llh = (s.lat, s.lon, s.height)
-        pose = solution_pose(s, t_ns, self._origin_llh).pose
+        last = self._last_pose
+        if last is not None and last[0] is s and last[1] == self._origin_llh:
+            pose = last[2].pose
+        else:
+            pose = solution_pose(s, t_ns, self._origin_llh).pose
         msg = FrameTransform(parent_frame_id="enu", child_frame_id=prefix)
         stamp(msg, t_ns)
         msg.translation.CopyFrom(pose.position)
