@@ -14,6 +14,7 @@ import json
 import math
 import sys
 from collections.abc import Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,8 +69,16 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     parts = [q for p in by_path if drive.is_drive(p) for q in drive.parts(p)]  # a drive's parts: inputs
     check_output(output, [*by_path, *parts], "capture")
     sources = [classify(p, d) for p, d in by_path.items()]
-    _check_devices(sources)
-    origin_ns, utc_origin = _origin(sources, bauds)
+    with ExitStack() as opened:
+        # each capture input opened once (its summary read once) for everything below
+        captures = {s.path: opened.enter_context(Capture(s.path)) for s in sources if s.kind == "capture"}
+        return _convert(sources, captures, output, by_path, bauds, rates, progress)
+
+
+def _convert(sources: list[Source], captures: dict[Path, Capture], output: Path, by_path: dict[Path, Any],
+             bauds: dict[str, int], rates: dict[str, float], progress: bool) -> dict[str, Any]:
+    _check_devices(sources, captures)
+    origin_ns, utc_origin = _origin(sources, captures, bauds)
     devices = {}
     for s in sources:
         if s.kind in ("raw", "timed"):
@@ -84,10 +93,10 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
     extra: dict[str, Any] = {}
     for s in sources:
         if s.kind == "capture":
-            with Capture(s.path) as c:
-                devices = {**c.devices, **devices}
-                extra = {k: v for k, v in c.metadata.items()
-                         if k not in ("software", "origin_ns", "source", "devices")} | extra
+            c = captures[s.path]
+            devices = {**c.devices, **devices}
+            extra = {k: v for k, v in c.metadata.items()
+                     if k not in ("software", "origin_ns", "source", "devices")} | extra
     meta = {**extra, "devices": devices,
             "source": "convert " + " ".join(s.path.name for s in sources)}
     summary: dict[str, Any] = {"output": str(output), "inputs": [], "warnings": []}
@@ -95,7 +104,7 @@ def convert(inputs: Sequence[str | Path], output: str | Path, named: Sequence[tu
                disable=not progress or None, file=sys.stderr)
     writer = CaptureWriter(output, meta, origin_ns=origin_ns, inputs=list(by_path))
     try:
-        job = _Job(writer, origin_ns, utc_origin, bauds, rates, bar, summary["warnings"])
+        job = _Job(writer, origin_ns, utc_origin, bauds, rates, bar, summary["warnings"], captures)
         for s in sources:
             summary["inputs"].append(_CONVERTERS[s.kind](job, s))
         writer.add_metadata("navhil.convert", {"inputs": json.dumps(summary["inputs"])})
@@ -119,6 +128,7 @@ class _Job:
     rates: dict[str, float]
     bar: Any  # tqdm, advanced by bytes read
     warnings: list[str]
+    captures: dict[Path, Capture]  # the capture inputs, open
 
     def baud(self, device: str) -> int:
         return self.bauds.get(device, registry.get(device).baud)
@@ -131,28 +141,27 @@ class _Job:
 _FORMATS = {"raw": "raw dump", "timed": "timestamp,hex dump", "can": "CAN log", "capture": "capture"}
 
 
-def _check_devices(sources: list[Source]) -> None:
+def _check_devices(sources: list[Source], captures: dict[Path, Capture]) -> None:
     seen: dict[str, Path] = {}
     for s in sources:
         names = [s.device] if s.device else []
         if s.kind == "capture":
-            with Capture(s.path) as c:
-                names = c.raw_devices()
+            names = captures[s.path].raw_devices()
         for name in names:
             if name in seen:
                 raise InputError(f"{seen[name]} and {s.path} are both {name}: one input per device")
             seen[name] = s.path
 
 
-def _origin(sources: list[Source], bauds: dict[str, int]) -> tuple[int, float | None]:
+def _origin(sources: list[Source], captures: dict[Path, Capture], bauds: dict[str, int]
+            ) -> tuple[int, float | None]:
     """The capture clock's origin (POSIX ns of t = 0) and the POSIX time (s) that GPS UTC tags are
     placed against: a capture's own origin; else the first byte of a GPS dump from its first fix; else
     the first POSIX time of a timed input (whole second); else 0."""
     origin_ns: int | None = None
     for s in sources:
         if s.kind == "capture":
-            with Capture(s.path) as c:
-                origin_ns = c.origin_ns
+            origin_ns = captures[s.path].origin_ns
             break
     gps_utc = None
     for s in sources:
@@ -237,46 +246,46 @@ def _can(job: _Job, s: Source) -> dict[str, Any]:
 
 def _capture(job: _Job, s: Source) -> dict[str, Any]:
     w = job.w
-    with Capture(s.path) as c:
-        if not c.complete:
-            job.warnings.append(f"{s.path} is truncated (no MCAP summary): converted what it holds "
-                                       "up to where it ends")
-        shift = (c.origin_ns - job.origin_ns) / 1e9
-        frames = 0
-        stats = {}
-        for device in c.raw_devices():
-            if device == CAN_DEVICE:
-                dec: Any = J1939Decoder()
-                for t, data in c.raw(device):  # the recorded text kept byte for byte
-                    w.decoded(device, t + shift, data, dec.feed_message(can_message(t + shift, data)))
-                w.finish_decoder(dec)
-            else:
-                # the delivery times go along, as they bound the decoder's spread
-                reads = ((t + shift, None if t_read is None else t_read + shift, data)
-                         for t, t_read, data in c.reads(device))
-                try:
-                    dec = registry.get(device).batch_decoder(c.devices.get(device, {}).get("baud"))
-                except registry.UnknownDevice:  # kept byte for byte; this version cannot decode it
-                    for t, t_read, data in reads:
-                        w.raw(device, t, data, t_read)
-                    continue
-                w.raw_through(device, dec, reads)
-            stats[device] = dec.stats.as_dict()
-            frames += stats[device]["frames"]
-            w.log(shift, "info", json.dumps(stats[device]), name=f"decoder/{device}")
-        topics = c.topics()
-        for kind, prefix in (("truth", "/truth"), ("nav", "/nav")):
-            if f"{prefix}/fix" in topics:
-                for row in c.solutions(kind):
-                    sol = SolutionFrame(kind if kind == "truth" else "navhil", kind, float(row["t"]) + shift,
-                                        float(row["lat"]), float(row["lon"]), float(row["height"]),
-                                        tuple(map(float, row["vel_enu"])), float(row["roll"]),
-                                        float(row["pitch"]), float(row["heading"]))
-                    w.solution(sol)
-                    w.transform(sol)
-        if "/diagnostics" in topics:
-            for t, log in c.decoded("/diagnostics"):
-                w.log(t + shift, LEVEL_NAMES.get(log.level, "info"), log.message, name=log.name or "navhil")
+    c = job.captures[s.path]
+    if not c.complete:
+        job.warnings.append(f"{s.path} is truncated (no MCAP summary): converted what it holds up to "
+                            "where it ends")
+    shift = (c.origin_ns - job.origin_ns) / 1e9
+    frames = 0
+    stats = {}
+    for device in c.raw_devices():
+        if device == CAN_DEVICE:
+            dec: Any = J1939Decoder()
+            for t, data in c.raw(device):  # the recorded text kept byte for byte
+                w.decoded(device, t + shift, data, dec.feed_message(can_message(t + shift, data)))
+            w.finish_decoder(dec)
+        else:
+            # the delivery times go along, as they bound the decoder's spread
+            reads = ((t + shift, None if t_read is None else t_read + shift, data)
+                     for t, t_read, data in c.reads(device))
+            try:
+                dec = registry.get(device).batch_decoder(c.devices.get(device, {}).get("baud"))
+            except registry.UnknownDevice:  # kept byte for byte; this version cannot decode it
+                for t, t_read, data in reads:
+                    w.raw(device, t, data, t_read)
+                continue
+            w.raw_through(device, dec, reads)
+        stats[device] = dec.stats.as_dict()
+        frames += stats[device]["frames"]
+        w.log(shift, "info", json.dumps(stats[device]), name=f"decoder/{device}")
+    topics = c.topics()
+    for kind, prefix in (("truth", "/truth"), ("nav", "/nav")):
+        if f"{prefix}/fix" in topics:
+            for row in c.solutions(kind):
+                sol = SolutionFrame(kind if kind == "truth" else "navhil", kind, float(row["t"]) + shift,
+                                    float(row["lat"]), float(row["lon"]), float(row["height"]),
+                                    tuple(map(float, row["vel_enu"])), float(row["roll"]),
+                                    float(row["pitch"]), float(row["heading"]))
+                w.solution(sol)
+                w.transform(sol)
+    if "/diagnostics" in topics:
+        for t, log in c.decoded("/diagnostics"):
+            w.log(t + shift, LEVEL_NAMES.get(log.level, "info"), log.message, name=log.name or "navhil")
     job.bar.update(s.size)
     return _entry(s, {"frames": frames}, decoders=stats)
 
