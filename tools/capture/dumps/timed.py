@@ -25,7 +25,7 @@ def looks_timed(data: bytes, cut: bool) -> bool:
 def sample(data: bytes) -> bytes:
     """The bytes of the first lines of a dump's start, joined: what a device guess reads."""
     return b"".join(bytes.fromhex(m.group(2).decode()) for ln in data.splitlines()[:2000]
-                    if (m := TIMED_LINE.match(ln)))
+                    if (m := TIMED_LINE.match(ln)) and not len(m.group(2)) % 2)  # not a line cut short
 
 
 def read_timed(path: Path) -> Iterator[tuple[float, bytes]]:
