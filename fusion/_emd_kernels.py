@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def find_extrema(x, imax, imin):
     """Local maxima and minima of ``x`` into ``imax`` / ``imin``; returns their counts.
 
@@ -43,7 +43,7 @@ def find_extrema(x, imax, imin):
     return nmax, nmin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _find_extrema_flat(x, imax, imin):
     """``find_extrema`` for signals with equal neighbours."""
     n = x.shape[0]
@@ -71,7 +71,7 @@ def _find_extrema_flat(x, imax, imin):
     return nmax, nmin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _reversed_into(a, lo, hi, extra, extra_first, out):
     """a[lo:hi] reversed into ``out``, with ``extra`` put in front (or at the back) when >= 0; returns
     how many entries were written."""
@@ -90,7 +90,7 @@ def _reversed_into(a, lo, hi, extra, extra_first, out):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _padded_into(x, left, nl, sym_left, inner, right, nr, sym_right, t, v):
     """Positions ``t`` and values ``v``: ``left[:nl]`` mirrored about ``sym_left``, then ``inner``, then
     ``right[:nr]`` mirrored about ``sym_right``; returns how many."""
@@ -107,7 +107,7 @@ def _padded_into(x, left, nl, sym_left, inner, right, nr, sym_right, t, v):
     return nl + ni + nr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mirror_into(x, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin):
     """``mirror_extrema`` into preallocated arrays: ``ends`` (4 x nbsym + 1 integers) holds the mirrored
     index lists, ``tmax`` ... ``vmin`` (len(imax) + len(imin) + 2 nbsym + 2 at least) the padded points.
@@ -173,7 +173,7 @@ def mirror_into(x, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin):
     return cmax, cmin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mirror_extrema(x, imax, imin, nbsym):
     """Rilling's boundary condition: ``nbsym`` extrema mirrored beyond each end of the signal.
 
@@ -192,7 +192,7 @@ def mirror_extrema(x, imax, imin, nbsym):
     return tmax[:cmax], vmax[:cmax], tmin[:cmin], vmin[:cmin]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def spline_on_grid(tk, yk, out):
     """Not-a-knot cubic spline through (``tk``, ``yk``) evaluated at 0, 1, ..., len(out) - 1.
 
@@ -203,7 +203,7 @@ def spline_on_grid(tk, yk, out):
     spline_into(tk, yk, tk.shape[0], out, np.empty((5, tk.shape[0])))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def spline_into(tk, yk, m, out, work):
     """``spline_on_grid`` through the first ``m`` knots, with ``work`` (5 x m or more) as scratch."""
     n = out.shape[0]
@@ -239,7 +239,7 @@ def spline_into(tk, yk, m, out, work):
 # the rows are built.
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_row(tk, yk, m, h, slope, dia, rhs):
     """Spacings, slopes and the first row; returns that row's super-diagonal entry (the other rows'
     are spacings)."""
@@ -253,7 +253,7 @@ def _first_row(tk, yk, m, h, slope, dia, rhs):
     return (b * b - a * a) / b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _eliminate(h, slope, dia, rhs, k, m, sup0):
     """Forward elimination of row k, 1 <= k <= m - 3 (the last row: k = m - 3)."""
     sub = h[k]
@@ -268,20 +268,20 @@ def _eliminate(h, slope, dia, rhs, k, m, sup0):
     rhs[k] = 6.0 * (slope[k + 1] - slope[k]) - f * rhs[k - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _substitute(h, dia, rhs, mm, k, sup0):
     """Back substitution of row k: M[k + 1] from M[k + 2]."""
     mm[k + 1] = (rhs[k] - (sup0 if k == 0 else h[k + 1]) * mm[k + 2]) / dia[k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _end_curvatures(h, mm, m):
     """M[0] and M[m - 1] by the not-a-knot conditions."""
     mm[0] = ((h[0] + h[1]) * mm[1] - h[0] * mm[2]) / h[1]
     mm[m - 1] = ((h[m - 2] + h[m - 3]) * mm[m - 2] - h[m - 2] * mm[m - 3]) / h[m - 3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _segment(tk, m, seg, n):
     """The grid samples (first, end) of segment ``seg``: a sample belongs to the first segment whose
     right knot is at or after it, the last segment takes the rest."""
@@ -290,7 +290,7 @@ def _segment(tk, m, seg, n):
     return first, end
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _coefficients(tk, yk, h, mm, seg):
     """What the spline on segment ``seg`` needs, for ``_cubic``."""
     hs = h[seg]
@@ -301,7 +301,7 @@ def _coefficients(tk, yk, h, mm, seg):
     return tk[seg], tk[seg + 1], 6.0 * hs, m0, m1, c0, c1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cubic(c, j):
     """The spline at grid sample ``j`` of the segment with ``_coefficients`` ``c``."""
     left, right, h6, m0, m1, c0, c1 = c
@@ -311,7 +311,7 @@ def _cubic(c, j):
     return (m0 * u * u * u + m1 * v * v * v) / h6 + c0 * u + c1 * v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _evaluate(tk, yk, m, h, mm, out):
     """The spline with spacings ``h`` and second derivatives ``mm`` on the grid ``out``."""
     for seg in range(m - 1):
@@ -321,15 +321,35 @@ def _evaluate(tk, yk, m, h, mm, out):
             out[j] = _cubic(c, j)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _evaluate_blocks(tk, yk, m, h, mm, out, n):
+    """``_evaluate`` on the grid 0 .. n - 1, each segment in whole blocks of four samples; ``out`` needs
+    n + 3 entries.
+
+    A segment spans a few samples only (about three in the first IMF), too few for the compiler's
+    vector loop, which then runs one sample at a time. Rounded up to four, the loop is all vector
+    blocks (same operations per sample, so the same bits). The samples a segment writes past its end
+    belong to the segments after it, which are written later and overwrite them (the last one's go to
+    the three spare entries). The loop index counts from 0 on a view so that the compiler knows it is
+    not negative: with numba's wraparound for negative indices, it would scatter the stores."""
+    for seg in range(m - 1):
+        first, end = _segment(tk, m, seg, n)
+        c = _coefficients(tk, yk, h, mm, seg)
+        block = out[first:]
+        for k in range((end - first + 3) & -4):
+            block[k] = _cubic(c, first + k)
+
+
+@njit(cache=True, error_model="numpy")
 def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wmax, wmin, upper):
     """One sifting pass: the mean of the upper and lower envelopes of ``h`` subtracted from ``h``.
 
     ``imax`` / ``imin`` hold the ``nmax`` maxima and ``nmin`` minima of ``h`` (two of each at least);
-    the rest are work arrays (``mirror_into``; ``wmax``, ``wmin`` 5 x as long as ``tmax`` and ``h``;
-    ``upper`` as long as ``h``). Returns the sums of the squared mean and of the squared new ``h`` (the
-    sifting stop criterion's), added up sample by sample as before: the update is a loop of its own, so
-    that the envelopes' loops stay free of those sums and the compiler vectorises them.
+    the rest are work arrays (``mirror_into``; ``wmax``, ``wmin`` 5 x as long as ``tmax`` and 3 longer
+    than ``h`` at least; ``upper`` 3 longer than ``h``: ``_evaluate_blocks``). Returns the sums of the
+    squared mean and of the squared new ``h`` (the sifting stop criterion's), added up sample by sample
+    as before: the update is a loop of its own, so that the envelopes' loops stay free of those sums
+    and the compiler vectorises them.
     """
     n = h.shape[0]
     ma, mb = mirror_into(h, imax[:nmax], imin[:nmin], nbsym, ends, tmax, vmax, tmin, vmin)
@@ -352,9 +372,9 @@ def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wm
             _substitute(hb, db, rb, mmb, mb - 4 - j, sb)
     _end_curvatures(ha, mma, ma)
     _end_curvatures(hb, mmb, mb)
-    _evaluate(tmax, vmax, ma, ha, mma, upper)
-    lower = slb[:n]  # the slopes are free again
-    _evaluate(tmin, vmin, mb, hb, mmb, lower)
+    _evaluate_blocks(tmax, vmax, ma, ha, mma, upper, n)
+    lower = slb[:n + 3]  # the slopes are free again
+    _evaluate_blocks(tmin, vmin, mb, hb, mmb, lower, n)
     num = 0.0
     den = 0.0
     for j in range(n):
@@ -365,7 +385,7 @@ def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wm
     return num, den
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     """EMD of ``x``: rows are the IMFs, then the residue (``x`` minus their sum).
 
@@ -384,7 +404,7 @@ def emd(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def emd_work(n, nbsym):
     """The work arrays of ``emd_into`` for signals of ``n`` samples: extrema, mirrored points, spline
     scratch, the proto-IMF, the remainder and room for eight IMFs. Made once, they serve any number of
@@ -393,11 +413,11 @@ def emd_work(n, nbsym):
     return (np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64),  # maxima, minima
             np.empty((4, nbsym + 1), dtype=np.int64),  # mirrored index lists
             np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap),  # padded maxima and minima
-            np.empty((5, cap)), np.empty((5, cap)),  # the two splines' scratch
-            np.empty(n), np.empty(n), np.empty(n), np.empty((8, n)))  # upper envelope, h, remainder, IMFs
+            np.empty((5, max(cap, n + 3))), np.empty((5, max(cap, n + 3))),  # the two splines' scratch
+            np.empty(n + 3), np.empty(n), np.empty(n), np.empty((8, n)))  # upper envelope, h, remainder, IMFs
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def emd_into(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsym, work):
     """``emd``'s IMFs of ``x`` with the arrays of ``emd_work``: returns (IMFs in the first ``count``
     rows, ``count``); the array is the work's own unless more than its rows were needed."""
@@ -446,7 +466,7 @@ def emd_into(x, max_imfs, sd_thresh, max_iters, energy_thresh, sift_thresh, nbsy
     return imfs, count
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residue_into(x, imfs, count, out):
     """The residue ``x`` minus the first ``count`` IMFs into ``out``: exactly what they leave, so the
     decomposition's rows sum back to ``x``."""
@@ -457,7 +477,7 @@ def residue_into(x, imfs, count, out):
         out[i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def interval_shrink(d, th):
     """Eq. (18) of the paper: each run of one sign in the IMF ``d`` is shrunk by its extremum.
 
@@ -470,7 +490,7 @@ def interval_shrink(d, th):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def interval_shrink_add(d, th, out):
     """``interval_shrink(d, th)`` added into ``out`` (the EITF's reconstruction sums the shrunk IMFs)."""
     n = d.shape[0]
@@ -497,7 +517,7 @@ def interval_shrink_add(d, th, out):
         i = j
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sigmoid_shrink(v, th):
     """Eq. (17) for one value: zero inside (-th, th), a smooth curve from zero at +-th to identity."""
     if v >= th:

@@ -151,7 +151,7 @@ def test_a_sifting_pass_subtracts_the_mean_of_the_two_envelopes_to_the_bit(x):
     h = x.copy()
     num, den = _emd_kernels.sift_pass(
         h, nmax, nmin, imax, imin, 2, np.empty((4, 3), dtype=np.int64), np.empty(cap), np.empty(cap),
-        np.empty(cap), np.empty(cap), np.empty((5, cap)), np.empty((5, cap)), np.empty(n),
+        np.empty(cap), np.empty(cap), np.empty((5, cap)), np.empty((5, cap)), np.empty(n + 3),
     )
     np.testing.assert_array_equal(h, expected)
     assert num == sum(float(m) * float(m) for m in mean)  # summed in sample order, as the stop rule did
