@@ -37,7 +37,8 @@ from fusion import emd as emd_module
 from fusion.emd import emd
 from fusion.sliding import SlidingDenoiser
 
-DRIVE = Path(__file__).resolve().parents[2] / "shared/data/rtklibexplorer-drive0708/imu_1934.csv"
+# BSD-3 data, kept in the repository with its licence
+DRIVE = Path(__file__).resolve().parents[1] / "tests" / "data" / "rtklibexplorer-drive0708" / "imu_1934.csv"
 SIZES = (128, 256, 512, 1024)
 RATE = 100.0  # Hz
 BASELINE = "f844ae0"  # the EMD kernel before this benchmark's last speed-up
