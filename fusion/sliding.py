@@ -19,7 +19,7 @@ same samples in blocks of any size returns the same numbers.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -83,8 +83,9 @@ class SlidingDenoiser:
 
     ``push`` takes an array of samples (1-D for one channel, or samples x ``channels``) and returns the
     samples that became final, in order, shaped (count, ``channels``); ``flush`` at the end of the data
-    returns the rest. Output sample k is input sample k de-noised; ``emitted`` counts them. ``options``
-    go to the de-noiser (``fusion.denoise.denoiser``).
+    returns the rest; ``due`` says how many more samples complete the next window. Output sample k is
+    input sample k de-noised; ``emitted`` counts them. ``options`` go to the de-noiser
+    (``fusion.denoise.denoiser``).
     """
 
     def __init__(
@@ -131,19 +132,12 @@ class SlidingDenoiser:
         self.received += n
         return self._windows()
 
-    def push_one(self, sample: Sequence[float]) -> NDArray[np.float64]:
-        """``push`` of one sample given as its ``channels`` values (the live stage's path, one sample at
-        a time: no array to build for it)."""
-        if len(sample) != self.channels:
-            raise ValueError(f"expected {self.channels} channels, got {len(sample)}")
-        if self._filled == self._buf.shape[0]:
-            self._room(1)
-        self._buf[self._filled] = sample
-        self._filled += 1
-        self.received += 1
-        if self._next_start + self.window > self.received:
-            return self._none
-        return self._windows()
+    @property
+    def due(self) -> int:
+        """Samples still to come before the next window is complete (at least one): a caller that holds
+        samples back may hand them over in one block when that many have come, and gets the same output
+        at the same sample as pushing each one."""
+        return max(self._next_start + self.window - self.received, 1)
 
     def _room(self, n: int) -> None:
         """Make room for ``n`` more samples: drop those no future window (nor flush) can reach, and grow

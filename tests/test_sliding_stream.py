@@ -1,5 +1,5 @@
-"""fusion.sliding's streaming buffer over long inputs: one sample at a time (the live stage's path) and
-blocks larger than the buffer, mixed, give the batch windows' numbers exactly."""
+"""fusion.sliding's streaming buffer over long inputs: one sample at a time and blocks larger than the
+buffer, mixed, give the batch windows' numbers exactly; ``due`` says when the next window completes."""
 
 from __future__ import annotations
 
@@ -15,16 +15,16 @@ SIGNAL = np.column_stack([np.sin(T * (k + 1)) for k in range(6)]) + 0.05 * RNG.s
 
 
 def _stream(sizes: list[int], method: str = "eitf") -> tuple[SlidingDenoiser, np.ndarray]:
-    """Feed SIGNAL in blocks of ``sizes`` (cycled; 1 means one ``push_one``) and flush."""
+    """Feed SIGNAL in blocks of ``sizes`` (cycled) and flush; a block comes out only when it reaches the
+    ``due`` sample."""
     s = SlidingDenoiser(channels=6, method=method)
     out, fed, k = [], 0, 0
     while fed < N:
         size = min(sizes[k % len(sizes)], N - fed)
         k += 1
-        if size == 1:
-            got = s.push_one(tuple(SIGNAL[fed]))
-        else:
-            got = s.push(SIGNAL[fed : fed + size])
+        due = s.due
+        got = s.push(SIGNAL[fed : fed + size])
+        assert (len(got) > 0) == (size >= due)
         fed += size
         out.append(np.array(got))
         if s.received >= s.window:
@@ -40,8 +40,8 @@ def test_long_streams_equal_the_batch_windows(sizes):
     np.testing.assert_array_equal(got, denoise_windows(SIGNAL, "eitf"))
 
 
-def test_one_sample_that_is_not_one_value_per_channel_is_refused():
+def test_samples_that_are_not_one_value_per_channel_are_refused():
     s = SlidingDenoiser(channels=6)
     with pytest.raises(ValueError, match="6 channels"):
-        s.push_one((0.0, 1.0, 2.0))
+        s.push(np.zeros((1, 3)))
     assert s.received == 0
