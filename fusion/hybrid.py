@@ -345,7 +345,7 @@ class Hybrid:
         warm = np.linspace(0.0, 1.0, 8 * config.layout.width).reshape(8, -1)
         if self._candidates:
             regressor(config.regressor, **self._candidates[0]).fit(warm, warm[:, :3]).predict(warm[0])
-        self._mean = SecondMean()
+        self._mean = SecondMean(mount=self.mount)  # the epochs' samples, in body axes at each take
         self._u = np.zeros(6)  # the latest 1 Hz IMU mean
         self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window
         self._trusted = False
@@ -363,8 +363,7 @@ class Hybrid:
             self.odometer = WheelSpeedAid(config.odometer)
 
     def __call__(self, view: EpochView) -> tuple[float, float, float] | None:
-        body = view.samples[:, 1:7].reshape(-1, 2, 3) @ self.mount.T
-        self._mean.add_rows(body.reshape(-1, 6))
+        self._mean.add_rows(view.samples[:, 1:7])
         if self.constraints is not None:
             self._constrain(view)
         if self.odometer is not None:

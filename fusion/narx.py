@@ -234,15 +234,22 @@ class SecondMean:
 
     Samples wait in a list and are summed at ``take``, strictly in their order from zero as adding them
     one by one would (``accumulate`` adds left to right; a ``sum`` would pair them up): the same bits,
-    one numpy call a second instead of one per epoch."""
+    one numpy call a second instead of one per epoch.
 
-    def __init__(self, channels: int = N_IMU) -> None:
+    ``mount`` (C_s^b, 3 x 3): the samples come in sensor axes (accel, gyro) and are turned into body axes
+    at ``take``, all of the second's in one product, each sample's values those of turning it alone."""
+
+    def __init__(self, channels: int = N_IMU, mount: ArrayLike | None = None) -> None:
         self._zero = np.zeros((1, channels))
         self._rows: list[NDArray[np.float64]] = []  # blocks of samples since the last take
         self._count = 0
+        self._mount_t = None if mount is None else np.asarray(mount, dtype=np.float64).T
+        if self._mount_t is not None and (self._mount_t.shape != (3, 3) or channels != N_IMU):
+            raise ValueError(f"a mount turns six channels by a 3 x 3 matrix; got {channels} channels, "
+                             f"mount {self._mount_t.T.shape}")
 
     def add(self, sample: ArrayLike) -> None:
-        """One sample (accel m/s^2, gyro rad/s, body axes, concatenated)."""
+        """One sample (accel m/s^2, gyro rad/s, concatenated)."""
         self._rows.append(np.array(sample, dtype=np.float64).reshape(1, -1))  # a copy: kept until take
         self._count += 1
 
@@ -255,7 +262,10 @@ class SecondMean:
         """Mean of the samples added since the last take; raises RuntimeError if there were none."""
         if self._count == 0:
             raise RuntimeError("no IMU samples in this second")
-        total = np.add.accumulate(np.concatenate((self._zero, *self._rows)), axis=0)[-1]
+        rows = np.concatenate(self._rows)
+        if self._mount_t is not None:
+            rows = (rows.reshape(-1, 2, 3) @ self._mount_t).reshape(-1, N_IMU)
+        total = np.add.accumulate(np.concatenate((self._zero, rows)), axis=0)[-1]
         mean = total / self._count
         self._rows = []
         self._count = 0

@@ -38,3 +38,15 @@ def test_samples_changed_by_the_caller_after_adding_do_not_change_the_mean() -> 
     rows[:] = 100.0
     one[:] = 100.0
     np.testing.assert_array_equal(acc.take(), np.full(6, 7.0 / 6.0))
+
+
+def test_a_mount_turns_each_sample_as_turning_it_alone_would() -> None:
+    rng = np.random.default_rng(5)
+    mount = rng.standard_normal((3, 3))
+    acc = SecondMean(mount=mount)
+    body = []
+    for _ in range(20):  # epochs in sensor axes, each turned alone as the hybrid did before
+        epoch = rng.standard_normal((5, 6)) * 10.0 ** rng.integers(-4, 4, (5, 6))
+        acc.add_rows(epoch)
+        body.append((epoch.reshape(-1, 2, 3) @ mount.T).reshape(-1, 6))
+    assert acc.take().tobytes() == _in_order(np.concatenate(body)).tobytes()
