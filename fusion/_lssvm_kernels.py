@@ -60,3 +60,32 @@ def kernel_sum_np(
 ) -> NDArray[np.float64]:
     """numpy twin of ``kernel_sum``."""
     return np.exp(-cdist(q, z, "sqeuclidean") * inv_s2) @ coef
+
+
+@njit(cache=True)
+def free_run(x, q, mean, scale, z, coef, inv_s2, bias, low, high):
+    """The hybrid's prediction mode over one window's rows ``x`` (n x d) for a model that is one Gaussian
+    kernel expansion: for each row its first 3 q columns replaced by the outputs of the rows before it
+    (newest first, zero before the start), standardised by ``mean`` and ``scale``, ``kernel_sum`` over
+    ``z`` and ``coef`` plus ``bias``, clipped to [``low``, ``high``]. (n x 3). Not fastmath: the
+    standardising and the clip are the very operations numpy runs on one row; the sum is ``kernel_sum``."""
+    n, d = x.shape
+    y = np.zeros((n, 3))
+    zq = np.empty((1, d))
+    for k in range(n):
+        lags = min(k, q)
+        for j in range(d):
+            v = x[k, j]
+            if j < 3 * q:
+                lag = j // 3 + 1
+                v = y[k - lag, j % 3] if lag <= lags else 0.0
+            zq[0, j] = (v - mean[j]) / scale[j]
+        s = kernel_sum(zq, z, coef, inv_s2)
+        for o in range(3):
+            v = s[0, o] + bias[o]
+            if v < low[o]:
+                v = low[o]
+            if v > high[o]:
+                v = high[o]
+            y[k, o] = v
+    return y

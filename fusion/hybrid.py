@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion import earth
+from fusion import earth, lssvm
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
@@ -234,6 +234,16 @@ class Bounded:
         y = np.asarray(self.model.predict(g), dtype=np.float64).reshape(3)
         return y.clip(self._low, self.bound)  # what np.clip runs, without its dispatch: a third of the time
 
+    def free_run(self, x: Array, q: int) -> Array:
+        """``free_run`` of this model over one window's rows ``x``: compiled when the model is one kernel
+        expansion (``fusion.lssvm.Expansion``), row by row otherwise; the same numbers either way. The
+        held-out windows of a retrain are predicted so, a dozen candidates times four windows."""
+        get = getattr(self.model, "expansion", None)
+        e = get() if get is not None else None
+        if e is None:
+            return free_run(self, x, q)
+        return lssvm.free_run(e, x, q, self._low, self.bound)
+
 
 def _rows(learner: str, windows: list[tuple[Array, Array]]) -> tuple[Any, Array, Array]:
     """The training rows of ``windows`` as the learner's fit takes them (the LSSVM's ``Prepared``, shared
@@ -277,7 +287,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
             if i not in held_out:
                 held_out[i] = _rows(learner, windows[:i] + windows[i + 1 :])
             m = _bounded_fit(learner, opts, held_out[i])
-            sse += float(np.sum((free_run(m, xw, q) - yw)[:, :2] ** 2))
+            sse += float(np.sum((m.free_run(xw, q) - yw)[:, :2] ** 2))
             if sse >= best:
                 break
         if sse < best:
@@ -344,7 +354,9 @@ class Hybrid:
         # fusion.navigator.warm, the logger's warm-up at rest, reaches no fit
         warm = np.linspace(0.0, 1.0, 8 * config.layout.width).reshape(8, -1)
         if self._candidates:
-            regressor(config.regressor, **self._candidates[0]).fit(warm, warm[:, :3]).predict(warm[0])
+            model = regressor(config.regressor, **self._candidates[0]).fit(warm, warm[:, :3])
+            Bounded(model, np.ones(3)).free_run(warm, config.layout.q)
+            model.predict(warm[0])
         self._mean = SecondMean(mount=self.mount)  # the epochs' samples, in body axes at each take
         self._u = np.zeros(6)  # the latest 1 Hz IMU mean
         self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window

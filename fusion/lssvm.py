@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Self
+from typing import NamedTuple, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -162,12 +162,39 @@ def cv_mse(
     return out
 
 
+class Expansion(NamedTuple):
+    """A trained model that is one Gaussian kernel expansion, f(x) = sum_i coef_i K(z(x), centres_i) +
+    bias with z(x) = (x - mean) / scale: an LSSVM whose outputs share one kernel, or an RBF network."""
+
+    mean: NDArray[np.float64]
+    scale: NDArray[np.float64]
+    centres: NDArray[np.float64]
+    coef: NDArray[np.float64]
+    inv_s2: float
+    bias: NDArray[np.float64]
+
+
+def free_run(model: Expansion, x: ArrayLike, q: int, low: NDArray[np.float64],
+             high: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Prediction mode of a three-output NARX ``model`` over one window's rows ``x`` (n, d), compiled:
+    each row's first 3 q columns (its inner inputs) replaced by the outputs of the rows before it, newest
+    first and zero before the start, and each output clipped to [``low``, ``high``]. (n, 3); the numbers
+    of predicting row by row and clipping with numpy (``fusion.hybrid.free_run`` of a ``Bounded``)."""
+    if model.coef.shape[1] != 3:
+        raise ValueError(f"a NARX model has three outputs; this one has {model.coef.shape[1]}")
+    return _k.free_run(np.ascontiguousarray(x, dtype=np.float64), q, model.mean, model.scale, model.centres,
+                       model.coef, float(model.inv_s2), model.bias, low, high)
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels of the LSSVM and the RBF network: call at start-up,
     so that the first fit in the live loop does not pay it (about 2 s cold, 0.3 s from the cache)."""
     z = np.zeros((2, 1))
     _k.sq_dists(z)
     _k.kernel_sum(z, z, z, 1.0)
+    one = np.zeros(3)
+    _k.free_run(np.zeros((2, 4)), 1, np.zeros(4), np.ones(4), np.zeros((2, 4)), np.zeros((2, 3)), 1.0,
+                one, one, one)
 
 
 class Prepared:
@@ -272,6 +299,13 @@ class LSSVM:
                                  np.ascontiguousarray(alpha)))
         self.z_ = z
         return self
+
+    def expansion(self) -> Expansion | None:
+        """The trained model as one kernel expansion, or None when its outputs have kernels of their own."""
+        if len(self._groups) != 1:
+            return None
+        inv_s2, _, alpha = self._groups[0]
+        return Expansion(self.scaler_.mean, self.scaler_.scale, self.z_, alpha, inv_s2, self.b_)
 
     def predict(self, x: ArrayLike) -> NDArray[np.float64]:
         """Eq. (30) at rows ``x`` (M, d) or one row (d,); shape (M, m), (M,), (m,) or () after y's shape."""

@@ -31,6 +31,7 @@ from fusion import _lssvm_kernels as _k
 from fusion.lssvm import (
     BANDWIDTH_FACTORS,
     FOLDS,
+    Expansion,
     Standardizer,
     as_features,
     as_queries,
@@ -131,6 +132,11 @@ class RBFNetwork:
             sse += np.sum((y[block] - phi[block] @ w - bias) ** 2, axis=0)
         var = y.var(axis=0)
         return float(np.sum(sse / y.shape[0] / np.where(var > 0.0, var, 1.0)))
+
+    def expansion(self) -> Expansion:
+        """The trained network as a kernel expansion (its centres, output weights and bias)."""
+        return Expansion(self.scaler_.mean, self.scaler_.scale, self.centres_, self.weights_,
+                         1.0 / self.bandwidth_**2, self.bias_)
 
     def predict(self, x: ArrayLike) -> NDArray[np.float64]:
         """Network output at rows ``x`` (M, d) or one row (d,); shape (M, m), (M,), (m,) or () after y's."""
