@@ -1,5 +1,5 @@
 """Speed of the LSSVM-NARX/KF hybrid: training at the window sizes it uses, prediction per 1 Hz step, and a
-whole evaluation of a one-hour capture as a multiple of real time (goal: 100x on one core).
+whole evaluation of a one-hour capture as a multiple of real time (goal: 400x on one core).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/hybrid_speed.py [--seed 1] [--runs 3] [--skip-hour]
 
@@ -14,8 +14,10 @@ suburban drive (``lssvm-narx-kf``), N = 45, 90, 135, 180 rows = 1..4 windows (``
 
 The hour: the urban-ring scenario (one hour) with 8 outages of 45 s, ``fusion.outages.evaluate`` of
 ``eitf-lssvm-narx-kf``, beside ``kf`` over the same frames and the EITF stage alone over the same IMU
-samples, each as simulated seconds per second of CPU time (this process's: the machine may be shared), with
-the wall time and the load averages beside. Times are best of ``--runs`` (the hour: one run).
+samples (one by one, as the live logger pushes them, and in blocks of ``BLOCK`` rows, as a batch run
+between aiding frames can), each as simulated seconds per second of CPU time (this process's: the
+machine may be shared), with the wall time and the load averages beside. Times are best of ``--runs``
+(the hour: one run).
 """
 
 from __future__ import annotations
@@ -74,6 +76,9 @@ def training(seed: int, runs: int) -> None:
           f"= {step * 100:.4f} % of the 1 Hz budget")
 
 
+BLOCK = 10  # IMU samples between two compass frames (100 and 10 Hz): the runs a batch navigator has
+
+
 def hour(seed: int) -> None:
     d = drive("urban-ring", seed=seed)
     frames = list(navigator.frames_from_arrays(d.imu.to_array(), d.gps.to_array(), d.compass.to_array()))
@@ -89,14 +94,22 @@ def hour(seed: int) -> None:
         outages.evaluate(frames, d.truth, starts, [m], 45.0, config)
         wall, cpus[m] = time.perf_counter() - t, time.process_time() - c
         print(f"{'evaluate ' + m:<34}{wall:>9.1f}{cpus[m]:>9.1f}{duration / cpus[m]:>19.0f}")
-    stage = DenoisingStage("eitf")
     imu = d.imu
+    stage = DenoisingStage("eitf")
     t, c = time.perf_counter(), time.process_time()
     for i in range(len(imu.t)):
         stage.push(imu.t[i], imu.accel[i], imu.gyro[i])
     stage.flush()
     wall, cpu = time.perf_counter() - t, time.process_time() - c
     print(f"{'EITF stage alone (6 channels)':<34}{wall:>9.1f}{cpu:>9.1f}{duration / cpu:>19.0f}")
+    rows = np.column_stack([imu.t, imu.accel, imu.gyro])
+    stage = DenoisingStage("eitf")
+    t1, c1 = time.perf_counter(), time.process_time()
+    for k in range(0, len(rows), BLOCK):
+        stage.push_rows(rows[k : k + BLOCK])
+    stage.flush()
+    print(f"{f'  the same in blocks of {BLOCK}':<34}{time.perf_counter() - t1:>9.1f}"
+          f"{time.process_time() - c1:>9.1f}{duration / (time.process_time() - c1):>19.0f}")
     print(f"eitf-lssvm-narx-kf / kf CPU time: {cpus['eitf-lssvm-narx-kf'] / cpus['kf']:.1f}x; "
           f"EITF share of the hybrid's evaluation: {cpu / cpus['eitf-lssvm-narx-kf']:.0%}; "
           f"load average {_load()}")
