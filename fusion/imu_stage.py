@@ -47,10 +47,11 @@ class DenoisingStage:
     came (module docstring).
 
     Two doors, one path: ``push`` takes one sample (the live logger's), ``push_rows`` a block of rows
-    (a batch run's samples between two aiding frames). Single samples wait in a list until they complete
-    the de-noiser's next window (``SlidingDenoiser.due``: every ``hop`` samples once the first window has
-    filled) and go in then as one block, so a sample costs a list append, not numpy calls of its own;
-    the output, and the sample at which it comes, are those of handing each sample over at once.
+    (a batch run's samples between two aiding frames). Samples wait, single ones in a list and blocks in
+    the stage's rows, until they complete the de-noiser's next window (``SlidingDenoiser.due``: every
+    ``hop`` samples once the first window has filled) and go in then as one block, so a sample costs a
+    list append and a block one row copy, not numpy calls of their own; the output, and the sample at
+    which it comes, are those of handing each sample over at once.
     """
 
     def __init__(self, method: str = "eitf", rate: float = 100.0, window: int = WINDOW, hop: int = HOP,
@@ -64,12 +65,15 @@ class DenoisingStage:
         self.rate = rate
         # the de-noised columns of a row (t, accel, gyro): a slice when they are all six (no copy)
         self._in: slice | list[int] = slice(1, 7) if not self.raw else [1 + c for c in denoised]
-        self._pending: list[float] = []  # single samples not yet handed to the de-noiser, row after row
-        self._due = 7 * self.denoiser.due  # values in _pending that complete the next window
-        # the rows handed over, from the oldest not yet out (index _first) to _last: an output row is its
-        # input row with the de-noised channels put in, so times and raw channels need no bookkeeping
+        self._pending: list[float] = []  # single samples not yet in _rows, row after row
+        # the rows taken in, from the oldest not yet out (index _first) to _last: an output row is its
+        # input row with the de-noised channels put in, so times and raw channels need no bookkeeping.
+        # Rows from _fed on wait for the de-noiser until they complete its next window (_left more rows).
         self._rows = np.empty((2 * window, 7))
-        self._first = self._last = 0
+        self._first = self._fed = self._last = 0
+        self._left = self.denoiser.due
+        self._nothing = np.empty((0, 7))
+        self._nothing.flags.writeable = False  # returned whenever nothing became final
 
     @property
     def latency(self) -> float:
@@ -79,14 +83,14 @@ class DenoisingStage:
     @property
     def due(self) -> int:
         """Samples still to come, one by one or in blocks, before the next ones come out (at least one)."""
-        return self.denoiser.due - len(self._pending) // 7
+        return self._left - len(self._pending) // 7
 
     def push(self, t: float, accel: tuple[float, float, float], gyro: tuple[float, float, float]
              ) -> list[Sample]:
         """One sample in; the samples now final out, as (t, accel, gyro), oldest first."""
         pending = self._pending
         pending.extend((t, *accel, *gyro))
-        if len(pending) < self._due:
+        if len(pending) < 7 * self._left:
             return []
         return _samples(self._block(self._take_pending()))
 
@@ -100,6 +104,9 @@ class DenoisingStage:
     def flush(self) -> list[Sample]:
         """End of the data: every sample still held, de-noised."""
         out = [self._block(self._take_pending())] if self._pending else []
+        if self._last > self._fed:  # fewer than a window's due: they complete none
+            out.append(self._joined(self.denoiser.push(self._rows[self._fed : self._last, self._in])))
+            self._fed = self._last
         out.append(self._joined(self.denoiser.flush()))
         return [s for block in out for s in _samples(block)]
 
@@ -109,18 +116,23 @@ class DenoisingStage:
         return rows
 
     def _block(self, rows: Array) -> Array:
-        """Rows through the de-noiser; the rows that became final."""
+        """Rows in; through the de-noiser once they complete its next window; the rows that became final."""
         n = rows.shape[0]
         if self._last + n > self._rows.shape[0]:  # drop the rows already out, grow if that is not enough
-            left = self._last - self._first
-            buf = self._rows if left + n <= self._rows.shape[0] else np.empty((2 * (left + n), 7))
-            buf[:left] = self._rows[self._first : self._last]
-            self._rows, self._first, self._last = buf, 0, left
+            kept = self._last - self._first
+            buf = self._rows if kept + n <= self._rows.shape[0] else np.empty((2 * (kept + n), 7))
+            buf[:kept] = self._rows[self._first : self._last]
+            self._rows, self._fed, self._last = buf, self._fed - self._first, kept
+            self._first = 0
         self._rows[self._last : self._last + n] = rows
         self._last += n
-        out = self._joined(self.denoiser.push(rows[:, self._in]))
-        self._due = 7 * self.denoiser.due
-        return out
+        if n < self._left:
+            self._left -= n
+            return self._nothing
+        values = self.denoiser.push(self._rows[self._fed : self._last, self._in])
+        self._fed = self._last
+        self._left = self.denoiser.due
+        return self._joined(values)
 
     def _joined(self, values: Array) -> Array:
         """The oldest rows not yet out with their de-noised ``values`` put in; those rows now out."""
