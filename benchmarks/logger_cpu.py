@@ -75,6 +75,19 @@ def thread_seconds(pid: int) -> dict[int, float]:
     return out
 
 
+def thread_switches(pid: int) -> dict[int, int]:
+    """Context switches (voluntary + involuntary: about the wake-ups) of each thread of ``pid``."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            text = (task / "status").read_text()
+        except OSError:
+            continue
+        out[int(task.name)] = sum(int(line.split()[1]) for line in text.splitlines()
+                                  if "ctxt_switches:" in line)
+    return out
+
+
 def bare_read(paths: dict[str, str], stop: Any, stamps_out: str, settle: bool = False) -> None:
     """The floor: one reader thread per port, reads thrown away; IMU stamps as (seq, t) to a file.
     ``settle``: settled reads, as the logger reads without CAN output (``drivers.ports.TimedReader``)."""
@@ -120,7 +133,7 @@ class Variant:
     """One reader (``bare``) or logger (``log``: no fusion; else the method's name) process on ports of
     its own; ``KIND@DIR`` runs that logger from another checkout (DIR), to set two versions side by side."""
 
-    def __init__(self, kind: str, tmp: Path, run: int) -> None:
+    def __init__(self, kind: str, tmp: Path, run: int, profile: Path | None = None) -> None:
         self.kind = kind
         self.ptys = {name: PtyPair() for name in FLAGS}
         paths = {name: p.path for name, p in self.ptys.items()}
@@ -138,8 +151,9 @@ class Variant:
         else:
             method = "none" if kind == "log" else kind
             args = [a for name, p in paths.items() for a in (FLAGS[name], p)]
-            cmd = [sys.executable, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", method,
-                   "--no-setup", "--quiet"]
+            prof = [] if profile is None else ["-m", "cProfile", "-o", str(profile / f"{file}.prof")]
+            cmd = [sys.executable, *prof, "-m", "tools.cli", "log", *args, "-o", str(self.out),
+                   "--method", method, "--no-setup", "--quiet"]
             env = {**os.environ, "PYTHONPATH": str(root)}
             self.proc = subprocess.Popen(cmd, cwd=root, stderr=subprocess.PIPE, text=True, env=env)
         self.pid = self.proc.pid
@@ -149,13 +163,14 @@ class Variant:
         return [start_paced_writer(self.ptys[n].master, times, chunks, registry.get(n).baud, t0)
                 for n, (times, chunks) in streams.items()]
 
-    def finish(self) -> tuple[np.ndarray, int]:
-        """(seq, t) of the IMU frames it stamped, and the solutions it logged."""
+    def finish(self) -> tuple[np.ndarray, int, dict[str, int]]:
+        """(seq, t) of the IMU frames it stamped, the solutions it logged and its reads per port (a
+        logger's: its raw channels' messages)."""
         try:
             if self.kind.startswith("bare"):
                 self.stop.set()
                 self.proc.join(15)
-                return np.load(self.stamps_file), 0
+                return np.load(self.stamps_file), 0, {}
             self.proc.send_signal(signal.SIGINT)
             _, err = self.proc.communicate(timeout=30)
             if self.proc.returncode != 0:
@@ -163,17 +178,20 @@ class Variant:
             with Capture(self.out) as c:
                 seq_t = np.array([(m.seq, c.t(m.timestamp.seconds * 10**9 + m.timestamp.nanos))
                                   for _, m in c.decoded("/imu")], dtype=float).reshape(-1, 2)
-                return seq_t, c.topics().get("/nav/fix", ("", 0))[1]
+                topics = c.topics()
+                reads = {n: topics.get(f"/{n}/raw", ("", 0))[1] for n in FLAGS}
+                return seq_t, topics.get("/nav/fix", ("", 0))[1], reads
         finally:
             for p in self.ptys.values():
                 p.close()
 
 
-def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int) -> dict[str, dict[str, float]]:
+def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int,
+              profile: Path | None = None) -> dict[str, dict[str, Any]]:
     """The variants at the same time, on the same schedule: whatever else loads the machine loads
-    them alike."""
+    them alike. ``profile``: the loggers' main threads under cProfile, a file each there."""
     streams = stream_window(d, seconds)
-    variants = [Variant(k, tmp, run) for k in kinds]
+    variants = [Variant(k, tmp, run, profile) for k in kinds]
     for v in variants:
         wait_open(v.pid, v.paths)
     time.sleep(0.5)
@@ -182,22 +200,26 @@ def run_round(kinds: list[str], d: Drive, seconds: float, tmp: Path, run: int) -
     time.sleep(max(0.0, t0 - time.monotonic()))
     c0, w0 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
     th0 = [thread_seconds(v.pid) for v in variants]
+    sw0 = [thread_switches(v.pid) for v in variants]
     time.sleep(seconds)
     c1, w1 = [cpu_seconds(v.pid) for v in variants], time.monotonic()
     th1 = [thread_seconds(v.pid) for v in variants]
+    sw1 = [thread_switches(v.pid) for v in variants]
     for w in writers:
         w.join(5)
     time.sleep(0.5)
     out = {}
-    for v, a, b, ta, tb in zip(variants, c0, c1, th0, th1, strict=True):
-        seq_t, solutions = v.finish()
+    for v, a, b, ta, tb, sa, sb in zip(variants, c0, c1, th0, th1, sw0, sw1, strict=True):
+        seq_t, solutions, reads = v.finish()
         # the drive's S1 counter is the sample index; its first byte was scheduled at t0 + (t_k - START)
         sched = t0 + d.imu.t[seq_t[:, 0].astype(int)] - START
         err_ms = (seq_t[:, 1] - sched) * 1e3
         out[v.kind] = {"cpu": (b - a) / (w1 - w0), "frames": len(seq_t),
                        "p50": float(np.percentile(err_ms, 50)), "p99": float(np.percentile(err_ms, 99)),
                        "max": float(err_ms.max()), "solutions": solutions,
-                       "threads": [(tb[k] - ta.get(k, 0.0)) / (w1 - w0) for k in sorted(tb)]}
+                       "threads": [(tb[k] - ta.get(k, 0.0)) / (w1 - w0) for k in sorted(tb)],
+                       "switches": [(sb[k] - sa.get(k, 0)) / (w1 - w0) for k in sorted(sb)],
+                       "reads": {n: r / seconds for n, r in reads.items()}}
     return out
 
 
@@ -207,7 +229,11 @@ def main() -> None:
     ap.add_argument("--rounds", default="bare+log,bare+kf",
                     help="comma-separated rounds; in a round, variants joined by + run at the same time")
     ap.add_argument("--threads", action="store_true",
-                    help="also each thread's CPU (% of a core, main thread first, then in the order started)")
+                    help="also each thread's CPU (%% of a core, main thread first, then in the order "
+                    "started), its context switches a second (about its wake-ups) and a logger's reads a "
+                    "second per port (its raw channels over the window)")
+    ap.add_argument("--profile", metavar="DIR", type=Path,
+                    help="run the loggers' main threads under cProfile: ROUND-VARIANT.prof in DIR")
     args = ap.parse_args()
     scenario = scenario_from_dict({
         "start": {"lat": 31.9, "lon": 118.8, "height": 15.0, "heading": 45.0},
@@ -221,7 +247,9 @@ def main() -> None:
           f"{'stamp p50 ms':>12} {'p99 ms':>7} {'max ms':>7} {'/nav/fix':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         for run, spec in enumerate(args.rounds.split(",")):
-            results = run_round(spec.split("+"), d, args.seconds, Path(tmp), run)
+            if args.profile is not None:
+                args.profile.mkdir(parents=True, exist_ok=True)
+            results = run_round(spec.split("+"), d, args.seconds, Path(tmp), run, args.profile)
             base = results.get("bare")
             for kind, r in results.items():
                 ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
@@ -229,6 +257,10 @@ def main() -> None:
                       f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
                 if args.threads:
                     print(f"{'':6} {'  threads':18} " + " ".join(f"{100 * c:.1f}" for c in r["threads"]))
+                    print(f"{'':6} {'  switches/s':18} " + " ".join(f"{c:.0f}" for c in r["switches"]))
+                    if r["reads"]:
+                        print(f"{'':6} {'  reads/s':18} "
+                              + " ".join(f"{n} {c:.0f}" for n, c in r["reads"].items()))
             print(f"       (load average {os.getloadavg()[0]:.1f} after the round)", flush=True)
 
 
