@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import can
 import serial
+import serial.serialposix
 
 from drivers.errors import DriverError
 
@@ -143,6 +144,8 @@ class TimedReader:
         self.read_before_empty = 0
         self._held: tuple[bytes, float, float] | None = None  # a settled read's later bytes, see _settled
         self.settled_first: int | None = None  # bytes in when the last read woke, if it was settled
+        self._first: tuple[bytes, float, float] | None = None  # a settled read ``take`` began ...
+        self.settle_due: float | None = None  # ... to be ended by ``take_settled`` at this time
 
     def settle_reads(self, on: bool) -> None:
         """Settled reads on or off (see ``__init__``)."""
@@ -213,6 +216,11 @@ class TimedReader:
         if wait > 0:
             self.sleep(wait)
         data = first + self.port.read(min(self.port.in_waiting, self.max_read - 1))  # all there is
+        return self._settle_end(data, n0, t_first, now)
+
+    def _settle_end(self, data: bytes, n0: int, t_first: float, now: float) -> tuple[bytes, float, float]:
+        """The end of a settled read whose first ``n0`` bytes were stamped ``t_first`` at ``now``:
+        ``data`` is those and what came in the wait, all read just now (see ``_settled``)."""
         later = self.clock()
         if len(data) <= n0:  # nothing came in the wait: the port was found empty
             self._found_empty(later)
@@ -223,6 +231,72 @@ class TimedReader:
             self._held = (data[n0:], t_more, later)
             return data[:n0], t_first, now
         return data, t_first, later
+
+    # -- the same reads without blocking, for one thread that waits on many ports (select) ---------------
+    def fileno(self) -> int | None:
+        """The port's file descriptor to wait on with ``select``, or None: a port that is no local
+        device (``socket://``, ``loop://``) is read with ``receive`` only."""
+        if not isinstance(self.port, serial.serialposix.Serial) or not self.port.is_open:
+            return None
+        return self.port.fileno()
+
+    def take(self) -> list[tuple[bytes, float, float]]:
+        """What ``receive`` returns, without blocking, once ``select`` found ``fileno`` readable: the
+        bytes the port holds, stamped by the same rule. A settled reader stamps its first bytes and
+        returns nothing: ``settle_due`` is then the time to call ``take_settled`` for the read. Raises
+        PortError when the port has gone away (readable, and nothing to read)."""
+        self.settled_first = None
+        fd = self.port.fileno()
+        try:
+            data = os.read(fd, self.max_read)
+        except BlockingIOError:
+            return []
+        except OSError as e:
+            raise PortError(f"{self.port.name}: {_reason(e)}") from None
+        if not data:
+            raise PortError(f"{self.port.name}: readable with nothing to read (device disconnected?)")
+        now = self.clock()
+        drained = len(data) < self.max_read  # a tty's read takes all it holds up to the size asked
+        if self.settle:
+            n0 = self.settled_first = len(data)
+            t_first = self._stamp(n0, now)
+            if drained:
+                self._found_empty(now)
+            self._first = (data, t_first, now)
+            self.settle_due = t_first + self.settle
+            return []
+        t_first = self._stamp(len(data), now)
+        if drained:
+            self._found_empty(now)
+        return [(data, t_first, now)]
+
+    def take_settled(self) -> list[tuple[bytes, float, float]]:
+        """At ``settle_due``: the settled read ``take`` began, with what came in the wait (one read, or
+        two when the later bytes came after a pause, as ``receive`` returns them one after the other)."""
+        first = self._first
+        self._first = None
+        self.settle_due = None
+        if first is None:
+            return []
+        data, t_first, now = first
+        self.settled_first = n0 = len(data)
+        if n0 < self.max_read:
+            try:
+                data += os.read(self.port.fileno(), self.max_read - n0)
+            except BlockingIOError:
+                pass
+            except OSError as e:
+                raise PortError(f"{self.port.name}: {_reason(e)}") from None
+        out = [self._settle_end(data, n0, t_first, now)]
+        if self._held is not None:
+            out.append(self._held)
+            self._held = None
+        return out
+
+    def found_empty(self, t: float) -> None:
+        """``select`` found the port with nothing to read at ``t``; no settled read is under way."""
+        if self._first is None:
+            self._found_empty(t)
 
     def chunks(self, until: float | None = None) -> Iterator[tuple[bytes, float]]:
         """Each non-empty read as (bytes, arrival time of the first byte), until ``clock`` passes

@@ -2,8 +2,8 @@
 
 - ``recorder``: ports to frames to a capture, with live fusion and the J1939 output; ``record`` runs a
   live session;
-- ``port_readers``: one reader thread per port, which sets its device up first and reopens a port
-  that went away;
+- ``port_readers``: a thread per port, which sets its device up first and reopens a port that went
+  away, and one thread (``PortHub``) that reads every set-up serial port;
 - ``device_setup``: ping, baud search and configuration of each device;
 - ``status``: the status line, and the status as JSON (``--status-file``);
 - ``parts``: when a split run starts a new part, and the free-space guard (``--keep-free``);

@@ -1,5 +1,7 @@
-"""One reader thread per port: read, stamp (``drivers.ports.TimedReader``: read time minus line time),
-hand every read to the recorder through a queue; set the device up first; reopen a port that went away.
+"""The port readers: read, stamp (``drivers.ports.TimedReader``: read time minus line time), hand every
+read to the recorder through a queue. A thread per port sets its device up and reopens the port when it
+went away; in between, one thread reads every serial port (``PortHub``, one ``select`` over them all),
+so that a wake-up serves every port with bytes and the readers do not take turns at the GIL.
 
 Items on the queue are ``Item(kind, device, t, payload)`` with ``t`` on the monotonic clock (s):
 
@@ -23,7 +25,9 @@ beside a bare reader process on the same schedule).
 from __future__ import annotations
 
 import math
+import os
 import queue
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -98,14 +102,21 @@ def reopen(opener: Callable[[], T], stop: threading.Event) -> T:
 class SerialReader(threading.Thread):
     """Reads ``device``'s port at ``url``. With ``setup`` it first finds and configures the device
     (``device_setup``) at ``baud`` and ``rate_hz``; every read, during setup too, goes onto ``out``.
+    Once set up, a ``hub`` reads the port when one is given (``PortHub``: one thread for all ports).
     Once setup is over, bytes that come faster than the port's baud carries them are reported
     (``drivers.ports.LineRateCheck``), once per baud, and ``settle`` makes reads settled (a message in
     one or two reads: ``drivers.ports.TimedReader``).
     The port is opened here, so a port that cannot be opened at start is the caller's error."""
 
     def __init__(self, device: str, url: str, baud: int, rate_hz: float, out: queue.SimpleQueue,
-                 stop: threading.Event, setup: bool = True, settle: bool = True) -> None:
+                 stop: threading.Event, setup: bool = True, settle: bool = True,
+                 hub: PortHub | None = None) -> None:
         super().__init__(name=f"read {device}", daemon=True)
+        # once set up, the port is read by ``hub`` (one thread for every port) when there is one; this
+        # thread waits meanwhile, and takes the port back to reopen it or set the device up again
+        self.hub = hub
+        self._back = threading.Event()
+        self._back_error: PortError | None = None
         # settled reads (``drivers.ports.TimedReader``) once set up and once the port's delivery
         # granularity is judged, which takes reads of its own (``DeliveryGranularity``)
         self.settle = settle
@@ -149,26 +160,73 @@ class SerialReader(threading.Thread):
         if self.stop.is_set():
             raise Stopped
         data, t, t_read = self._reader.receive()  # stamps in order, as a raw channel is read back
-        if not data:
-            self.quiet = self._reader.last_empty
-        else:
-            self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
-            if self._reader.settled_first is None:
-                self._delivery.add(t_read, len(data))
-                if self._settle_due and self._delivery.judged:  # the port judged: settled from now on
-                    self._settle_due = False
-                    self._reader.settle_reads(True)
-            else:
-                self._delivery.count()
-            n = self._delivery.reads
-            if n % GRANULARITY_EVERY == 0 or n == GRANULARITY_READS + 1:  # first judged, then now and then
-                self._tell_delivery(t_read)
-            overrun = self._rate.check(t_read) if self._judging else None
-            if overrun is not None and overrun.baud not in self._overrun_told:
-                self._overrun_told.add(overrun.baud)
-                self.out.put(Item(Kind.OVERRUN, self.device, t_read, overrun))
-            self.quiet = self._reader.last_empty
+        if data:
+            self._took(data, t, t_read, self._reader.settled_first is not None)
+        self.quiet = self._reader.last_empty
         return data, t
+
+    def _took(self, data: bytes, t: float, t_read: float, settled: bool) -> None:
+        """One read onto ``out``, and what is kept of the port's reads: its delivery granularity (the
+        reads that are not settled), then settled reads once it is judged, and bytes faster than the
+        baud. ``quiet`` is the caller's to move on, once every read of the wake-up is on ``out``."""
+        self.out.put(Item(Kind.RAW, self.device, t, (data, t_read)))
+        delivery = self._delivery
+        if not settled:
+            delivery.add(t_read, len(data))
+            if self._settle_due and delivery.judged:  # the port judged: settled from now on
+                self._settle_due = False
+                self._reader.settle_reads(True)
+        else:
+            delivery.count()
+        n = delivery.reads
+        if n % GRANULARITY_EVERY == 0 or n == GRANULARITY_READS + 1:  # first judged, then now and then
+            self._tell_delivery(t_read)
+        overrun = self._rate.check(t_read) if self._judging else None
+        if overrun is not None and overrun.baud not in self._overrun_told:
+            self._overrun_told.add(overrun.baud)
+            self.out.put(Item(Kind.OVERRUN, self.device, t_read, overrun))
+
+    # -- read by the hub (``PortHub``) once set up: the same reads, one thread for every port ------------
+    def _stream(self) -> None:
+        """Read the port until it is lost (PortError) or the logger stops (Stopped): in the hub when
+        there is one and the port can be waited on with ``select``, else in this thread."""
+        hub = self.hub
+        if hub is not None and self._reader.fileno() is not None:
+            self._back.clear()
+            self._back_error = None
+            hub.take(self)
+            while not self._back.wait(1.0):
+                if not hub.is_alive():  # it ended without handing the port back (it was stopping)
+                    break
+            if self._back_error is not None:
+                raise self._back_error
+            if self.stop.is_set():
+                raise Stopped
+            # the hub ended while the logger goes on (a fault of its own): read here
+        while True:
+            self.read()
+
+    def _hand_back(self, error: PortError | None) -> None:
+        """The hub lets the port go: lost (``error``), or the hub is ending."""
+        self._back_error = error
+        self._back.set()
+
+    def _ready(self) -> None:
+        """The hub found the port readable: a read, or the start of a settled one (``settle_due``)."""
+        for data, t, t_read in self._reader.take():
+            self._took(data, t, t_read, False)
+        self.quiet = self._reader.last_empty
+
+    def _settled(self) -> None:
+        """The hub's settled read is due: its read (or two, after a pause)."""
+        for k, (data, t, t_read) in enumerate(self._reader.take_settled()):
+            self._took(data, t, t_read, k == 0)
+        self.quiet = self._reader.last_empty
+
+    def _empty(self, t: float) -> None:
+        """The hub found the port with nothing to read at ``t``."""
+        self._reader.found_empty(t)
+        self.quiet = self._reader.last_empty
 
     def set_baud(self, baud: int) -> None:
         try:
@@ -184,8 +242,7 @@ class SerialReader(threading.Thread):
             result = self._set_up(search=True)
             while True:
                 try:
-                    while True:
-                        self.read()
+                    self._stream()
                 except PortError as e:
                     self.out.put(Item(Kind.LOST, self.device, self.clock(), str(e)))
                     self._reopen()
@@ -244,6 +301,115 @@ class SerialReader(threading.Thread):
             self._port.close()
         except (serial.SerialException, OSError):
             pass
+
+
+HUB_POLL = 0.05  # s: longest wait in select, so a stop is seen (a wake-up pipe makes it sooner)
+
+
+class PortHub(threading.Thread):
+    """One thread that reads every set-up serial port: it waits on them all in one ``select``, so a
+    wake-up serves whichever ports have bytes and a settled read's wait is the select's timeout, not a
+    sleep of its own. Each read is stamped by the port's ``TimedReader`` rule (``take``, the same stamps
+    as ``receive``) and goes onto the queue through its ``SerialReader`` as before.
+
+    A port is given by its reader (``take``) once the device is set up; a port lost (PortError) is
+    handed back to its reader, which reopens it and sets the device up again; when the logger stops,
+    every port is handed back."""
+
+    def __init__(self, stop: threading.Event) -> None:
+        super().__init__(name="read ports", daemon=True)
+        self.stop = stop
+        self._lock = threading.Lock()
+        self._given: list[SerialReader] = []
+        self.reading: frozenset[str] = frozenset()  # the devices whose ports it reads now
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+
+    def take(self, reader: SerialReader) -> None:
+        """Read ``reader``'s port from now on (called from the reader's thread)."""
+        with self._lock:
+            self._given.append(reader)
+            self._wake()
+
+    def wake(self) -> None:
+        """Leave the select now (a port given, the logger stopping)."""
+        with self._lock:
+            self._wake()
+
+    def _wake(self) -> None:
+        if self._wake_w < 0:  # closed: the hub has ended
+            return
+        try:
+            os.write(self._wake_w, b"x")
+        except OSError:  # the pipe is full: a wake is pending
+            pass
+
+    def run(self) -> None:
+        ports_: dict[int, SerialReader] = {}  # by file descriptor
+        try:
+            self._loop(ports_)
+        finally:
+            with self._lock:
+                given, self._given = self._given, []
+            self.reading = frozenset()
+            for r in [*ports_.values(), *given]:
+                r._hand_back(None)
+            self.close()
+
+    def _loop(self, ports_: dict[int, SerialReader]) -> None:
+        wake_r, clock, stop = self._wake_r, time.monotonic, self.stop
+        while not stop.is_set():
+            if self._given:
+                with self._lock:
+                    given, self._given = self._given, []
+                for r in given:
+                    fd = r._reader.fileno()
+                    if fd is None:
+                        r._hand_back(None)
+                    else:
+                        ports_[fd] = r
+                self.reading = frozenset(r.device for r in ports_.values())
+            now = clock()
+            wait = HUB_POLL
+            fds = [wake_r]
+            for fd, r in ports_.items():
+                due = r._reader.settle_due
+                if due is None:
+                    fds.append(fd)
+                elif due - now < wait:
+                    wait = due - now
+            ready = select.select(fds, [], [], max(wait, 0.0))[0]
+            now = clock()
+            lost: list[tuple[int, PortError]] = []
+            for fd, r in ports_.items():
+                try:
+                    if r._reader.settle_due is not None:
+                        if r._reader.settle_due <= now:
+                            r._settled()
+                    elif fd in ready:
+                        r._ready()
+                    else:
+                        r._empty(now)
+                except PortError as e:
+                    lost.append((fd, e))
+            for fd, e in lost:
+                ports_.pop(fd)._hand_back(e)
+            if lost:
+                self.reading = frozenset(r.device for r in ports_.values())
+            if wake_r in ready:
+                try:
+                    os.read(wake_r, 4096)
+                except (BlockingIOError, OSError):
+                    pass
+
+    def close(self) -> None:
+        """Close the wake-up pipe (a hub that is never started must be closed by its owner)."""
+        with self._lock:
+            for fd in (self._wake_r, self._wake_w):
+                if fd >= 0:
+                    os.close(fd)
+            self._wake_r = self._wake_w = -1
 
 
 class CanReader(threading.Thread):

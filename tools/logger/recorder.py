@@ -7,9 +7,10 @@ decoder) and ``frame`` (a decoded frame: into its channel, into the navigator, s
 and the CAN output). A batch run feeds a capture's raw channels through the same steps and gets the same
 frames, because ``tools.capture.reader.Capture.frames`` decodes with the same decoders at the same baud.
 
-``record`` runs a live session: one reader thread per port (``tools.logger.port_readers``) sets its device up
-and queues every read; the capture is opened once every device has been set up (so its metadata holds
-the baud each was found at) and the reads queued meanwhile go in first; then it drains the queue,
+``record`` runs a live session: a reader thread per port (``tools.logger.port_readers``) sets its device
+up, then one thread reads every serial port and queues every read; the capture is opened once every
+device has been set up (so its metadata holds the baud each was found at) and the reads queued
+meanwhile go in first; then it drains the queue (once every ``PACE`` when nothing outside waits on it),
 flushes every second, reports a status line, and closes the capture when told to stop.
 """
 
@@ -33,6 +34,7 @@ import can
 from drivers import j1939, ports, registry, speed
 from drivers.frames import Frame, GpsFrame, ImuFrame, SolutionFrame
 from tools.capture import CAN_DEVICE, CaptureError, drive
+from tools.capture import writer as capture_writer
 from tools.capture.atomic import write_atomic
 from tools.capture.writer import CaptureWriter
 from tools.errors import UserError
@@ -40,7 +42,7 @@ from tools.logger import fusion_setup, gps_time
 from tools.logger.device_setup import SetupResult
 from tools.logger.gps_time import GpsTime
 from tools.logger.parts import KeepFree, Split, free_bytes
-from tools.logger.port_readers import CanReader, Item, Kind, SerialReader
+from tools.logger.port_readers import CanReader, Item, Kind, PortHub, SerialReader
 from tools.logger.status import DeviceState, Status, decoder_errors
 
 if TYPE_CHECKING:
@@ -51,9 +53,11 @@ STATUS_EVERY = 1.0  # s: the default between status lines
 STATUS_FILE_EVERY = 1.0  # s between rewrites of the status file
 JOIN_TIMEOUT = 2.0  # s a reader may take to leave its read
 BATCH = 256  # queue items handled between looks at the clock
-# s between looks at the queue when nothing outside waits on the loop (no --can-out): woken for every
-# read (several hundred a second), the loop cost more in wake-ups than in work; reads wait at most this
-PACE = 0.01
+# s between looks at the queue when nothing outside waits on the loop (no --can-out, no --live): woken
+# for every read (several hundred a second), the loop cost more in wake-ups than in work; once a pace it
+# takes every read that came meanwhile (reads wait at most this, frames reach fusion at most this later)
+PACE = 0.05
+LIVE_PACE = 0.01  # s: the same with a live view, whose delay to the client is promised (docs/live-view.md)
 # Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
 # them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
@@ -592,16 +596,22 @@ class _Live:
         return path
 
 
-def _start_readers(session: Session, out: queue.SimpleQueue,
-                   stop: threading.Event) -> list[SerialReader | CanReader]:
-    readers: list[SerialReader | CanReader] = []
+Reader = SerialReader | CanReader | PortHub
+
+
+def _start_readers(session: Session, out: queue.SimpleQueue, stop: threading.Event) -> list[Reader]:
+    """The readers' threads, started: one thread reads every serial port once its device is set up
+    (``PortHub``: one wake-up serves every port with bytes, no thread switch between ports), a thread
+    per port sets it up and reopens it, and the CAN input has its own."""
+    hub = PortHub(stop)
+    readers: list[Reader] = [hub]
     try:
         for d, spec in session.devices.items():
             # with CAN output or a live view each read goes at once: their latency is promised; without
             # them a read waits for the rest of its message, which costs fewer wake-ups and reads
             settle = session.can_out is None and session.live is None
             readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup,
-                                        settle=settle))
+                                        settle=settle, hub=hub))
         if session.can:
             readers.append(CanReader(session.can, out, stop))
     except ports.PortError:
@@ -613,9 +623,12 @@ def _start_readers(session: Session, out: queue.SimpleQueue,
     return readers
 
 
-def _stop(readers: list[SerialReader | CanReader], stop: threading.Event) -> None:
+def _stop(readers: list[Reader], stop: threading.Event) -> None:
     stop.set()
     for r in readers:
+        if isinstance(r, PortHub):
+            r.wake()
+    for r in readers:  # the hub hands its ports back as it ends; each reader then closes its own
         r.join(JOIN_TIMEOUT)
 
 
@@ -682,7 +695,7 @@ class _Obd2Requests:
     """The OBD-II vehicle speed request on the CAN input at the rate the rig says (a car's ECU answers
     only when asked); a send that fails costs that request only."""
 
-    def __init__(self, session: Session, readers: list[SerialReader | CanReader]) -> None:
+    def __init__(self, session: Session, readers: list[Reader]) -> None:
         hz = session.fusion.obd2_request_hz if session.fusion is not None else None
         self.reader = next((r for r in readers if isinstance(r, CanReader)), None) if hz else None
         self.every = 1.0 / hz if hz else math.inf
@@ -710,6 +723,9 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
     file keeps everything up to the last flush."""
     q: queue.SimpleQueue = queue.SimpleQueue()
     _configure_fusion(session, report)  # before any port is opened: a bad [odometer] is one line
+    # the capture layer's kernels loaded before any port is opened, as the navigator's are: the first
+    # frames written would otherwise wait for them (seconds on a loaded machine), in the live loop
+    capture_writer.warm()
     st_t0 = time.monotonic()
     st = Status(st_t0)  # the reads of the setup phase count in the first rates
     readers = _start_readers(session, q, stop)
@@ -750,18 +766,21 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         next_status = t_start + every
         next_file = t_start
         fusion_reported = False
-        pace = 0.0 if live.can_out is not None else PACE  # CAN output goes at once: its latency is promised
+        # CAN output goes at once and the live view within LIVE_PACE: their latencies are promised
+        pace = 0.0 if live.can_out is not None else LIVE_PACE if session.live is not None else PACE
         while not stop.is_set():
             now = time.monotonic()
             if now >= end:
                 break
-            try:
-                live.handle(q.get(timeout=min(0.1, max(end - now, 0.0))))
-            except queue.Empty:
-                pass
+            if not pace:  # woken by each read
+                try:
+                    live.handle(q.get(timeout=min(0.1, max(end - now, 0.0))))
+                except queue.Empty:
+                    pass
             woke = time.monotonic()
             quiet = [(r.device, r.quiet) for r in serial_readers]  # what they queued by now goes next
-            if _drain(q, live.handle, BATCH):
+            emptied = _drain(q, live.handle, BATCH)
+            if emptied:
                 for device, t_quiet in quiet:
                     live.recorder.quiet(device, t_quiet)
             now = time.monotonic()
@@ -787,8 +806,10 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             if status_file is not None and now >= next_file:
                 status_file.write(live, now, t_start)
                 next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
-            if pace and (rest := pace - (time.monotonic() - woke)) > 0:
-                time.sleep(rest)  # cheaper than stop.wait (no lock made each time); a stop is seen after it
+            # paced, the loop wakes once a pace and takes what came meanwhile; a queue it could not empty
+            # is gone on with at once. time.sleep is cheaper than stop.wait (no lock made each time)
+            if pace and emptied and (rest := min(pace - (time.monotonic() - woke), end - now)) > 0:
+                time.sleep(rest)
         _stop(readers, stop)
         _drain(q, live.handle)
         path = live.close(time.monotonic())
