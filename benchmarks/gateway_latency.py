@@ -121,6 +121,8 @@ def main() -> None:
             rep = run(capture, unit, args.seconds, sub, args.load)
             checks = {c["name"]: c for c in rep["checks"]}
             late = rep["sent"]["imu440"]["late_us"]
+            if late.get("p99") is None:
+                raise SystemExit(f"{name}: the bench sent nothing it could time: {json.dumps(rep)[:3000]}")
             rows.append((name, _cell(checks["ARI"]), _cell(checks["VP1"]), f"{late['p99']:.0f}",
                          f"{time.monotonic() - t:.0f}"))
     loaded = ", a core loaded" if args.load else ""

@@ -15,12 +15,14 @@ machine's other load (it is shared) weighs on them alike; by default ``bare`` be
 ``bare`` beside ``kf``.
 
 CPU = process time (user + system, all threads) / wall time over the streaming window, as a share of
-one core; the goal is under 10 %, and the logger with ``kf`` at most 1.3x ``bare``. ``--threads`` adds
-each thread's share (the main thread first, then the readers in the order started: IMU-440, Superstar
-II, KVH). Stamp error = an IMU frame's ``t`` minus when its first byte was
-scheduled onto the line (includes the writer's lateness); p50 / p99 / max in ms. If the GIL hurt the
-logger's reader threads (a reader waiting for the decoding thread), its p99 would stand out from the
-bare reader's.
+one core; the goal is under 10 %, and the logger with ``kf`` at most 1.3x the best bare reader (``x bare``
+and ``x settled``: against ``bare`` and ``bare-settled`` of the same round). ``--threads`` adds
+each thread's share (the main thread first, then the others in the order started: for a bare reader
+IMU-440, Superstar II, KVH; for this tree's logger the one thread that reads every port, then the
+three that set the devices up and wait meanwhile). Stamp error = an IMU frame's ``t`` minus when its
+first byte was scheduled onto the line (includes the writer's lateness); p50 / p99 / max in ms. If the
+GIL hurt the logger's readers (a reader waiting for the decoding thread), its p99 would stand out from
+the bare reader's.
 
     .venv/bin/python benchmarks/logger_cpu.py [--seconds 20] [--rounds bare+log,bare+kf]
     .venv/bin/python benchmarks/logger_cpu.py --rounds bare+kf+kf@../main   # this tree's kf beside another's
@@ -102,7 +104,7 @@ def bare_read(paths: dict[str, str], stop: Any, stamps_out: str, settle: bool = 
             if dec is not None and data:
                 imu.extend((f.seq, f.t) for f in dec.feed(data, t) if f.kind == "S1")
 
-    threads = [threading.Thread(target=read, args=item) for item in paths.items()]
+    threads = [threading.Thread(target=read, args=item, daemon=True) for item in paths.items()]
     for th in threads:
         th.start()
     for th in threads:
@@ -145,8 +147,9 @@ class Variant:
         if kind in ("bare", "bare-settled"):
             ctx = mp.get_context("fork")
             self.stop = ctx.Event()
+            # a daemon: a reader that fails must not leave its process holding the ports' locks
             self.proc = ctx.Process(target=bare_read, args=(paths, self.stop, str(self.stamps_file),
-                                                            kind == "bare-settled"))
+                                                            kind == "bare-settled"), daemon=True)
             self.proc.start()
         else:
             method = "none" if kind == "log" else kind
@@ -170,6 +173,9 @@ class Variant:
             if self.kind.startswith("bare"):
                 self.stop.set()
                 self.proc.join(15)
+                if self.proc.is_alive():
+                    self.proc.kill()
+                    raise RuntimeError(f"the {self.kind} reader did not end")
                 return np.load(self.stamps_file), 0, {}
             self.proc.send_signal(signal.SIGINT)
             _, err = self.proc.communicate(timeout=30)
@@ -243,17 +249,19 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"nominal rates over ptys for {args.seconds:g} s per round (load average {load:.1f}, "
           f"{os.cpu_count()} cores)")
-    print(f"{'round':6} {'variant':18} {'CPU % of a core':>16} {'x bare':>7} {'IMU frames':>10} "
-          f"{'stamp p50 ms':>12} {'p99 ms':>7} {'max ms':>7} {'/nav/fix':>8}")
+    print(f"{'round':6} {'variant':18} {'CPU % of a core':>16} {'x bare':>7} {'x settled':>9} "
+          f"{'IMU frames':>10} {'stamp p50 ms':>12} {'p99 ms':>7} {'max ms':>7} {'/nav/fix':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         for run, spec in enumerate(args.rounds.split(",")):
             if args.profile is not None:
                 args.profile.mkdir(parents=True, exist_ok=True)
             results = run_round(spec.split("+"), d, args.seconds, Path(tmp), run, args.profile)
-            base = results.get("bare")
+            def ratio(r: dict, base: dict | None) -> str:
+                return f"{r['cpu'] / base['cpu']:.2f}" if base and base["cpu"] > 0 else "-"
+
             for kind, r in results.items():
-                ratio = f"{r['cpu'] / base['cpu']:.1f}" if base and base["cpu"] > 0 else "-"
-                print(f"{run:<6d} {kind:18} {100 * r['cpu']:16.1f} {ratio:>7} {r['frames']:10d} "
+                print(f"{run:<6d} {kind:18} {100 * r['cpu']:16.1f} {ratio(r, results.get('bare')):>7} "
+                      f"{ratio(r, results.get('bare-settled')):>9} {r['frames']:10d} "
                       f"{r['p50']:12.3f} {r['p99']:7.3f} {r['max']:7.2f} {r['solutions']:8d}", flush=True)
                 if args.threads:
                     print(f"{'':6} {'  threads':18} " + " ".join(f"{100 * c:.1f}" for c in r["threads"]))

@@ -379,6 +379,7 @@ class PortHub(threading.Thread):
                     fds.append(fd)
                 elif due - now < wait:
                     wait = due - now
+            before = clock()
             ready = select.select(fds, [], [], max(wait, 0.0))[0]
             now = clock()
             lost: list[tuple[int, PortError]] = []
@@ -389,14 +390,16 @@ class PortHub(threading.Thread):
                             r._settled()
                     elif fd in ready:
                         r._ready()
-                    else:
-                        r._empty(now)
+                    else:  # empty when select looked, after ``before``: ``now`` may be later than
+                        # bytes that came while this thread waited for the GIL to return
+                        r._empty(before)
                 except PortError as e:
                     lost.append((fd, e))
-            for fd, e in lost:
-                ports_.pop(fd)._hand_back(e)
             if lost:
+                gone = [(ports_.pop(fd), e) for fd, e in lost]
                 self.reading = frozenset(r.device for r in ports_.values())
+                for r, e in gone:
+                    r._hand_back(e)
             if wake_r in ready:
                 try:
                     os.read(wake_r, 4096)
