@@ -139,10 +139,13 @@ def imu_rate(frames: Iterable[Frame]) -> float | None:
 
 
 class ImuStage(Protocol):
-    """Turns IMU samples into samples for the INS, possibly later (a de-noiser)."""
+    """Turns IMU samples into samples for the INS, possibly later (a de-noiser): one at a time (``push``,
+    the live path's) or as rows (``push_rows``: t, accel, gyro, a batch run's block), the same output."""
 
     def push(self, t: float, accel: tuple[float, float, float], gyro: tuple[float, float, float]
              ) -> Iterable[tuple[float, Array, Array]]: ...
+
+    def push_rows(self, rows: Array) -> Array: ...
 
     def flush(self) -> Iterable[tuple[float, Array, Array]]: ...
 
@@ -291,6 +294,11 @@ class Navigator:
         stage = self.parts.imu_stage
         if stage is None:
             self._samples(_imu_rows(frames) if rows is None else rows)
+            return
+        if rows is not None:  # the batch path's run between two other frames: one block
+            out = stage.push_rows(rows)
+            if len(out):
+                self._samples(out)
             return
         for f in frames:
             self._stage_out(stage.push(f.t, f.accel, f.gyro))  # type: ignore[arg-type]

@@ -138,6 +138,10 @@ class Delay:
         self.held.append((t, accel, gyro))
         return [self.held.popleft()] if len(self.held) > self.lag else []
 
+    def push_rows(self, rows):
+        out = [s for r in rows for s in self.push(r[0], r[1:4], r[4:7])]
+        return np.array([(t, *a, *g) for t, a, g in out], dtype=np.float64).reshape(-1, 7)
+
     def flush(self):
         out = list(self.held)
         self.held.clear()
