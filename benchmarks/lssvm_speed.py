@@ -37,7 +37,8 @@ from scipy.spatial.distance import cdist
 from fusion.lssvm import LSSVM, fold_blocks
 from fusion.narx import NarxLayout, NarxTDL, second_means, training_rows
 
-DRIVE = Path(__file__).resolve().parents[2] / "shared/data/rtklibexplorer-drive0708/imu_1934.csv"
+# BSD-3 data, kept in the repository with its licence
+DRIVE = Path(__file__).resolve().parents[1] / "tests" / "data" / "rtklibexplorer-drive0708" / "imu_1934.csv"
 G = 9.80665
 SIZES = (45, 135, 225, 450)
 WINDOW = 45  # s
