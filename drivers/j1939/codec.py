@@ -1,6 +1,8 @@
 """SAE J1939 frames to and from navhil frames, through cantools and ``navhil.dbc``.
 
-cantools does the signal layout and scaling; ids are packed and unpacked with ``cantools.j1939``. The
+cantools does the signal layout and scaling; ids are packed with ``cantools.j1939`` (once per group, priority
+and source) and unpacked here by bit operations (``unpack_id``, ``pgn_of``: cantools' own results, which
+its function gives at a cost that shows at a bus's thousands of messages a second). The
 DBC is loaded with a PGN mask, so a message from any source address finds its definition (the ids in
 the DBC carry the gateway's own address). Values outside a signal's J1939 valid range (the DBC range)
 are the standard error / not-available indicators: they decode to ``None`` (NaN in a vector) and
@@ -19,7 +21,8 @@ from typing import Any
 
 import can
 import cantools
-from cantools.j1939 import frame_id_pack, frame_id_unpack, pgn_unpack
+from cantools.j1939 import Error as J1939Error
+from cantools.j1939 import FrameId, frame_id_pack, pgn_unpack
 
 from drivers.frames import Frame, GpsFrame, ImuFrame, MessageFrame
 from drivers.j1939.pgns import BY_NAME, GATEWAY_ADDRESS, IMU_KIND, IMU_PARTS, PGNS, Pgn
@@ -129,6 +132,31 @@ def frame_id(p: Pgn, source: int) -> int:
     return fid
 
 
+def unpack_id(fid: int) -> FrameId:
+    """A 29-bit id's priority, reserved bit, data page, PDU format, PDU specific and source address, as
+    ``cantools.j1939.frame_id_unpack`` gives them (its error for an id beyond 29 bits too)."""
+    if not 0 <= fid <= 0x1FFFFFFF:
+        raise J1939Error(f"Expected a frame id 0..0x1fffffff, but got {hex(fid)}.")
+    return FrameId(fid >> 26, (fid >> 25) & 1, (fid >> 24) & 1, (fid >> 16) & 0xFF, (fid >> 8) & 0xFF,
+                   fid & 0xFF)
+
+
+def source_of(fid: int) -> int:
+    """A 29-bit id's source address (the low byte; ``unpack_id``'s error beyond 29 bits)."""
+    if not 0 <= fid <= 0x1FFFFFFF:
+        unpack_id(fid)
+    return fid & 0xFF
+
+
+def pgn_of(fid: int) -> int:
+    """A 29-bit id's PGN, as ``cantools.j1939.pgn_from_frame_id``: reserved and data page bits and the PDU
+    format, and the PDU specific byte only for PDU2 (format 240 and above; in PDU1 it is the destination)."""
+    if not 0 <= fid <= 0x1FFFFFFF:
+        unpack_id(fid)
+    pgn = (fid >> 8) & 0x3FFFF
+    return pgn if (pgn >> 8) & 0xFF >= 240 else pgn & 0x3FF00
+
+
 def _source(frame: Frame, source: int | None) -> int:
     if source is not None:
         return source
@@ -193,7 +221,7 @@ class Decoder:
         if msg.dlc != dbm.length or len(msg.data) != dbm.length:
             self.stats.count("bad_dlc")
             return []
-        sa = frame_id_unpack(msg.arbitration_id).source_address
+        sa = source_of(msg.arbitration_id)
         values = dbm.decode(bytes(msg.data), decode_choices=False)
         assert isinstance(values, dict), "navhil.dbc has no container messages"
         frames = self._frames(BY_NAME[dbm.name], sa, msg.timestamp, values)
