@@ -256,8 +256,9 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
     for device in c.raw_devices():
         if device == CAN_DEVICE:
             dec: Any = J1939Decoder()
-            for t, data in c.raw(device):  # the recorded text kept byte for byte
-                w.decoded(device, t + shift, data, dec.feed_message(can_message(t + shift, data)))
+            # the recorded text kept byte for byte, each read and then its frames, as ``decoded`` one by one
+            w.decoded_many(device, ((t + shift, data, dec.feed_message(can_message(t + shift, data)))
+                                    for t, data in c.raw(device)))
             w.finish_decoder(dec)
         else:
             # the delivery times go along, as they bound the decoder's spread
