@@ -15,6 +15,7 @@ the MCAP specification.
 from __future__ import annotations
 
 import heapq
+import itertools
 import mmap
 import struct
 import zlib
@@ -169,10 +170,12 @@ def _header(buf: Any, pos: int, size: int) -> tuple[int, int] | None:
     return op, end
 
 
-def chunk_records(buf: Any, pos: int, end: int) -> tuple[int, int, list[Any]]:
+def chunk_records(buf: Any, pos: int, end: int, wanted: frozenset[int] | None = None
+                  ) -> tuple[int, int, list[Any]]:
     """Open the chunk record whose body is ``buf[pos:end]``: (start ns, end ns, its records in order:
-    Schema, Channel and Message tuples). BadRecord when it does not decompress, fails its CRC or holds
-    something that is not a record."""
+    Schema, Channel and Message tuples; with ``wanted``, only the messages of those channels, each as
+    (log time, publish time, data), the rest checked alike). BadRecord when it does not decompress, fails
+    its CRC or holds something that is not a record."""
     c = _Cursor(buf, pos, end)
     start_ns, end_ns, size, crc = _CHUNK.unpack_from(buf, c._take(_CHUNK.size))
     compression = c.text()
@@ -197,7 +200,39 @@ def chunk_records(buf: Any, pos: int, end: int) -> tuple[int, int, list[Any]]:
         raise BadRecord(f"decompresses to {len(records)} bytes, not the {size} it says")
     if crc and zlib.crc32(records) != crc:
         raise BadRecord("fails its CRC")
-    return start_ns, end_ns, _inner(records)
+    return start_ns, end_ns, (_inner(records) if wanted is None else _inner_wanted(records, wanted))
+
+
+def _inner_wanted(records: bytes, wanted: frozenset[int]) -> list[tuple[int, int, bytes]]:
+    """``_inner``'s checks of every record, keeping of the messages only those of ``wanted`` channels,
+    as (log time, publish time, data), without a Message each."""
+    out: list[tuple[int, int, bytes]] = []
+    pos, size = 0, len(records)
+    unpack_record = _RECORD.unpack_from
+    unpack_message = _MESSAGE.unpack_from
+    head = _MESSAGE.size
+    append = out.append
+    while pos < size:
+        if pos + 9 > size:
+            raise BadRecord("a record inside the chunk is cut short")
+        op, length = unpack_record(records, pos)
+        body, end = pos + 9, pos + 9 + length
+        if end > size:
+            raise BadRecord("a record inside the chunk runs past its end")
+        if op == OP_MESSAGE:
+            if length < head:
+                raise BadRecord("a message record is too short")
+            channel, _, log_time, publish_time = unpack_message(records, body)
+            if channel in wanted:
+                append((log_time, publish_time, records[body + head:end]))
+        elif op == OP_SCHEMA:
+            _schema(_Cursor(records, body, end))
+        elif op == OP_CHANNEL:
+            _channel(_Cursor(records, body, end))
+        elif op not in KNOWN_OPS:
+            raise BadRecord(f"holds a record of unknown kind {op:#x}")
+        pos = end
+    return out
 
 
 def _inner(records: bytes) -> list[Any]:
@@ -419,13 +454,14 @@ class McapFile:
         for d in w.damage:
             self.damage.setdefault(d.offset, d)
 
-    def chunk(self, ref: ChunkRef) -> list[Any] | None:
-        """The records of one chunk, or None (and a ``damage`` entry) when it does not verify."""
+    def chunk(self, ref: ChunkRef, wanted: frozenset[int] | None = None) -> list[Any] | None:
+        """The records of one chunk (with ``wanted``: as ``chunk_records`` gives them), or None (and a
+        ``damage`` entry) when it does not verify."""
         head = _header(self.buf, ref.offset, len(self.buf))
         try:
             if head is None or head[0] != OP_CHUNK or head[1] != ref.offset + ref.length:
                 raise BadRecord("is not where the index says")
-            return chunk_records(self.buf, ref.offset + 9, head[1])[2]
+            return chunk_records(self.buf, ref.offset + 9, head[1], wanted)[2]
         except BadRecord as e:
             if ref.offset not in self.damage:
                 lost = None
@@ -461,6 +497,42 @@ class McapFile:
                 continue
             _, _, _, m = heapq.heappop(heap)
             yield channels[m.channel_id], m
+
+    def message_columns(self, topics: Iterable[str]) -> tuple[list[int], list[int], list[bytes]] | None:
+        """The messages ``messages`` gives for ``topics``, in its order, as log times, publish times and
+        data, without a Message object each or the merge; None when a chunk holds a message older than
+        the start its index gives (the merge's order is then not a plain sort: use ``messages``)."""
+        wanted = set(topics)
+        ids = frozenset(cid for cid, ch in self.channels.items() if ch.topic in wanted)
+        refs = sorted((r for r in self.chunks if not r.channels or r.channels & ids),
+                      key=lambda r: (r.start_ns, r.offset))
+        logs: list[int] = []
+        pubs: list[int] = []
+        datas: list[bytes] = []
+        offsets: list[int] = []  # each message's chunk offset: the merge's tie-break
+        ordered = True  # concatenated in the merge's order already: no sort needed
+        last, last_offset = -1, -1
+        for ref in refs:
+            got = self.chunk(ref, ids)
+            if not got:
+                continue
+            lt = [g[0] for g in got]
+            if min(lt) < ref.start_ns:
+                return None
+            if ordered and (lt[0] < last or (lt[0] == last and ref.offset < last_offset)
+                            or any(b < a for a, b in itertools.pairwise(lt))):
+                ordered = False
+            last, last_offset = lt[-1], ref.offset
+            logs += lt
+            pubs += [g[1] for g in got]
+            datas += [g[2] for g in got]
+            offsets += [ref.offset] * len(got)
+        if not ordered:  # by (log time, chunk offset, place in the chunk), as the merge's heap
+            order = sorted(range(len(logs)), key=lambda i: (logs[i], offsets[i], i))
+            logs = [logs[i] for i in order]
+            pubs = [pubs[i] for i in order]
+            datas = [datas[i] for i in order]
+        return logs, pubs, datas
 
     def close(self) -> None:
         if isinstance(self.buf, mmap.mmap):

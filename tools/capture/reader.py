@@ -147,15 +147,36 @@ class Capture:
 
     def raw(self, device: str) -> Iterator[tuple[float, bytes]]:
         """The bytes of each read from ``device``, with the arrival time of its first byte."""
+        columns = self._columns(raw_topic(device))
+        if columns is not None:
+            origin = self.origin_ns
+            yield from zip([(lt - origin) / 1e9 for lt in columns[0]], columns[2], strict=True)
+            return
         for _, m in self._messages([raw_topic(device)]):
             yield self.t(m.log_time), m.data
 
     def reads(self, device: str) -> Iterator[tuple[float, float | None, bytes]]:
         """Each read from ``device`` as (arrival of its first byte, when the read returned it or None
         where the capture does not say, bytes)."""
+        columns = self._columns(raw_topic(device))
+        if columns is not None:
+            origin = self.origin_ns
+            logs, pubs, datas = columns
+            t_reads = [None if pt == lt else (pt - origin) / 1e9 for lt, pt in zip(logs, pubs, strict=True)]
+            yield from zip([(lt - origin) / 1e9 for lt in logs], t_reads, datas, strict=True)
+            return
         for _, m in self._messages([raw_topic(device)]):
             t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
             yield self.t(m.log_time), t_read, m.data
+
+    def _columns(self, topic: str) -> tuple[list[int], list[int], list[bytes]] | None:
+        """One topic's messages of a one-file capture as ``McapFile.message_columns`` gives them (damage
+        told), or None: read them through ``_messages``."""
+        if len(self._files) != 1:
+            return None
+        columns = self._mcap.message_columns([topic])
+        self._tell()
+        return columns
 
     def raw_devices(self) -> list[str]:
         return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))
