@@ -360,3 +360,14 @@ def can_message(t: float, data: bytes) -> can.Message:
     remote = body == "R"
     return can.Message(timestamp=t, arbitration_id=int(ident, 16), is_extended_id=len(ident) > 3,
                        is_remote_frame=remote, data=b"" if remote else bytes.fromhex(body))
+
+
+def can_message_or_none(t: float, data: bytes) -> can.Message | None:
+    """``can_message``, or None for text that is no CAN frame (not ASCII, an id or data that are not
+    hex, an id beyond 29 bits): a ``/can/raw`` message a damaged or foreign writer left, which the reader
+    counts and keeps rather than failing on."""
+    try:
+        msg = can_message(t, data)
+    except ValueError:
+        return None
+    return msg if 0 <= msg.arbitration_id <= 0x1FFFFFFF else None

@@ -27,13 +27,13 @@ from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
 from tools.capture import CAN_DEVICE, drive
 from tools.capture.atomic import check_output
-from tools.capture.codecs import LOG_LEVELS, can_message
+from tools.capture.codecs import LOG_LEVELS
 from tools.capture.dumps import InputError
 from tools.capture.dumps.canlog import read_can
 from tools.capture.dumps.classify import Source, classify
 from tools.capture.dumps.raw import Retimer, first_utc, pieces
 from tools.capture.dumps.timed import read_timed
-from tools.capture.reader import Capture
+from tools.capture.reader import Capture, can_frames
 from tools.capture.writer import CaptureWriter
 
 LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()} | {Log.FATAL: "error", Log.UNKNOWN: "info"}
@@ -257,7 +257,7 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
         if device == CAN_DEVICE:
             dec: Any = J1939Decoder()
             # the recorded text kept byte for byte, each read and then its frames, as ``decoded`` one by one
-            w.decoded_many(device, ((t + shift, data, dec.feed_message(can_message(t + shift, data)))
+            w.decoded_many(device, ((t + shift, data, can_frames(dec, t + shift, data))
                                     for t, data in c.raw(device)))
             w.finish_decoder(dec)
         else:

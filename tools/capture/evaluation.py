@@ -30,7 +30,7 @@ from fusion import imu_noise as identification
 from fusion import methods as registry
 from fusion import navigator, outages
 from tools.capture import CAN_DEVICE
-from tools.capture.codecs import can_message
+from tools.capture.codecs import can_message_or_none
 from tools.capture.reader import Capture
 from tools.errors import UserError
 
@@ -83,7 +83,8 @@ def with_speed_source(path: str | Path, frames: list[Frame], source: speed.Speed
     if isinstance(source, speed.Ccvs1Speed):
         return frames
     with Capture(path) as c:
-        found = [f for t, data in c.raw(CAN_DEVICE) for f in source.frames(can_message(t, data), ())]
+        msgs = (can_message_or_none(t, data) for t, data in c.raw(CAN_DEVICE))
+        found = [f for m in msgs if m is not None for f in source.frames(m, ())]  # no frame: no speed
     kept = [f for f in frames if not (type(f) is MessageFrame and f.kind == navigator.WHEEL_SPEED)]
     return list(heapq.merge(kept, found, key=lambda f: -math.inf if f.t is None else f.t))
 

@@ -28,7 +28,7 @@ from drivers.attitude import from_quaternion
 from drivers.frames import SOLUTION_DTYPE, Frame
 from drivers.j1939 import Decoder as J1939Decoder
 from tools.capture import CAN_DEVICE, CaptureError, drive, raw_topic
-from tools.capture.codecs import MESSAGE_CLASSES, can_message
+from tools.capture.codecs import MESSAGE_CLASSES, can_message_or_none
 from tools.capture.mcap_scan import MAGIC, Damage, McapFile, Message
 
 
@@ -206,8 +206,7 @@ class Capture:
         channel."""
         if device == CAN_DEVICE:
             j1939 = J1939Decoder()
-            return j1939, (f for t, data in self.raw(device)
-                           for f in j1939.feed_message(can_message(t, data)))
+            return j1939, (f for t, data in self.raw(device) for f in can_frames(j1939, t, data))
         dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
 
         def frames() -> Iterator[Frame]:
@@ -264,6 +263,16 @@ class Capture:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def can_frames(decoder: J1939Decoder, t: float, data: bytes) -> list[Frame]:
+    """The frames one ``/can/raw`` message completes through ``decoder``; text that is no CAN frame
+    is counted (``unreadable_text``) and gives none (the message itself stays on the raw channel)."""
+    msg = can_message_or_none(t, data)
+    if msg is None:
+        decoder.stats.count("unreadable_text")
+        return []
+    return decoder.feed_message(msg)
 
 
 def _open(path: Path) -> tuple[McapFile, dict[str, Any]]:
