@@ -35,7 +35,7 @@ def write_capture(d: Drive, output: str | Path, truth_rate: float | None = TRUTH
         total = sum(len(s) for s in d.streams.values()) + len(d.bus)
         with tqdm(total=total, unit="write", disable=not progress, desc="capture") as bar:
             for name, schedule in d.streams.items():
-                dec = registry.get(name).decoder(d.devices[name]["baud"])
+                dec = registry.get(name).batch_decoder(d.devices[name]["baud"])  # many reads at once
                 w.raw_through(name, dec, ((t, None, data) for t, data in schedule))
                 bar.update(len(schedule))
             if d.bus:
