@@ -98,3 +98,45 @@ def test_ties_between_chunks_whose_starts_and_offsets_disagree(tmp_path):
                           log + rng.choice((0, 1000)), sequence=i)
         w.finish()
     _check(path)
+
+
+def _solutions_by_merge(path: Path, kind: str):
+    """``Capture.solutions`` through the per-message merge (the bulk columns declined)."""
+    with Capture(path, warn=lambda _: None) as c:
+        c._columns = lambda topic: None  # the one-file shortcut off: the merge path, as for a split drive
+        return c.solutions(kind)
+
+
+@pytest.mark.parametrize("damaged", [False, True])
+def test_solutions_in_bulk_are_the_merges(tmp_path, damaged):
+    """Truth and fused solutions, some stamped earlier than the one before and some at the same time
+    (the later message wins), in small chunks, whole and with damaged chunks."""
+    import numpy as np
+
+    from drivers.frames import SolutionFrame
+
+    rng = random.Random(21)
+    path = tmp_path / "s.mcap"
+    with CaptureWriter(path, {"source": "test"}, chunk_size=1500) as w:
+        t = 0.0
+        for _ in range(3000):
+            t += rng.choice((0.0, 0.1, 0.1, 0.1))
+            when = t - rng.uniform(0, 2) if rng.random() < 0.05 else t
+            for device, kind in (("truth", "truth"), ("navhil", "kf")):
+                w.solution(SolutionFrame(device, kind, when, 0.8 + rng.uniform(0, 1e-4), 0.2, 100.0,
+                                         (1.0, 2.0, 0.0), rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1),
+                                         rng.uniform(0, 6)))
+    if damaged:
+        with Capture(path) as c:
+            chunks = sorted(c._mcap.chunks, key=lambda r: r.offset)
+        bad = bytearray(path.read_bytes())
+        for ref in chunks[5::40]:
+            bad[ref.offset + ref.length - 8] ^= 0x10
+        path.write_bytes(bytes(bad))
+    for kind in ("truth", "kf"):
+        with Capture(path, warn=lambda _: None) as c:
+            got = c.solutions(kind)
+        want = _solutions_by_merge(path, kind)
+        assert len(got) == len(want) > 1000
+        assert got.tobytes() == want.tobytes()  # NaN where NaN, every bit
+        assert np.all(np.diff(got["t"]) > 0)

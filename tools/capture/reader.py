@@ -220,8 +220,14 @@ class Capture:
         """``/truth/*`` (``kind="truth"``) or ``/nav/*`` (any other) as a ``SOLUTION_DTYPE`` array."""
         prefix = "/truth" if kind == "truth" else "/nav"
         fixes, poses = {}, {}
-        for channel, m in self._messages([f"{prefix}/fix", f"{prefix}/pose"]):
-            (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
+        fix_columns = self._columns(f"{prefix}/fix")
+        pose_columns = self._columns(f"{prefix}/pose") if fix_columns is not None else None
+        if fix_columns is not None and pose_columns is not None:  # each topic in the merge's order
+            fixes = dict(zip(fix_columns[0], fix_columns[2], strict=True))
+            poses = dict(zip(pose_columns[0], pose_columns[2], strict=True))
+        else:
+            for channel, m in self._messages([f"{prefix}/fix", f"{prefix}/pose"]):
+                (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
         out = np.zeros(len(fixes), SOLUTION_DTYPE)
         for i, (log_time, data) in enumerate(sorted(fixes.items())):
             try:
