@@ -318,28 +318,6 @@ def solution_fix(s: SolutionFrame, t_ns: int) -> LocationFix:
     return msg
 
 
-def _pb_varint(tag: int, v: int) -> bytes:
-    """A proto3 varint field of a value >= 0 (left out when 0)."""
-    if not v:
-        return b""
-    out = bytearray((tag,))
-    while v >= 0x80:
-        out.append((v & 0x7F) | 0x80)
-        v >>= 7
-    out.append(v)
-    return bytes(out)
-
-
-def transform_bytes(pose: PoseInFrame, child: str, t_ns: int) -> bytes:
-    """The ``foxglove.FrameTransform`` ``enu`` -> ``child`` at ``t_ns`` (>= 0) whose translation and
-    rotation are ``pose``'s position and orientation, serialised: the bytes of that message built and
-    serialised by protobuf, from the pose's own submessage bytes."""
-    seconds, nanos = divmod(t_ns, 1_000_000_000)
-    return (_pb_bytes(0x0A, _pb_varint(0x08, seconds) + _pb_varint(0x10, nanos)) + b"\x12\x03enu"
-            + _pb_string(0x1A, child) + _pb_bytes(0x22, pose.pose.position.SerializeToString())
-            + _pb_bytes(0x2A, pose.pose.orientation.SerializeToString()))
-
-
 def solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, float]) -> PoseInFrame:
     from fusion.earth import llh_to_ecef  # the one LLH -> ECEF in the project
 

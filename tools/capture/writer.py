@@ -46,7 +46,6 @@ from tools.capture.codecs import (
     solution_fix,
     solution_pose,
     stamp,
-    transform_bytes,
 )
 from tools.capture.mcap_records import ENGINES, channel_record, schema_record
 from tools.capture.schemas import Heading, Imu
@@ -583,12 +582,14 @@ class CaptureWriter:
             self._origin_llh = (s.lat, s.lon, s.height)
         last = self._last_pose
         if last is not None and last[0] is s and last[1] == self._origin_llh:
-            pose = last[2]
+            pose = last[2].pose
         else:
-            pose = solution_pose(s, t_ns, self._origin_llh)
-        channel = self._channel(f"/{prefix}/tf", "protobuf", self._schema(FrameTransform.DESCRIPTOR),
-                                {"method": s.kind})
-        self._add(channel, t_ns, transform_bytes(pose, prefix, t_ns))
+            pose = solution_pose(s, t_ns, self._origin_llh).pose
+        msg = FrameTransform(parent_frame_id="enu", child_frame_id=prefix)
+        stamp(msg, t_ns)
+        msg.translation.CopyFrom(pose.position)
+        msg.rotation.CopyFrom(pose.orientation)
+        self._proto(f"/{prefix}/tf", msg, t_ns, {"method": s.kind})
 
     def log(self, t: float, level: str, text: str, name: str = "navhil") -> None:
         """One line of ``/diagnostics`` (``level``: debug, info, warning, error)."""
