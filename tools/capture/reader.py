@@ -28,7 +28,7 @@ from drivers.attitude import from_quaternion
 from drivers.frames import SOLUTION_DTYPE, Frame
 from drivers.j1939 import Decoder as J1939Decoder
 from tools.capture import CAN_DEVICE, CaptureError, drive, raw_topic
-from tools.capture.codecs import MESSAGE_CLASSES, can_message
+from tools.capture.codecs import MESSAGE_CLASSES, can_message_or_none
 from tools.capture.mcap_scan import MAGIC, Damage, McapFile, Message
 
 
@@ -147,15 +147,36 @@ class Capture:
 
     def raw(self, device: str) -> Iterator[tuple[float, bytes]]:
         """The bytes of each read from ``device``, with the arrival time of its first byte."""
+        columns = self._columns(raw_topic(device))
+        if columns is not None:
+            origin = self.origin_ns
+            yield from zip([(lt - origin) / 1e9 for lt in columns[0]], columns[2], strict=True)
+            return
         for _, m in self._messages([raw_topic(device)]):
             yield self.t(m.log_time), m.data
 
     def reads(self, device: str) -> Iterator[tuple[float, float | None, bytes]]:
         """Each read from ``device`` as (arrival of its first byte, when the read returned it or None
         where the capture does not say, bytes)."""
+        columns = self._columns(raw_topic(device))
+        if columns is not None:
+            origin = self.origin_ns
+            logs, pubs, datas = columns
+            t_reads = [None if pt == lt else (pt - origin) / 1e9 for lt, pt in zip(logs, pubs, strict=True)]
+            yield from zip([(lt - origin) / 1e9 for lt in logs], t_reads, datas, strict=True)
+            return
         for _, m in self._messages([raw_topic(device)]):
             t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
             yield self.t(m.log_time), t_read, m.data
+
+    def _columns(self, topic: str) -> tuple[list[int], list[int], list[bytes]] | None:
+        """One topic's messages of a one-file capture as ``McapFile.message_columns`` gives them (damage
+        told), or None: read them through ``_messages``."""
+        if len(self._files) != 1:
+            return None
+        columns = self._mcap.message_columns([topic])
+        self._tell()
+        return columns
 
     def raw_devices(self) -> list[str]:
         return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))
@@ -185,8 +206,7 @@ class Capture:
         channel."""
         if device == CAN_DEVICE:
             j1939 = J1939Decoder()
-            return j1939, (f for t, data in self.raw(device)
-                           for f in j1939.feed_message(can_message(t, data)))
+            return j1939, (f for t, data in self.raw(device) for f in can_frames(j1939, t, data))
         dec = registry.get(device).decoder(self.devices.get(device, {}).get("baud"))
 
         def frames() -> Iterator[Frame]:
@@ -200,8 +220,14 @@ class Capture:
         """``/truth/*`` (``kind="truth"``) or ``/nav/*`` (any other) as a ``SOLUTION_DTYPE`` array."""
         prefix = "/truth" if kind == "truth" else "/nav"
         fixes, poses = {}, {}
-        for channel, m in self._messages([f"{prefix}/fix", f"{prefix}/pose"]):
-            (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
+        fix_columns = self._columns(f"{prefix}/fix")
+        pose_columns = self._columns(f"{prefix}/pose") if fix_columns is not None else None
+        if fix_columns is not None and pose_columns is not None:  # each topic in the merge's order
+            fixes = dict(zip(fix_columns[0], fix_columns[2], strict=True))
+            poses = dict(zip(pose_columns[0], pose_columns[2], strict=True))
+        else:
+            for channel, m in self._messages([f"{prefix}/fix", f"{prefix}/pose"]):
+                (fixes if channel.topic.endswith("/fix") else poses)[m.log_time] = m.data
         out = np.zeros(len(fixes), SOLUTION_DTYPE)
         for i, (log_time, data) in enumerate(sorted(fixes.items())):
             try:
@@ -243,6 +269,16 @@ class Capture:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def can_frames(decoder: J1939Decoder, t: float, data: bytes) -> list[Frame]:
+    """The frames one ``/can/raw`` message completes through ``decoder``; text that is no CAN frame
+    is counted (``unreadable_text``) and gives none (the message itself stays on the raw channel)."""
+    msg = can_message_or_none(t, data)
+    if msg is None:
+        decoder.stats.count("unreadable_text")
+        return []
+    return decoder.feed_message(msg)
 
 
 def _open(path: Path) -> tuple[McapFile, dict[str, Any]]:
