@@ -273,12 +273,14 @@ def read_record(path: str, devices: Sequence[str]) -> dict[str, list[tuple[float
     """A capture's raw channels of ``devices``: ``(t, bytes)`` per read, ``(t, can.Message)`` for CAN; a
     folder or a glob of a split drive's parts reads as one."""
     from tools.bench.plan import CAN
-    from tools.capture.codecs import can_message
+    from tools.capture.codecs import can_message_or_none
     from tools.capture.reader import Capture
 
+    def frames(raw: Any) -> list[tuple[float, Any]]:  # text that is no CAN frame: nothing the unit sent
+        return [(t, m) for t, x in raw if (m := can_message_or_none(t, x)) is not None]
+
     with Capture(path) as c:
-        return {d: [(t, can_message(t, x)) for t, x in c.raw(d)] if d == CAN else list(c.raw(d))
-                for d in devices}
+        return {d: frames(c.raw(d)) if d == CAN else list(c.raw(d)) for d in devices}
 
 
 def compare(outcome: Outcome, got: Mapping[str, Sequence[tuple[float, Any]]],

@@ -23,14 +23,15 @@ def schedules(capture: Path, duration: float | None = None, damage: list | None 
     of each (baud; bit/s for CAN). ``damage`` gets the chunks that did not verify (skipped, and told on
     stderr: the replay plays what verified)."""
     from tools.capture import CAN_DEVICE
-    from tools.capture.codecs import can_message
     from tools.capture.reader import Capture
 
     out: dict[str, list[tuple[float, Any]]] = {}
     with Capture(capture) as c:
         for device in c.raw_devices():
             if device == CAN_DEVICE:
-                out[device] = [(t, can_message(t, data)) for t, data in c.raw(device)]
+                out[device], unreadable = _can_schedule(c.raw(device))
+                if unreadable and damage is not None:
+                    damage.append(unreadable)
             elif device in FLAGS:
                 out[device] = [(t, data) for t, data in c.raw(device) if data]
         rates = {d: int(c.devices.get(d, {}).get("baud") or registry.get(d).baud) for d in out if d in FLAGS}
@@ -46,3 +47,22 @@ def schedules(capture: Path, duration: float | None = None, damage: list | None 
         first = min(s[0][0] for s in out.values())
         out = {d: [(t, b) for t, b in s if t < first + duration] for d, s in out.items()}
     return out, rates
+
+
+def _can_schedule(raw: Any) -> tuple[list[tuple[float, Any]], dict[str, Any] | None]:
+    """``/can/raw`` messages as (t, can.Message); text there that is no CAN frame cannot be sent and is
+    left out, told as one damage entry (how many, and when), which is None when there was none."""
+    from tools.capture.codecs import can_message_or_none
+
+    out, bad = [], []
+    for t, data in raw:
+        msg = can_message_or_none(t, data)
+        if msg is None:
+            bad.append(t)
+        else:
+            out.append((t, msg))
+    if not bad:
+        return out, None
+    return out, {"offset": None, "bytes": None, "reason": "text on /can/raw that is no CAN frame: not "
+                 "replayed", "messages_lost": len(bad), "topics": {"/can/raw": len(bad)}, "start": bad[0],
+                 "end": bad[-1]}
