@@ -545,8 +545,9 @@ class CaptureWriter:
         and ``decoded_columns``."""
         from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
 
-        data = b"".join([d for _, _, d in reads])
-        ends = np.cumsum(np.fromiter(map(len, [d for _, _, d in reads]), np.int64, len(reads)))
+        blobs = [d for _, _, d in reads]
+        data = b"".join(blobs)
+        ends = np.cumsum(np.fromiter(map(len, blobs), np.int64, len(blobs)))
         t = np.array([r[0] for r in reads], np.float64)
         t_read = np.array([math.nan if r[1] is None else r[1] for r in reads], np.float64)
         cols, done = decoder.feed_reads(data, ends, t, t_read)
