@@ -369,7 +369,7 @@ class PortHub(threading.Thread):
                         r._hand_back(None)
                     else:
                         ports_[fd] = r
-                self.reading = frozenset(r.device for r in ports_.values())
+                self._note_reading(ports_)
             now = clock()
             wait = HUB_POLL
             fds = [wake_r]
@@ -397,7 +397,7 @@ class PortHub(threading.Thread):
                     lost.append((fd, e))
             if lost:
                 gone = [(ports_.pop(fd), e) for fd, e in lost]
-                self.reading = frozenset(r.device for r in ports_.values())
+                self._note_reading(ports_)
                 for r, e in gone:
                     r._hand_back(e)
             if wake_r in ready:
@@ -405,6 +405,9 @@ class PortHub(threading.Thread):
                     os.read(wake_r, 4096)
                 except (BlockingIOError, OSError):
                     pass
+
+    def _note_reading(self, ports_: dict[int, SerialReader]) -> None:
+        self.reading = frozenset(r.device for r in ports_.values())
 
     def close(self) -> None:
         """Close the wake-up pipe (a hub that is never started must be closed by its owner)."""
