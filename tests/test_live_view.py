@@ -134,20 +134,75 @@ def test_the_sdk_answers_a_clients_garbage_and_keeps_it():
 
 
 # --- the tap, in this process --------------------------------------------------------------------
-def test_with_no_client_the_tap_returns_at_once_and_drops_the_oldest(view, tmp_path):
-    """No client: the writer never waits; past QUEUE messages the oldest are dropped and counted."""
+def _wanted(view: LiveView, topic: str) -> None:
+    deadline = time.monotonic() + TIMEOUT
+    while topic not in view.wanted:
+        assert time.monotonic() < deadline, f"{topic} never subscribed"
+        time.sleep(0.01)
+
+
+def test_with_no_client_nothing_is_queued(view, tmp_path):
+    """No client subscribed: the tap queues nothing (the SDK would drop it), the capture has all."""
     with CaptureWriter(tmp_path / "a.mcap", tap=view.tap()) as w:
-        view._closing = True  # the publisher leaves: the queue only fills
-        view._wake.set()
-        view._thread.join(5)
-        assert not view._thread.is_alive()
-        for i in range(QUEUE + 500):
+        for i in range(500):
             w.frame(imu(i))
-        w.raw("imu440", 11.0, b"\x55\x55raw bytes")
-    assert view.counts()["dropped"] == 500  # the raw channel's message was never queued
-    assert view.counts()["queued"] == QUEUE
+        view.status(time.monotonic(), None, 0, {}, "none", 0)
+        assert view.counts()["queued"] == 0
+        assert not view.watched
+    assert view.counts()["sent"] == view.counts()["dropped"] == 0
     with Capture(tmp_path / "a.mcap") as c:
-        assert c.topics()["/imu"][1] == QUEUE + 500  # the capture has every one
+        assert c.topics()["/imu"][1] == 500
+
+
+def test_a_client_subscribed_to_one_topic_gets_only_that_one_queued(view, tmp_path):
+    """Only the topics some client watches are queued; when it leaves, nothing is."""
+    with CaptureWriter(tmp_path / "a.mcap", tap=view.tap()) as w:
+        w.frame(imu(0))
+        w.log(10.0, "info", "advertised")
+        with Client(view.port) as c:
+            c.wait_for_topics(["/imu", "/diagnostics"], TIMEOUT)
+            c.subscribe(["/diagnostics"])
+            _wanted(view, "/diagnostics")
+            assert view.watched and "/imu" not in view.wanted
+            sent = view.counts()["sent"]
+            for i in range(1, 200):
+                w.frame(imu(i))
+            w.log(11.0, "info", "watched")
+            m = c.recv(TIMEOUT)
+            assert m is not None and m.topic == "/diagnostics"
+            deadline = time.monotonic() + TIMEOUT
+            while view.counts()["sent"] == sent:  # counted just after the SDK took it
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            assert view.counts()["sent"] - sent == 1  # that message, none of the 199 /imu
+        deadline = time.monotonic() + TIMEOUT
+        while view.watched:  # the client gone, its subscriptions are
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+    with Capture(tmp_path / "a.mcap") as c:
+        assert c.topics()["/imu"][1] == 200
+
+
+def test_a_subscribed_topic_s_queue_drops_the_oldest_and_the_tap_returns_at_once(view, tmp_path):
+    """A client subscribed, the publisher stopped: the writer never waits; past QUEUE messages the
+    oldest are dropped and counted."""
+    with CaptureWriter(tmp_path / "a.mcap", tap=view.tap()) as w:
+        w.frame(imu(0))
+        with Client(view.port) as c:
+            c.wait_for_topics(["/imu"], TIMEOUT)
+            c.subscribe(["/imu"])
+            _wanted(view, "/imu")
+            view._closing = True  # the publisher leaves: the queue only fills
+            view._wake.set()
+            view._thread.join(5)
+            assert not view._thread.is_alive()
+            for i in range(1, QUEUE + 501):
+                w.frame(imu(i))
+            w.raw("imu440", 11.0, b"\x55\x55raw bytes")
+            assert view.counts()["dropped"] == 500  # the raw channel's message was never queued
+            assert view.counts()["queued"] == QUEUE
+    with Capture(tmp_path / "a.mcap") as c:
+        assert c.topics()["/imu"][1] == QUEUE + 501  # the capture has every one
 
 
 def test_a_stalled_client_never_blocks_the_writer(view, tmp_path):

@@ -14,7 +14,9 @@ untouched. The SDK does not count those drops for its caller; it logs one line w
 
 Raw channels (``/{device}/raw``, ``/can/raw``) are not served: they have no schema, Foxglove shows
 nothing of them, and the decoded channels beside them carry what they hold; leaving them out saves the
-view the work of sending them.
+view the work of sending them. Likewise a message of a channel no client is subscribed to is not queued
+at all (the SDK would drop it): with no client, or one that watches a few topics, the view costs the
+logger's loop one set look-up a message and its publisher nothing.
 
 Channels are mapped by topic: a later writer (a capture split into parts) announces the same topics
 again with its own channel ids, and its tap maps them onto the channels the clients already have.
@@ -145,20 +147,24 @@ class WriterTap:
 
     def message(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         topic = self._topics.get(channel_id)
-        if topic is not None:
+        if topic is not None and topic in self._view.wanted:
             self._view.put(topic, log_time_ns, data)
 
 
 class _Listener:
-    """The SDK's callbacks: which client is subscribed to what."""
+    """The SDK's callbacks: which client is subscribed to what. ``wanted`` is the topics at least one
+    client is subscribed to, a new frozenset at each change (read without a lock by the logger's
+    loop)."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.subscriptions: dict[int, set[str]] = {}
+        self.wanted: frozenset[str] = frozenset()
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
             self.subscriptions.setdefault(client.id, set()).add(channel.topic)
+            self._changed()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
@@ -166,6 +172,10 @@ class _Listener:
             topics.discard(channel.topic)
             if not topics:
                 self.subscriptions.pop(client.id, None)
+            self._changed()
+
+    def _changed(self) -> None:
+        self.wanted = frozenset().union(*self.subscriptions.values())
 
     def counts(self) -> tuple[int, int]:
         """(clients with a subscription, subscriptions)."""
@@ -252,6 +262,17 @@ class LiveView:
         self._thread.start()
 
     @property
+    def wanted(self) -> frozenset[str]:
+        """The topics some client is subscribed to now: only their messages are queued."""
+        return self._listener.wanted
+
+    @property
+    def watched(self) -> bool:
+        """Whether any client is subscribed to anything: the logger hands reads on at ``LIVE_PACE``
+        only then (``tools.logger.recorder``)."""
+        return bool(self._listener.wanted)
+
+    @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"ws://{host}:{self.port}"
@@ -304,7 +325,8 @@ class LiveView:
             out.update({"file": str(file), "size_bytes": int(size), "free_bytes": int(free)})
         out.update({"fix": fix, "solutions": int(solutions), "devices": per_device,
                     "view": {**self.counts(), "sdk_last": self._log.last}})
-        self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
+        if STATUS_TOPIC in self._listener.wanted:
+            self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
         return out
 
     def counts(self) -> dict[str, int]:
