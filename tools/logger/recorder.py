@@ -57,7 +57,9 @@ BATCH = 256  # queue items handled between looks at the clock
 # for every read (several hundred a second), the loop cost more in wake-ups than in work; once a pace it
 # takes every read that came meanwhile (reads wait at most this, frames reach fusion at most this later)
 PACE = 0.05
-LIVE_PACE = 0.01  # s: the same with a live view, whose delay to the client is promised (docs/live-view.md)
+# s: the same while a live view's client is subscribed to something, whose delay to the client is
+# promised (docs/live-view.md); a view nobody watches asks nothing of the loop
+LIVE_PACE = 0.01
 # Frames reach the navigator in the order of their first byte, as a batch run over the capture feeds
 # them, not in the order they were completed: a #20 takes 40 ms on its line while IMU packets finish
 # beside it. Held this long (s), a frame has been completed and read before anything stamped later goes.
@@ -607,9 +609,11 @@ def _start_readers(session: Session, out: queue.SimpleQueue, stop: threading.Eve
     readers: list[Reader] = [hub]
     try:
         for d, spec in session.devices.items():
-            # with CAN output or a live view each read goes at once: their latency is promised; without
-            # them a read waits for the rest of its message, which costs fewer wake-ups and reads
-            settle = session.can_out is None and session.live is None
+            # with CAN output each read goes at once: its latency is promised; without it a read waits for
+            # the rest of its message, which costs fewer wake-ups and reads. A live view reads the same
+            # way as without one (at most 3.5 ms more for an IMU packet, docs/live-view.md#figures), so
+            # that what is recorded does not depend on whether a view is served
+            settle = session.can_out is None
             readers.append(SerialReader(d, spec.url, spec.baud, spec.rate_hz, out, stop, session.setup,
                                         settle=settle, hub=hub))
         if session.can:
@@ -766,9 +770,13 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         next_status = t_start + every
         next_file = t_start
         fusion_reported = False
-        # CAN output goes at once and the live view within LIVE_PACE: their latencies are promised
-        pace = 0.0 if live.can_out is not None else LIVE_PACE if session.live is not None else PACE
+        # CAN output goes at once and the live view within LIVE_PACE while a client watches: their
+        # latencies are promised
+        view = session.live
+        pace = 0.0 if live.can_out is not None else PACE
         while not stop.is_set():
+            if pace and view is not None:
+                pace = LIVE_PACE if view.watched else PACE
             now = time.monotonic()
             if now >= end:
                 break
