@@ -21,6 +21,7 @@ from websockets.sync.client import connect
 
 from tools.logger.live_view import SUBPROTOCOL
 
+RESUBSCRIBE = 10  # times a client subscribes again to a channel the server called unknown
 OP_MESSAGE_DATA = 0x01  # binary: subscription id u32, log time u64 ns, payload (little-endian)
 
 
@@ -62,6 +63,7 @@ class Client:
         self.statuses: list[dict[str, Any]] = []
         self._subs: dict[int, str] = {}
         self._next_sub = 1
+        self._retried = 0
 
     def close(self) -> None:
         self.ws.close()
@@ -82,6 +84,7 @@ class Client:
                     self.channels[ch["topic"]] = ch
             elif msg["op"] == "status":
                 self.statuses.append(msg)
+                self._resubscribe(msg)
             return None
         if raw[0] != OP_MESSAGE_DATA:
             return None
@@ -122,6 +125,21 @@ class Client:
             self._subs[sub] = topic
             subs.append({"id": sub, "channelId": self.channels[topic]["id"]})
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def _resubscribe(self, status: dict[str, Any]) -> None:
+        """Subscribe once more to a channel the server just advertised and then called unknown: the
+        SDK (0.30.3) can take a subscription that comes within moments of the advertisement before it
+        has the channel on its list for this client, as a client that subscribes at once finds."""
+        text = str(status.get("message", ""))
+        if not text.startswith("Unknown channel ID: ") or self._retried >= RESUBSCRIBE:
+            return
+        channel_id = int(text.rsplit(" ", 1)[1])
+        subs = [{"id": sub, "channelId": channel_id} for sub, topic in self._subs.items()
+                if self.channels.get(topic, {}).get("id") == channel_id]
+        if subs:
+            self._retried += 1
+            time.sleep(0.05)
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def decoder(self, topic: str) -> Any:
         """A function from a message's bytes to the object: protobuf by the advertised schema, JSON
