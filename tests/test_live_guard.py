@@ -4,6 +4,7 @@ by real WebSocket clients: a client that sends garbage is closed, the others kee
 from __future__ import annotations
 
 import json
+import socket
 import time
 from collections.abc import Iterator
 
@@ -41,7 +42,9 @@ def _receive_counts(client: Client, channel: object, n: int) -> list[int]:
     return got
 
 
-@pytest.mark.parametrize("garbage", [b"\xff\x00 not an opcode", b"", "not json", "[1, 2]", '{"op": 7}'])
+# a list is sent as the fragments of one message: it is put together before it is judged
+@pytest.mark.parametrize("garbage", [b"\xff\x00 not an opcode", b"", "not json", "[1, 2]", '{"op": 7}',
+                                     ["not ", "json"], [b"\xff", b"\x00"]])
 def test_a_client_sending_garbage_is_closed_and_the_others_go_on(served: tuple[Guard, object],
                                                                  garbage: str | bytes) -> None:
     guard, channel = served
@@ -57,12 +60,16 @@ def test_a_client_sending_garbage_is_closed_and_the_others_go_on(served: tuple[G
         assert len(_receive_counts(good, channel, 5)) == 5  # the well-behaved client is served on
 
 
-def test_a_well_formed_message_goes_to_the_sdk(served: tuple[Guard, object]) -> None:
-    """An op the view does not offer is the SDK's to answer (an error status), not a reason to close."""
+@pytest.mark.parametrize("fragments", [1, 3])
+def test_a_well_formed_message_goes_to_the_sdk(served: tuple[Guard, object], fragments: int) -> None:
+    """An op the view does not offer is the SDK's to answer (an error status), not a reason to close;
+    likewise sent in fragments."""
     guard, channel = served
     with Client(guard.port) as c:
         c.wait_for_topics(["/count"], 10)
-        c.ws.send(json.dumps({"op": "getParameters", "parameterNames": []}))
+        text = json.dumps({"op": "getParameters", "parameterNames": []})
+        step = len(text) // fragments + 1
+        c.ws.send([text[i:i + step] for i in range(0, len(text), step)] if fragments > 1 else text)
         c.subscribe(["/count"])
         assert len(_receive_counts(c, channel, 3)) == 3
         assert guard.dropped == 0
@@ -84,3 +91,17 @@ def test_protocol_message_forms() -> None:
     assert is_protocol_message(b"\x01\x00\x00\x00\x00")
     assert not is_protocol_message(b"\x07")
     assert not is_protocol_message("{}")
+
+
+@pytest.mark.parametrize("request_head", [b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n",
+                                          b"hello there\r\n\r\n"])
+def test_a_connection_that_is_no_websocket_is_refused_at_the_handshake(served: tuple[Guard, object],
+                                                                        request_head: bytes) -> None:
+    guard, _ = served
+    with socket.create_connection(("127.0.0.1", guard.port), timeout=10) as s:
+        s.sendall(request_head)
+        answer = b""
+        while chunk := s.recv(4096):
+            answer += chunk
+    assert answer.startswith(b"HTTP/1.1 400 ")
+    assert not guard.clients
