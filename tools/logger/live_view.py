@@ -45,9 +45,10 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # the WebSocket subprotocol the SDK's server sp
 QUEUE = 4096  # messages waiting for the publisher at most: about 20 s of the rig's decoded channels
 CLIENT_BACKLOG = 1024  # messages the SDK holds per client before it drops that client's oldest
 IDLE_WAIT = 0.5  # s the publisher sleeps when nothing comes (it is woken by the first message)
-# s the publisher lets messages gather after each batch: one wake of it (and of the SDK's sender) per
-# batch instead of one per message (the rig's ~150 a second) saves the logger CPU, for at most this
-# much more delay (benchmarks/live_view_cpu.py, docs/live-view.md#figures)
+# s the publisher lets messages gather after each batch, when they come one by one (a view of streams
+# that are not recorded, tools.logger.live_feed): one wake of it (and of the SDK's sender) per batch
+# instead of one per message saves CPU, for at most this much more delay. The logger's loop hands its
+# messages over in bursts instead (``bursts``, ``release``): one wake a burst, no wait
 BATCH_WAIT = 0.01
 CLOSE_TIMEOUT = 2.0  # s the publisher may take to send what is queued when the view closes
 STATUS_TOPIC = "/status"
@@ -251,6 +252,9 @@ class LiveView:
         self._closing = False  # the publisher leaves once the queue is empty
         self._closed = False
         self._channels: dict[str, tuple[Any, tuple[str, tuple[str, str, bytes]]]] = {}
+        # set by a caller that hands messages over in bursts and calls ``release`` after each (the
+        # logger's loop): the publisher is then woken once a burst and lets nothing gather
+        self.bursts = False
         self.sent = 0
         self.dropped = 0
         self.publish_errors = 0
@@ -294,9 +298,14 @@ class LiveView:
         with self._lock:
             if len(self._queue) == QUEUE:
                 self.dropped += 1
-            wake = not self._queue
+            wake = not self._queue and not self.bursts
             self._queue.append((topic, log_time_ns, data))
         if wake:
+            self._wake.set()
+
+    def release(self) -> None:
+        """The end of a burst of ``put`` (with ``bursts`` set): the publisher takes what is queued."""
+        if self._queue:
             self._wake.set()
 
     def status(self, t: float, file: str | Path | None, size: int, devices: Mapping[str, Any], fix: str,
@@ -376,7 +385,7 @@ class LiveView:
                     self._log.last = f"{type(e).__name__}: {e}"
             if self._closing and not batch and not announced:
                 return
-            if BATCH_WAIT > 0 and not self._closing:
+            if BATCH_WAIT > 0 and not self._closing and not self.bursts:
                 time.sleep(BATCH_WAIT)
 
     def _channel(self, topic: str, encoding: str, schema: tuple[str, str, bytes],

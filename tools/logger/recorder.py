@@ -773,6 +773,8 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
         # CAN output goes at once and the live view within LIVE_PACE while a client watches: their
         # latencies are promised
         view = session.live
+        if view is not None:  # the loop's reads go to the view as one burst a wake (release below)
+            view.bursts = True
         pace = 0.0 if live.can_out is not None else PACE
         while not stop.is_set():
             if pace and view is not None:
@@ -814,6 +816,8 @@ def record(session: Session, stop: threading.Event, report: Report, status: Repo
             if status_file is not None and now >= next_file:
                 status_file.write(live, now, t_start)
                 next_file += STATUS_FILE_EVERY * max(1, math.floor((now - next_file) / STATUS_FILE_EVERY) + 1)
+            if view is not None:
+                view.release()
             # paced, the loop wakes once a pace and takes what came meanwhile; a queue it could not empty
             # is gone on with at once. time.sleep is cheaper than stop.wait (no lock made each time)
             if pace and emptied and (rest := min(pace - (time.monotonic() - woke), end - now)) > 0:
