@@ -15,7 +15,9 @@ the same schedule (so the shared machine's other load weighs on both alike):
 
 ``--variants`` picks them (default ``kf,kf+view``). ``--threads`` adds each thread's share of a core,
 in the order the threads were started (the main thread first), with its kernel name: the SDK's
-threads are named by its runtime (``tokio-*``), Python's threads all by the interpreter.
+threads are named by its runtime (``tokio-*``), Python's threads all by the interpreter. ``--profile
+DIR`` runs each logger under cProfile (its main thread: the loop, decoding, writing, fusion, the tap)
+into ``DIR/ROUND-VARIANT.prof``; its CPU figures then include the profiler's.
 
 CPU = process time (user + system, all threads) / wall time over the streaming window, as a share of one
 core. Delay = an IMU message's arrival at the client minus its log time (the arrival of the packet's first
@@ -104,7 +106,7 @@ class Logger:
     subscribed to everything (``kf+view``), with no client (``kf+idle``), with a client subscribed to
     nothing (``kf+none``); ``KIND@DIR`` runs it from the checkout DIR."""
 
-    def __init__(self, kind: str, tmp: Path, run: int) -> None:
+    def __init__(self, kind: str, tmp: Path, run: int, profile: Path | None = None) -> None:
         self.kind = kind
         base, _, where = kind.partition("@")
         if base not in VARIANTS:
@@ -115,7 +117,9 @@ class Logger:
         args = [a for name, p in self.ptys.items() for a in (FLAGS[name], p.path)]
         self.port = free_port() if base != "kf" else None
         live = ["--live", f"127.0.0.1:{self.port}"] if self.port else []
-        cmd = [sys.executable, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", "kf",
+        prof = ([] if profile is None else
+                ["-m", "cProfile", "-o", str(profile / f"{run}-{kind.replace('/', '_')}.prof")])
+        cmd = [sys.executable, *prof, "-m", "tools.cli", "log", *args, "-o", str(self.out), "--method", "kf",
                "--no-setup", "--quiet", *live]
         env = {**os.environ, "PYTHONPATH": str(root)}
         self.proc = subprocess.Popen(cmd, cwd=root, stderr=subprocess.PIPE, text=True, env=env)
@@ -153,9 +157,10 @@ def thread_names(pid: int) -> dict[int, str]:
     return out
 
 
-def run_round(d: Drive, seconds: float, tmp: Path, run: int, variants: list[str]) -> dict[str, dict]:
+def run_round(d: Drive, seconds: float, tmp: Path, run: int, variants: list[str],
+              profile: Path | None = None) -> dict[str, dict]:
     streams = stream_window(d, seconds)
-    loggers = [Logger(kind, tmp, run) for kind in variants]
+    loggers = [Logger(kind, tmp, run, profile) for kind in variants]
     for lg in loggers:
         wait_open(lg.proc.pid, [p.path for p in lg.ptys.values()])
     time.sleep(0.5)
@@ -199,6 +204,7 @@ def main() -> None:
     ap.add_argument("--variants", default="kf,kf+view",
                     help=f"comma-separated: {', '.join(VARIANTS)}, each optionally @DIR (another checkout)")
     ap.add_argument("--threads", action="store_true", help="each thread's share of a core")
+    ap.add_argument("--profile", type=Path, metavar="DIR", help="cProfile each logger into DIR")
     args = ap.parse_args()
     variants = args.variants.split(",")
     scenario = scenario_from_dict({
@@ -212,7 +218,7 @@ def main() -> None:
           f"{'/nav/fix':>8} {'received':>8} {'dropped':>7} {'delay p50 ms':>12} {'p99 ms':>7} {'max ms':>7}")
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(args.rounds):
-            results = run_round(d, args.seconds, Path(tmp), run, variants)
+            results = run_round(d, args.seconds, Path(tmp), run, variants, args.profile)
             print(f"round {run}: load average {os.getloadavg()[0]:.1f}")
             base = results["kf"]["cpu"] if "kf" in results else 0.0
             for kind, r in results.items():
