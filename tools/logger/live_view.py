@@ -14,7 +14,9 @@ untouched. The SDK does not count those drops for its caller; it logs one line w
 
 Raw channels (``/{device}/raw``, ``/can/raw``) are not served: they have no schema, Foxglove shows
 nothing of them, and the decoded channels beside them carry what they hold; leaving them out saves the
-view the work of sending them.
+view the work of sending them. Likewise a message of a channel no client is subscribed to is not queued
+at all (the SDK would drop it): with no client, or one that watches a few topics, the view costs the
+logger's loop one set look-up a message and its publisher nothing.
 
 Channels are mapped by topic: a later writer (a capture split into parts) announces the same topics
 again with its own channel ids, and its tap maps them onto the channels the clients already have.
@@ -43,9 +45,10 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # the WebSocket subprotocol the SDK's server sp
 QUEUE = 4096  # messages waiting for the publisher at most: about 20 s of the rig's decoded channels
 CLIENT_BACKLOG = 1024  # messages the SDK holds per client before it drops that client's oldest
 IDLE_WAIT = 0.5  # s the publisher sleeps when nothing comes (it is woken by the first message)
-# s the publisher lets messages gather after each batch: one wake of it (and of the SDK's sender) per
-# batch instead of one per message (the rig's ~150 a second) saves the logger CPU, for at most this
-# much more delay (benchmarks/live_view_cpu.py, docs/live-view.md#figures)
+# s the publisher lets messages gather after each batch, when they come one by one (a view of streams
+# that are not recorded, tools.logger.live_feed): one wake of it (and of the SDK's sender) per batch
+# instead of one per message saves CPU, for at most this much more delay. The logger's loop hands its
+# messages over in bursts instead (``bursts``, ``release``): one wake a burst, no wait
 BATCH_WAIT = 0.01
 CLOSE_TIMEOUT = 2.0  # s the publisher may take to send what is queued when the view closes
 STATUS_TOPIC = "/status"
@@ -145,20 +148,24 @@ class WriterTap:
 
     def message(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         topic = self._topics.get(channel_id)
-        if topic is not None:
+        if topic is not None and topic in self._view.wanted:
             self._view.put(topic, log_time_ns, data)
 
 
 class _Listener:
-    """The SDK's callbacks: which client is subscribed to what."""
+    """The SDK's callbacks: which client is subscribed to what. ``wanted`` is the topics at least one
+    client is subscribed to, a new frozenset at each change (read without a lock by the logger's
+    loop)."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.subscriptions: dict[int, set[str]] = {}
+        self.wanted: frozenset[str] = frozenset()
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
             self.subscriptions.setdefault(client.id, set()).add(channel.topic)
+            self._changed()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
         with self.lock:
@@ -166,6 +173,10 @@ class _Listener:
             topics.discard(channel.topic)
             if not topics:
                 self.subscriptions.pop(client.id, None)
+            self._changed()
+
+    def _changed(self) -> None:
+        self.wanted = frozenset().union(*self.subscriptions.values())
 
     def counts(self) -> tuple[int, int]:
         """(clients with a subscription, subscriptions)."""
@@ -241,6 +252,9 @@ class LiveView:
         self._closing = False  # the publisher leaves once the queue is empty
         self._closed = False
         self._channels: dict[str, tuple[Any, tuple[str, tuple[str, str, bytes]]]] = {}
+        # set by a caller that hands messages over in bursts and calls ``release`` after each (the
+        # logger's loop): the publisher is then woken once a burst and lets nothing gather
+        self.bursts = False
         self.sent = 0
         self.dropped = 0
         self.publish_errors = 0
@@ -250,6 +264,17 @@ class LiveView:
                       ("navhil.Status", "jsonschema", json.dumps(STATUS_SCHEMA).encode()), {})
         self._thread = threading.Thread(target=self._publish, name="live-view", daemon=True)
         self._thread.start()
+
+    @property
+    def wanted(self) -> frozenset[str]:
+        """The topics some client is subscribed to now: only their messages are queued."""
+        return self._listener.wanted
+
+    @property
+    def watched(self) -> bool:
+        """Whether any client is subscribed to anything: the logger hands reads on at ``LIVE_PACE``
+        only then (``tools.logger.recorder``)."""
+        return bool(self._listener.wanted)
 
     @property
     def url(self) -> str:
@@ -273,9 +298,14 @@ class LiveView:
         with self._lock:
             if len(self._queue) == QUEUE:
                 self.dropped += 1
-            wake = not self._queue
+            wake = not self._queue and not self.bursts
             self._queue.append((topic, log_time_ns, data))
         if wake:
+            self._wake.set()
+
+    def release(self) -> None:
+        """The end of a burst of ``put`` (with ``bursts`` set): the publisher takes what is queued."""
+        if self._queue:
             self._wake.set()
 
     def status(self, t: float, file: str | Path | None, size: int, devices: Mapping[str, Any], fix: str,
@@ -304,7 +334,8 @@ class LiveView:
             out.update({"file": str(file), "size_bytes": int(size), "free_bytes": int(free)})
         out.update({"fix": fix, "solutions": int(solutions), "devices": per_device,
                     "view": {**self.counts(), "sdk_last": self._log.last}})
-        self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
+        if STATUS_TOPIC in self._listener.wanted:
+            self.put(STATUS_TOPIC, time.time_ns(), json.dumps(out).encode())
         return out
 
     def counts(self) -> dict[str, int]:
@@ -354,7 +385,7 @@ class LiveView:
                     self._log.last = f"{type(e).__name__}: {e}"
             if self._closing and not batch and not announced:
                 return
-            if BATCH_WAIT > 0 and not self._closing:
+            if BATCH_WAIT > 0 and not self._closing and not self.bursts:
                 time.sleep(BATCH_WAIT)
 
     def _channel(self, topic: str, encoding: str, schema: tuple[str, str, bytes],
