@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+import struct
 import time
 from collections.abc import Iterator
 
@@ -105,3 +106,77 @@ def test_a_connection_that_is_no_websocket_is_refused_at_the_handshake(served: t
             answer += chunk
     assert answer.startswith(b"HTTP/1.1 400 ")
     assert not guard.clients
+
+
+def _raw_client(port: int) -> tuple[socket.socket, bytes]:
+    """A WebSocket opened by hand that offers compression: (the socket, the answer's head)."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=10)
+    s.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+              b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+              b"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n"
+              b"Sec-WebSocket-Extensions: permessage-deflate; client_max_window_bits\r\n\r\n")
+    answer = b""
+    while b"\r\n\r\n" not in answer:
+        chunk = s.recv(4096)
+        assert chunk, answer
+        answer += chunk
+    return s, answer
+
+
+def _close_code(s: socket.socket, already: bytes) -> int | None:
+    """Read what the relay sends until it closes: the code of its close frame (None: no close frame)."""
+    from websockets.frames import Close, Frame, Opcode
+    from websockets.protocol import Protocol, Side
+
+    reader = Protocol(Side.CLIENT)
+    reader.receive_data(already)
+    code = None
+    while True:
+        for f in reader.events_received():
+            if isinstance(f, Frame) and f.opcode is Opcode.CLOSE:
+                code = Close.parse(f.data).code
+        if code is not None:
+            return code
+        chunk = s.recv(65536)
+        if not chunk:
+            return None
+        reader.receive_data(chunk)
+
+
+def test_no_extension_is_agreed_so_every_frame_can_be_judged(served: tuple[Guard, object]) -> None:
+    guard, _ = served
+    s, answer = _raw_client(guard.port)
+    with s:
+        head, _, _ = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 101 ")
+        assert b"sec-websocket-extensions" not in head.lower()
+
+
+@pytest.mark.parametrize("frame, code", [
+    ("unmasked", 1002),  # a client's frame must be masked (RFC 6455 5.1)
+    ("too big", 1009),  # a message beyond MESSAGE_LIMIT
+    ("compressed", 1002),  # RSV1 set without an agreed extension
+])
+def test_a_frame_the_protocol_refuses_closes_the_client(served: tuple[Guard, object], frame: str,
+                                                        code: int) -> None:
+    from websockets.frames import Frame, Opcode
+
+    from tools.logger.live_guard import MESSAGE_LIMIT
+
+    guard, _ = served
+    s, answer = _raw_client(guard.port)
+    with s:
+        rest = answer.partition(b"\r\n\r\n")[2]
+        text = json.dumps({"op": "subscribe", "subscriptions": []}).encode()
+        if frame == "unmasked":
+            data = Frame(Opcode.TEXT, text).serialize(mask=False)
+        elif frame == "too big":
+            # its header alone says so: the relay does not wait for the body (sending it whole would
+            # meet a reset once the relay closes with the rest unread)
+            data = bytes([0x82, 0x80 | 127]) + struct.pack("!Q", MESSAGE_LIMIT + 1) + b"mask\x01"
+        else:
+            data = Frame(Opcode.TEXT, text).serialize(mask=True)
+            data = bytes([data[0] | 0x40]) + data[1:]  # RSV1, as a deflated frame has it
+        s.sendall(data)
+        assert _close_code(s, rest) == code
+    assert guard.dropped == 1

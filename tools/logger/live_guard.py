@@ -6,14 +6,18 @@ Python API cannot close one client. So the view's SDK server listens on a loopba
 this relay listens on the address the user gave: each client gets a connection of its own to the SDK
 server. The client's opening handshake (an HTTP upgrade request) goes to the SDK as it came and the SDK's
 answer back, so the SDK negotiates the subprotocol as with a client of its own; a connection whose first
-bytes are no WebSocket upgrade request is answered 400 and closed. From then on the relay passes bytes,
-not messages: what the SDK sends goes to the client as it comes, unparsed but for the frame boundaries
-(its frame headers), which is the view's whole stream and costs one read and one write per batch of
-frames. What a client sends is taken apart into frames: a message (text or binary, its fragments put
-together) that is not a protocol message at all (text that is not a JSON object with a string ``op``, a
-binary message whose opcode is not a client opcode) closes that client (close code 1008, policy
-violation, at the end of the frame the SDK was sending), counted in ``dropped``; every other frame goes
-to the SDK byte for byte. What a well-formed message asks for is the SDK's to judge.
+bytes are no WebSocket upgrade request is answered 400 and closed. The request goes without its
+``Sec-WebSocket-Extensions``, so no extension (compression) is agreed and every frame can be read as
+sent. From then on the relay passes bytes, not messages: what the SDK sends goes to the client as it
+comes, unparsed but for the frame boundaries (its frame headers), which is the view's whole stream and
+costs one read and one write per batch of frames. What a client sends is parsed into frames by the
+``websockets`` library's protocol layer (masking, lengths, opcodes, ``MESSAGE_LIMIT``; a frame it
+refuses closes the client with the library's close code), and a message (text or binary, its fragments
+put together) that is not a protocol message at all (text that is not a JSON object with a string
+``op``, a binary message whose opcode is not a client opcode) closes that client (close code 1008,
+policy violation); either close goes at the end of the frame the SDK was sending, and the client is
+counted in ``dropped``. Every other frame goes to the SDK as it came (masked anew). What a
+well-formed message asks for is the SDK's to judge.
 
 Backpressure is kept: a client that reads slowly makes its relay wait to send, the relay then stops
 reading its SDK connection, and the SDK drops that connection's oldest messages as it does for a slow
@@ -30,6 +34,9 @@ import struct
 import threading
 from typing import Any
 
+from websockets.frames import Frame, Opcode
+from websockets.protocol import Protocol, Side
+
 # the WebSocket subprotocols a Foxglove client asks for (the SDK's own, and the protocol's first name)
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 CLIENT_BINARY_OPCODES = frozenset({0x01, 0x02})  # client message data, service call request
@@ -38,7 +45,7 @@ CLOSE_TIMEOUT = 2.0  # s the relay may take to close its connections when the vi
 HANDSHAKE_TIMEOUT = 10.0  # s a client and the SDK may take over the opening handshake
 HEAD_LIMIT = 65536  # bytes an opening handshake may hold
 READ = 65536  # bytes taken from a connection at a time
-CONTROL = 0x08  # opcodes from here on are control frames (close, ping, pong): never fragmented
+MESSAGE_LIMIT = 4 << 20  # bytes a client's message may hold (a Foxglove client's requests are small)
 BAD_REQUEST = b"HTTP/1.1 400 Bad Request\r\nConnection: close\r\nContent-Length: 0\r\n\r\n"
 UNAVAILABLE = b"HTTP/1.1 503 Service Unavailable\r\nConnection: close\r\nContent-Length: 0\r\n\r\n"
 
@@ -69,6 +76,13 @@ def is_upgrade(head: bytes) -> bool:
     return "websocket" in fields.get("upgrade", "") and bool(fields.get("sec-websocket-key"))
 
 
+def without_extensions(head: bytes) -> bytes:
+    """The request head without its ``Sec-WebSocket-Extensions`` fields: the SDK then agrees none."""
+    lines = head.split(b"\r\n")
+    return b"\r\n".join(line for line in lines
+                         if not line.lower().startswith(b"sec-websocket-extensions:"))
+
+
 def frame_size(data: bytes | bytearray) -> int | None:
     """Header plus payload length of the WebSocket frame at the start of ``data``, or None when its header
     is not all there yet."""
@@ -85,19 +99,6 @@ def frame_size(data: bytes | bytearray) -> int | None:
             return None
         n, head = struct.unpack_from("!Q", data, 2)[0], head + 8
     return head + n
-
-
-def payload(frame: bytes | bytearray) -> bytes:
-    """The payload of one whole frame, unmasked."""
-    n = frame[1] & 0x7F
-    at = 2 + (2 if n == 126 else 8 if n == 127 else 0)
-    if not frame[1] & 0x80:
-        return bytes(frame[at:])
-    mask, body = frame[at:at + 4], frame[at + 4:]
-    if not body:
-        return b""
-    key = (bytes(mask) * (len(body) // 4 + 1))[:len(body)]
-    return (int.from_bytes(body, "big") ^ int.from_bytes(key, "big")).to_bytes(len(body), "big")
 
 
 def close_frame(code: int, reason: str) -> bytes:
@@ -210,7 +211,7 @@ class Guard:
             writer.write(UNAVAILABLE)
             await writer.drain()
             return None, None
-        up_writer.write(head)
+        up_writer.write(without_extensions(head))
         answer = await asyncio.wait_for(up.readuntil(b"\r\n\r\n"), HANDSHAKE_TIMEOUT)
         writer.write(answer)
         await writer.drain()
@@ -232,54 +233,58 @@ class Guard:
             for t in (down_task, up_task):
                 with contextlib.suppress(BaseException):
                     await t
-        if up_task.done() and not up_task.cancelled() and up_task.exception() is None and up_task.result():
+        close = None
+        if up_task.done() and not up_task.cancelled() and up_task.exception() is None:
+            close = up_task.result()
+        if close is not None:
             # garbage from the client: the frame the SDK is sending finished, then a close of our own
             with contextlib.suppress(OSError, TimeoutError, asyncio.IncompleteReadError):
                 await asyncio.wait_for(down.run(until_between=True), CLOSE_TIMEOUT)
             if down.between_frames:
-                writer.write(close_frame(POLICY_VIOLATION, "not a Foxglove WebSocket message"))
+                writer.write(close)
                 with contextlib.suppress(OSError, TimeoutError):
                     await asyncio.wait_for(writer.drain(), CLOSE_TIMEOUT)
 
-    async def _pass_up(self, reader: asyncio.StreamReader, up_writer: asyncio.StreamWriter) -> bool:
-        """The client's frames to the SDK until the client ends (False) or sends a message that is no
-        protocol message (True)."""
-        buf = bytearray()
-        held: list[bytes] = []  # the frames of a message not yet whole
-        opcode = 0
+    async def _pass_up(self, reader: asyncio.StreamReader, up_writer: asyncio.StreamWriter) -> bytes | None:
+        """The client's frames to the SDK until the client ends (None) or sends what is no protocol
+        message: then the close frame to send it."""
+        parser = Protocol(Side.SERVER, max_size=MESSAGE_LIMIT)
+        held: list[Frame] = []  # the frames of a message not yet whole
         while True:
             data = await reader.read(READ)
             if not data:
-                return False
-            buf += data
-            while (size := frame_size(buf)) is not None and size <= len(buf):
-                frame = bytes(buf[:size])
-                del buf[:size]
-                op = frame[0] & 0x0F
-                if op >= CONTROL:
-                    up_writer.write(frame)
+                return None
+            parser.receive_data(data)
+            for frame in parser.events_received():
+                if not isinstance(frame, Frame):  # an OPEN protocol yields only frames
                     continue
-                if op:
-                    opcode = op
+                if frame.opcode in (Opcode.CLOSE, Opcode.PING, Opcode.PONG):
+                    up_writer.write(frame.serialize(mask=True))
+                    continue
                 held.append(frame)
-                if not frame[0] & 0x80:  # more fragments to come
+                if not frame.fin:  # more fragments to come
                     continue
-                message = b"".join(payload(f) for f in held)
-                if opcode == 0x01:
+                message = b"".join(f.data for f in held)
+                text: str | bytes = message
+                if held[0].opcode is Opcode.TEXT:
                     try:
-                        text: str | bytes = message.decode()
+                        text = message.decode()
                     except UnicodeDecodeError:
                         text = ""
-                else:
-                    text = message
                 if not is_protocol_message(text):
-                    self.dropped += 1
-                    self.last_dropped = repr(text[:40])
-                    return True
+                    self._drop(repr(text[:40]))
+                    return close_frame(POLICY_VIOLATION, "not a Foxglove WebSocket message")
                 for f in held:
-                    up_writer.write(f)
+                    up_writer.write(f.serialize(mask=True))
                 held = []
+            if parser.parser_exc is not None:  # a frame the library refuses: its own close frame
+                self._drop(repr(parser.parser_exc)[:40])
+                return parser.data_to_send()[0]
             await up_writer.drain()
+
+    def _drop(self, what: str) -> None:
+        self.dropped += 1
+        self.last_dropped = what
 
     def close(self) -> None:
         """Close every client's relay and stop listening."""
