@@ -9,7 +9,9 @@ and the measurement updates of one second averaged over its 20 epochs: one GPS, 
 for KF1 and KF2) with the compiled kernels and with the same source run by the interpreter
 (``fusion._twin_kernels``), for the KF and the UKF (whose time update runs the INS kernel for each of its
 31 sigma points and the nominal state, per filter: the UKF row also says its cost as a multiple of the
-KF's and per INS propagation). Part 2 simulates the scenario, puts 8 automatic 45 s
+KF's and per INS propagation); a hybrid method's epoch is this, a plain ``kf`` one runs INS + KF1 only
+(nothing of a method without a corrector reads the A-INS and KF2, so the navigator runs none). Part 2
+simulates the scenario, puts 8 automatic 45 s
 outages in it and runs ``fusion.outages.evaluate`` for ``kf`` (the same ``Navigator.step`` as live),
 reporting recorded seconds per wall second and microseconds per IMU frame, and the live path
 (``Navigator.step`` frame by frame, SolutionFrames built) over the same frames, for ``kf`` and for ``ukf``

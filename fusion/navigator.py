@@ -182,7 +182,9 @@ class Corrector(Protocol):
 @dataclass
 class MethodParts:
     """A method: its filter class (``Kf`` interface), IMU stage and corrector (None: none); ``speeds``:
-    the corrector takes the vehicle's wheel speed (``EpochView.speeds``)."""
+    the corrector takes the vehicle's wheel speed (``EpochView.speeds``). The KF2 / A-INS windows run
+    for the corrector, their only reader: a method without one keeps their schedule (``window.start``)
+    and runs no A-INS or KF2, whose open-loop filters never reach KF1, the INS or a solution."""
 
     filter: type[Kf]
     imu_stage: ImuStage | None = None
@@ -348,7 +350,7 @@ class Navigator:
             p0[12:15, 12:15] = np.eye(3) * a.gyro_bias_std**2
         self.kf1 = self.parts.filter(p0, cfg.imu, cfg.aiding)
         self.last_gps = t
-        self.window.restart(self.ins, self.kf1, t)
+        self._restart(t)
 
     def _epoch(self, t: float, samples: Array) -> None:
         cfg = self.config
@@ -388,10 +390,10 @@ class Navigator:
         if gps_used:
             if self.outage or t - window.start >= cfg.window - 1e-6:
                 self.outage = False
-                window.restart(ins, kf1, t)
+                self._restart(t)
         elif not self.outage and t - self.last_gps > cfg.gps_timeout:
             self.outage = True
-            window.restart(ins, kf1, self.last_gps)
+            self._restart(self.last_gps)
         corrector = self.parts.corrector
         fixed = None
         if corrector is not None:  # it may also correct the INS (the hybrid's vehicle constraints)
@@ -405,6 +407,15 @@ class Navigator:
             aiding = "predicted"
         self._rows.append(Row(t, lat, lon, h, *solution(nav, kf1.p, lat, h), aiding))
 
+
+    def _restart(self, t: float) -> None:
+        """A KF2 / A-INS window begins at ``t`` (s): from the INS and KF1 when a corrector reads it, else
+        only its start (``MethodParts``)."""
+        if self.parts.corrector is None:
+            self.window.start = t
+        else:
+            assert self.ins is not None and self.kf1 is not None, "a window starts from the running INS"
+            self.window.restart(self.ins, self.kf1, t)
 
     def _heading_forward(self, heading: float, dt: float, samples: Array) -> float:
         """A compass heading (rad) brought ``dt`` s forward at the epoch's turn rate: heading (clockwise)

@@ -18,7 +18,7 @@ from fusion._twin_kernels import interpreted
 from fusion.ins import IMU440_TO_BODY, nav_state
 from fusion.kf import AidingNoise, ImuNoise, Kf, initial_covariance
 from fusion.navigator import Navigator, run
-from tests.test_navigator import errors_enu, simulate
+from tests.test_navigator import errors_enu, simulate, with_windows
 
 DEG = math.pi / 180.0
 
@@ -96,7 +96,8 @@ def test_a_gps_jump_is_rejected_by_the_gate(drive):
 
 
 def test_covariance_stays_symmetric_positive_definite(drive):
-    nav = Navigator("kf", drive.config)
+    with with_windows() as method:  # KF2 runs too
+        nav = Navigator(method, drive.config)
     checked = 0
     for k, f in enumerate(drive.frames):
         nav.step(f)

@@ -2,6 +2,7 @@
 registry, the KF2 / A-INS windows. ``simulate`` builds the frames of a simulated drive for the other
 fusion tests too."""
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from drivers.frames import SOLUTION_DTYPE, GpsFrame, HeadingFrame, ImuFrame, to_array
+from drivers.frames import SOLUTION_DTYPE, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame, to_array
 from firmware_sim.compass_model import KVH_C100, compass_headings
 from firmware_sim.errors import IMU440, imu_output
 from firmware_sim.gps_model import SUPERSTAR2, gps_fixes
@@ -80,6 +81,19 @@ def errors_enu(sol: np.ndarray, truth: Truth) -> np.ndarray:
 @pytest.fixture(scope="module")
 def drive():
     return simulate(seconds=240.0)
+
+
+@contextlib.contextmanager
+def with_windows(filter: type[Kf] = Kf):
+    """The name of a method registered while the block runs: ``filter`` alone, with a corrector that
+    reads nothing and corrects nothing, so that its KF2 / A-INS windows run (a method without a corrector
+    keeps only their schedule) and its solutions are the filter's."""
+    name = f"{filter.__name__.lower()}-with-windows"
+    register(name, lambda config: MethodParts(filter, corrector=lambda view: None))
+    try:
+        yield name
+    finally:
+        unregister(name)
 
 
 def test_step_and_run_give_the_same_solutions(drive):
@@ -178,7 +192,8 @@ def test_registry_adds_methods_and_refuses_unknown_names(drive):
 def test_kf2_windows_restart_every_45_s_and_at_an_outage(drive):
     frames = [dataclasses.replace(f, mode="none", lat=None, lon=None, height=None, vel_enu=None)
               if type(f) is GpsFrame and 180.0 <= f.t < 225.0 else f for f in drive.frames]
-    nav = Navigator("kf", drive.config)
+    with with_windows() as method:
+        nav = Navigator(method, drive.config)
     starts = []
     pc = []
     for f in frames:
@@ -192,6 +207,30 @@ def test_kf2_windows_restart_every_45_s_and_at_an_outage(drive):
     assert any(abs(s - 179.0) < 1.01 for s in starts)  # the outage window begins at the last fix
     assert pc and max(pc) > 0.0  # KF2's delta P_C grows from zero during the outage (compass only)
     assert nav.outage is False  # GPS is back at the end
+
+
+def test_a_method_without_a_corrector_runs_no_windows_and_the_same_solutions(drive):
+    """The windows' open-loop filters reach no solution of a plain method: it keeps their schedule only
+    (the same starts and outage flags as with them running), and every solution is the same to the bit,
+    fed frame by frame and by ``run``."""
+    frames = [dataclasses.replace(f, mode="none", lat=None, lon=None, height=None, vel_enu=None)
+              if type(f) is GpsFrame and 150.0 <= f.t < 195.0 else f for f in drive.frames]
+    with with_windows() as method:
+        windowed = Navigator(method, drive.config)
+        batch = run(method, frames, drive.config)
+    plain = Navigator("kf", drive.config)
+    sols: dict[str, list] = {"with": [], "without": []}
+    schedule: dict[str, list] = {"with": [], "without": []}
+    for f in frames:
+        for key, nav in (("with", windowed), ("without", plain)):
+            sols[key].extend(nav.step(f))
+            schedule[key].append((nav.window.start, nav.outage))
+    assert windowed.window.kf is not None and plain.window.kf is None and plain.window.ains is None
+    assert schedule["with"] == schedule["without"]
+    assert any(outage for _, outage in schedule["without"])  # the cut made an outage window
+    assert len({start for start, _ in schedule["without"]}) >= 4
+    assert_array_equal(to_array(sols["without"], SolutionFrame), to_array(sols["with"], SolutionFrame))
+    assert_array_equal(run("kf", frames, drive.config), batch)
 
 
 def test_a_compass_reading_between_epochs_is_brought_to_the_epoch_by_the_turn_rate(drive):

@@ -18,7 +18,7 @@ from fusion.navigator import Navigator, run
 from fusion.outages import remove_gps
 from fusion.ukf import Ukf
 from tests.test_kf import assert_filter_kernels_agree
-from tests.test_navigator import errors_enu, simulate
+from tests.test_navigator import errors_enu, simulate, with_windows
 
 DEG = math.pi / 180.0
 OUTAGE = (240.0, 285.0)  # s; a 45 s outage with a turn in it, GPS from the start up to it
@@ -41,7 +41,8 @@ def drive():
     ``Navigator.step`` with the minimum eigenvalue and asymmetry of KF1's and KF2's P every 1000 frames."""
     sim = simulate(seconds=290.0)
     frames = list(remove_gps(sim.frames, [OUTAGE]))
-    nav = Navigator("ukf", sim.config)
+    with with_windows(Ukf) as method:  # the ukf method's solutions, with its KF2 windows running
+        nav = Navigator(method, sim.config)
     sol, checks = [], []
     for k, f in enumerate(frames):
         sol.extend(nav.step(f))
