@@ -276,8 +276,8 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
     be used.
     """
     windows = list(training.windows)
-    if len(windows) < (2 if guard is None else MIN_WINDOWS):
-        return None, None
+    if len(windows) < (2 if guard is None else MIN_WINDOWS) or (guard is not None and guard <= 0.0):
+        return None, None  # a guard of 0 or less passes no model: no squared error is under it
     best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
     held_out: dict[int, tuple[Any, Array, Array]] = {}  # the other windows' rows, made when first needed
