@@ -1,5 +1,6 @@
 """numba kernels of the capture layer: MCAP message records laid out many at a time, and the protobuf
-wire bytes of the fixed-layout messages (``navhil.Imu``, ``navhil.Heading``) built from columns.
+wire bytes of the fixed-layout messages (``navhil.Imu``, ``navhil.Heading``, the GPS fixes and the
+navigation solutions' fix, pose and transform) built from columns.
 
 Every kernel writes into a preallocated ``uint8`` buffer and returns where it stopped; the callers
 (``mcap_records``, ``codecs``) own the rules of when to stop (a chunk's size and span) and what the
@@ -254,6 +255,71 @@ def heading_message(out, t_ns, names, heading, true_north, has_dev, dev, has_var
                     bits[:, 2:3], 0)
 
 
+@numba.njit(cache=True, inline="always")
+def _doubles_body(bits, j, c0, k):  # pragma: no cover - compiled
+    """The length of ``k`` implicit-presence doubles ``bits[j, c0:c0 + k]`` (+0.0 left out)."""
+    body = 0
+    for c in range(c0, c0 + k):
+        if _nonzero(bits, j, c):
+            body += 9
+    return body
+
+
+@numba.njit(cache=True, inline="always")
+def _doubles(out, p, tag, bits, j, c0, k):  # pragma: no cover - compiled
+    """A submessage of field ``tag`` (always present) holding the ``k`` doubles ``bits[j, c0:c0 + k]`` as
+    its fields 1..k (``Vector3``, ``Quaternion``)."""
+    out[p] = tag
+    out[p + 1] = _doubles_body(bits, j, c0, k)
+    p += 2
+    for c in range(c0, c0 + k):
+        if _nonzero(bits, j, c):
+            p = _double(out, p, 0x09 + 8 * (c - c0), bits, j, c)
+    return p
+
+
+@numba.njit(cache=True, inline="always")
+def _diagonal(out, p, values, j, ce, cn, cu):  # pragma: no cover - compiled
+    """A ``LocationFix``'s diagonal ``position_covariance`` (east ``values[j, ce]``, north
+    ``values[j, cn]``, up ``values[j, cu]``, the rest +0.0) and its type ``DIAGONAL_KNOWN``."""
+    out[p] = 0x22
+    out[p + 1] = 72
+    p += 2
+    for k in range(9):
+        src = ce if k == 0 else (cn if k == 4 else (cu if k == 8 else -1))
+        for b in range(8):
+            out[p + b] = values[j, src, b] if src >= 0 else 0
+        p += 8
+    out[p] = 0x28
+    out[p + 1] = 2  # DIAGONAL_KNOWN
+    return p + 2
+
+
+@numba.njit(cache=True, inline="always")
+def _location_fix(out, p, t_ns, names, values, j, has_cov, ce, cn, cu, meta, m0, m1, has_track, ct, has_vel,
+                  cv):  # pragma: no cover - compiled
+    """One ``foxglove.LocationFix`` at ``out[p]``, its fields in protobuf's order: latitude, longitude,
+    altitude (``values[j, 0:3]``, doubles as bytes), the diagonal covariance (``_diagonal`` of columns
+    ``ce``, ``cn``, ``cu``) where ``has_cov``, the timestamp, ``names`` (the frame_id field's bytes), the
+    metadata fields ``meta[m0:m1]``, heading ``values[j, ct]`` where ``has_track``, velocity
+    ``values[j, cv:cv + 3]`` where ``has_vel``; returns the end."""
+    for c in range(3):
+        if _nonzero(values, j, c):
+            p = _double(out, p, 0x09 + 8 * c, values, j, c)
+    if has_cov:
+        p = _diagonal(out, p, values, j, ce, cn, cu)
+    p = _timestamp_as(out, p, 0x32, t_ns)
+    p = _copy(out, p, names)
+    for b in range(m0, m1):
+        out[p] = meta[b]
+        p += 1
+    if has_track:
+        p = _double(out, p, 0x51, values, j, ct)
+    if has_vel:
+        p = _doubles(out, p, 0x5A, values, j, cv, 3)
+    return p
+
+
 @numba.njit(cache=True)
 def location_fixes(t_ns, names, values, has_cov, has_track, has_vel, meta, meta_ends, out,
                    ends):  # pragma: no cover - compiled
@@ -266,42 +332,54 @@ def location_fixes(t_ns, names, values, has_cov, has_track, has_vel, meta, meta_
     p = 0
     m0 = 0
     for j in range(t_ns.shape[0]):
-        for c in range(3):
-            if _nonzero(values, j, c):
-                p = _double(out, p, 0x09 + 8 * c, values, j, c)
-        if has_cov[j]:
-            out[p] = 0x22
-            out[p + 1] = 72
-            p += 2
-            for k in range(9):
-                src = 3 if k == 0 or k == 4 else (4 if k == 8 else -1)
-                for b in range(8):
-                    out[p + b] = values[j, src, b] if src >= 0 else 0
-                p += 8
-            out[p] = 0x28
-            out[p + 1] = 2  # DIAGONAL_KNOWN
-            p += 2
-        p = _timestamp_as(out, p, 0x32, t_ns[j])
-        p = _copy(out, p, names)
-        m1 = meta_ends[j]
-        for b in range(m0, m1):
-            out[p] = meta[b]
-            p += 1
-        m0 = m1
-        if has_track[j]:
-            p = _double(out, p, 0x51, values, j, 5)
-        if has_vel[j]:
-            body = 0
-            for c in range(6, 9):
-                if _nonzero(values, j, c):
-                    body += 9
-            out[p] = 0x5A
-            out[p + 1] = body
-            p += 2
-            for c in range(6, 9):
-                if _nonzero(values, j, c):
-                    p = _double(out, p, 0x09 + 8 * (c - 6), values, j, c)
+        p = _location_fix(out, p, t_ns[j], names, values, j, has_cov[j], 3, 3, 4, meta, m0, meta_ends[j],
+                          has_track[j], 5, has_vel[j], 6)
+        m0 = meta_ends[j]
         ends[j] = p
+    return p
+
+
+# columns of ``solutions``' values: each a double, as bytes
+(SOL_LAT_DEG, SOL_LON_DEG, SOL_HEIGHT, SOL_COV_E, SOL_COV_N, SOL_COV_U, SOL_HEADING, SOL_VEL, SOL_POS,
+ SOL_QUAT) = 0, 1, 2, 3, 4, 5, 6, 7, 10, 13
+SOL_VALUES = 17
+
+
+@numba.njit(cache=True)
+def solutions(t_ns, fix_names, meta, meta_ends, values, has_cov, child_names, out,
+              ends):  # pragma: no cover - compiled
+    """The three messages of each navigation solution, one after the other into ``out`` (the end of each
+    in ``ends[j, 0:3]``; returns the bytes used): its ``foxglove.LocationFix`` (latitude, longitude,
+    altitude, the diagonal covariance east, north, up where ``has_cov``, the timestamp, ``fix_names``
+    (the frame_id field's bytes), its metadata fields ``meta[meta_ends[j - 1]:meta_ends[j]]``, heading,
+    velocity), its ``foxglove.PoseInFrame`` in frame ``enu`` (position, orientation) and its
+    ``foxglove.FrameTransform`` from ``enu`` to the child frame whose field's bytes are ``child_names``
+    (the same translation and rotation). ``values[j]``: the ``SOL_*`` columns, doubles as bytes."""
+    p = 0
+    m0 = 0
+    for j in range(t_ns.shape[0]):
+        p = _location_fix(out, p, t_ns[j], fix_names, values, j, has_cov[j], SOL_COV_E, SOL_COV_N, SOL_COV_U,
+                          meta, m0, meta_ends[j], True, SOL_HEADING, True, SOL_VEL)
+        m0 = meta_ends[j]
+        ends[j, 0] = p
+        # PoseInFrame: timestamp, frame_id "enu", pose {position, orientation}
+        p = _timestamp(out, p, t_ns[j])
+        out[p], out[p + 1], out[p + 2], out[p + 3], out[p + 4] = 0x12, 3, 0x65, 0x6E, 0x75
+        p += 5
+        out[p] = 0x1A
+        out[p + 1] = 4 + _doubles_body(values, j, SOL_POS, 3) + _doubles_body(values, j, SOL_QUAT, 4)
+        p += 2
+        p = _doubles(out, p, 0x0A, values, j, SOL_POS, 3)
+        p = _doubles(out, p, 0x12, values, j, SOL_QUAT, 4)
+        ends[j, 1] = p
+        # FrameTransform: timestamp, parent "enu", child, translation, rotation
+        p = _timestamp(out, p, t_ns[j])
+        out[p], out[p + 1], out[p + 2], out[p + 3], out[p + 4] = 0x12, 3, 0x65, 0x6E, 0x75
+        p += 5
+        p = _copy(out, p, child_names)
+        p = _doubles(out, p, 0x22, values, j, SOL_POS, 3)
+        p = _doubles(out, p, 0x2A, values, j, SOL_QUAT, 4)
+        ends[j, 2] = p
     return p
 
 

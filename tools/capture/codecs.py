@@ -21,6 +21,9 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
 from drivers import attitude
 from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from fusion.earth import E2 as _E2
+from fusion.earth import A as _A
+from fusion.earth import llh_to_ecef
 from tools.capture import _kernels
 from tools.capture.schemas import Heading, Imu
 
@@ -319,17 +322,99 @@ def solution_fix(s: SolutionFrame, t_ns: int) -> LocationFix:
 
 
 def solution_pose(s: SolutionFrame, t_ns: int, origin: tuple[float, float, float]) -> PoseInFrame:
-    from fusion.earth import llh_to_ecef  # the one LLH -> ECEF in the project
-
     msg = PoseInFrame(frame_id="enu")
     stamp(msg, t_ns)
-    ecef0, to_enu = _enu_frame(origin)
-    # fusion.earth.llh_to_enu's steps, the origin's part made once: the same numbers
-    _vec(msg.pose.position, ((np.asarray(llh_to_ecef(s.lat, s.lon, s.height), dtype=float) - ecef0)
-                             @ to_enu).reshape(3))
+    _vec(msg.pose.position, enu_position(s.lat, s.lon, s.height, origin))
     q = msg.pose.orientation
     q.x, q.y, q.z, q.w = attitude.quaternion(s.roll, s.pitch, s.heading)
     return msg
+
+
+def enu_position(lat: float, lon: float, height: float, origin: tuple[float, float, float]
+                 ) -> tuple[float, float, float]:
+    """The ENU position (m) of a point around ``origin`` (lat, lon in rad, height in m): the numbers of
+    ``fusion.earth.llh_to_enu``'s steps, the origin's part made once. Finite coordinates take
+    ``fusion.earth.llh_to_ecef``'s operations on Python floats (math's sin, cos and sqrt are the ones
+    numpy's give here, and tests hold the two bit for bit); others go through numpy itself."""
+    ecef0, to_enu = _enu_frame(origin)
+    if math.isfinite(lat) and math.isfinite(lon) and math.isfinite(height):
+        s = math.sin(lat)
+        rn = _A / math.sqrt(1.0 - _E2 * (s * s))
+        cl = math.cos(lat)
+        ecef = np.array(((rn + height) * cl * math.cos(lon), (rn + height) * cl * math.sin(lon),
+                         (rn * (1.0 - _E2) + height) * s))
+    else:
+        ecef = np.asarray(llh_to_ecef(lat, lon, height), dtype=float)
+    x, y, z = ((ecef - ecef0) @ to_enu).reshape(3).tolist()  # a 3-vector times the matrix, as numpy does it
+    return x, y, z
+
+
+def enu_positions(lat: np.ndarray, lon: np.ndarray, height: np.ndarray, origin: tuple[float, float, float]
+                  ) -> np.ndarray:
+    """``enu_position`` of many points, ``(n, 3)``, the same numbers: the ECEF positions in bulk (numpy's
+    operations, element by element as for one), each offset into the frame as one vector (a product of
+    many at once would sum in another order)."""
+    ecef0, to_enu = _enu_frame(origin)
+    with np.errstate(all="ignore"):
+        d = np.asarray(llh_to_ecef(np.asarray(lat, np.float64), np.asarray(lon, np.float64),
+                                   np.asarray(height, np.float64)), dtype=float).reshape(-1, 3) - ecef0
+    out = np.empty_like(d)
+    for i in range(len(d)):
+        out[i] = d[i] @ to_enu
+    return out
+
+
+_fix_meta: dict[str, bytes] = {}
+
+
+def solution_payloads(t_ns: np.ndarray, kind: str, child: str, lat: Any, lon: Any, height: Any, vel_enu: Any,
+                      roll: Any, pitch: Any, heading: Any, origin: tuple[float, float, float],
+                      aiding: Any = None, pos_std_enu: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """The fix, pose and transform of many solutions of one method at once (``solution_fix``,
+    ``solution_pose`` and the ``FrameTransform`` that ``writer.transform`` makes of the pose, to the
+    frame ``child``), the same bytes, without building the messages: (all the bytes, the end of each
+    message, ``(n, 3)``: fix, pose, transform of each solution in turn). ``vel_enu`` ``(n, 3)``;
+    ``aiding`` a sequence of names (None: ``none`` throughout); ``pos_std_enu`` None, or ``(n, 3)``
+    with NaN for a value the solution lacks (no covariance then, as ``solution_fix``)."""
+    n = len(t_ns)
+    lat = np.asarray(lat, np.float64)
+    lon = np.asarray(lon, np.float64)
+    values = np.zeros((n, _kernels.SOL_VALUES))
+    with np.errstate(over="ignore"):
+        values[:, _kernels.SOL_LAT_DEG] = np.degrees(lat)  # math.degrees, the same double
+        values[:, _kernels.SOL_LON_DEG] = np.degrees(lon)
+    values[:, _kernels.SOL_HEIGHT] = height
+    has_cov = np.zeros(n, np.bool_)
+    if pos_std_enu is not None:
+        std = np.asarray(pos_std_enu, np.float64).reshape(n, 3)
+        has_cov = np.isfinite(std).all(axis=1)
+        if has_cov.any():  # squared as Python squares them (C pow)
+            values[has_cov, _kernels.SOL_COV_E:_kernels.SOL_COV_U + 1] = [
+                [x ** 2 for x in row] for row in std[has_cov].tolist()]
+    values[:, _kernels.SOL_HEADING] = heading
+    values[:, _kernels.SOL_VEL:_kernels.SOL_VEL + 3] = np.asarray(vel_enu, np.float64).reshape(n, 3)
+    values[:, _kernels.SOL_POS:_kernels.SOL_POS + 3] = enu_positions(lat, lon, height, origin)
+    quaternion = attitude.quaternion
+    values[:, _kernels.SOL_QUAT:_kernels.SOL_QUAT + 4] = [
+        quaternion(r, p, h) for r, p, h in zip(np.asarray(roll, np.float64).tolist(),
+                                                np.asarray(pitch, np.float64).tolist(),
+                                                np.asarray(heading, np.float64).tolist(), strict=True)]
+    parts = []
+    for name in (["none"] * n if aiding is None else aiding):
+        b = _fix_meta.get(name)
+        if b is None:
+            b = _fix_meta[name] = _pb_bytes(0x4A, _pb_string(0x0A, "aiding") + _pb_string(0x12, name))
+        parts.append(b)
+    meta_ends = np.cumsum([len(b) for b in parts], dtype=np.int64) if parts else np.zeros(0, np.int64)
+    meta = np.frombuffer(b"".join(parts), np.uint8)
+    fix_names = np.frombuffer(_pb_string(0x3A, kind), np.uint8)
+    child_names = np.frombuffer(_pb_string(0x1A, child), np.uint8)
+    out = np.empty(n * (len(fix_names) + len(child_names) + 400) + len(meta), np.uint8)
+    ends = np.empty((n, 3), np.int64)
+    bits = np.ascontiguousarray(values).view(np.uint8).reshape(n, _kernels.SOL_VALUES, 8)
+    used = _kernels.solutions(np.asarray(t_ns, np.int64), fix_names, meta, meta_ends, bits, has_cov,
+                              child_names, out, ends)
+    return out[:used], ends
 
 
 _enu_frames: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = {}
@@ -340,7 +425,7 @@ def _enu_frame(origin: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarr
     (``fusion.earth.ecef_to_enu``'s, from the same calls)."""
     frame = _enu_frames.get(origin)
     if frame is None:
-        from fusion.earth import ecef_to_enu_matrix, llh_to_ecef
+        from fusion.earth import ecef_to_enu_matrix
 
         lat0, lon0, h0 = origin
         frame = _enu_frames[origin] = (llh_to_ecef(lat0, lon0, h0), ecef_to_enu_matrix(lat0, lon0).T)

@@ -23,7 +23,6 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from tqdm import tqdm
 
 from drivers import registry
-from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
 from tools.capture import CAN_DEVICE, drive
 from tools.capture.atomic import check_output
@@ -277,13 +276,10 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
     topics = c.topics()
     for kind, prefix in (("truth", "/truth"), ("nav", "/nav")):
         if f"{prefix}/fix" in topics:
-            for row in c.solutions(kind):
-                sol = SolutionFrame(kind if kind == "truth" else "navhil", kind, float(row["t"]) + shift,
-                                    float(row["lat"]), float(row["lon"]), float(row["height"]),
-                                    tuple(map(float, row["vel_enu"])), float(row["roll"]),
-                                    float(row["pitch"]), float(row["heading"]))
-                w.solution(sol)
-                w.transform(sol)
+            rows = c.solutions(kind)
+            w.solution_columns(kind if kind == "truth" else "navhil", kind, rows["t"] + shift, rows["lat"],
+                               rows["lon"], rows["height"], rows["vel_enu"], rows["roll"], rows["pitch"],
+                               rows["heading"])
     if "/diagnostics" in topics:
         for t, log in c.decoded("/diagnostics"):
             w.log(t + shift, LEVEL_NAMES.get(log.level, "info"), log.message, name=log.name or "navhil")

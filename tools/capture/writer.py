@@ -26,6 +26,7 @@ import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message_factory import GetMessageClass
 from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -44,6 +45,7 @@ from tools.capture.codecs import (
     imu_bytes,
     imu_payloads,
     solution_fix,
+    solution_payloads,
     solution_pose,
     stamp,
 )
@@ -573,6 +575,43 @@ class CaptureWriter:
         pose = solution_pose(s, t_ns, self._origin_llh)
         self._last_pose = (s, self._origin_llh, pose)  # a transform of the same solution takes it again
         self._proto(f"{prefix}/pose", pose, t_ns, origin)
+
+    def solution_columns(self, device: str, kind: str, t: np.ndarray, lat: np.ndarray, lon: np.ndarray,
+                         height: np.ndarray, vel_enu: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
+                         heading: np.ndarray, aiding: Any = None, pos_std_enu: np.ndarray | None = None
+                         ) -> None:
+        """``solution`` then ``transform`` of each of many solutions of one producer (``device``) and
+        method (``kind``), given as columns (``SolutionFrame``'s fields; ``vel_enu`` and ``pos_std_enu``
+        ``(n, 3)``, NaN where a deviation is unknown; ``aiding`` a sequence of names or None for
+        ``none``): the same messages, built in bulk (``codecs.solution_payloads``)."""
+        n = len(t)
+        if not n:
+            return
+        prefix = "/truth" if device == "truth" else "/nav"
+        t_ns = self._ns_array(np.asarray(t, np.float64))
+        if self._origin_llh is None:
+            self._origin_llh = (float(lat[0]), float(lon[0]), float(height[0]))
+        blob, ends = solution_payloads(t_ns, kind, prefix[1:], lat, lon, height, vel_enu, roll, pitch,
+                                       heading, self._origin_llh, aiding, pos_std_enu)
+        self._last_pose = None
+
+        def pose_channel() -> int:
+            origin = None
+            if f"{prefix}/pose" not in self._channels:  # the metadata only goes with the channel's record
+                lat0, lon0, h0 = self._origin_llh
+                origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
+                          "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
+            return self._channel(f"{prefix}/pose", "protobuf", self._schema(PoseInFrame.DESCRIPTOR), origin)
+
+        keys: list[Any] = [
+            lambda: self._channel(f"{prefix}/fix", "protobuf", self._schema(LocationFix.DESCRIPTOR),
+                                  {"method": kind}),
+            pose_channel,
+            lambda: self._channel(f"{prefix}/tf", "protobuf", self._schema(FrameTransform.DESCRIPTOR),
+                                  {"method": kind})]
+        flat = ends.reshape(-1)
+        starts = np.concatenate([np.zeros(1, np.int64), flat[:-1]])
+        self._write_columns(keys, np.tile(np.arange(3), n), np.repeat(t_ns, 3), blob, starts, flat, {})
 
     def transform(self, s: SolutionFrame) -> None:
         """``/truth/tf`` or ``/nav/tf``: a ``foxglove.FrameTransform`` from ``enu`` (origin: the first
