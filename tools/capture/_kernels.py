@@ -77,6 +77,53 @@ def messages(cids, logs, pubs, seqs, blob, starts, ends, size, n, c0, c1, limit,
     return r, size, n, c0, c1, at
 
 
+# error codes of ``chunk_messages``
+SCAN_OK, SCAN_CUT_SHORT, SCAN_PAST_END, SCAN_SHORT_MESSAGE, SCAN_UNKNOWN = 0, 1, 2, 3, 4
+
+
+@numba.njit(cache=True)
+def chunk_messages(records, wanted, chans, logs, pubs, starts, ends, others):  # pragma: no cover - compiled
+    """The records of a decompressed chunk walked: of each message whose channel is ``wanted[channel]``
+    its channel, log and publish time and where its data starts and ends, in order, into ``chans``,
+    ``logs``, ``pubs``, ``starts``, ``ends``; each schema and channel record (opcode, body start, end)
+    into ``others`` for the caller to check. Stops at the first record that does not fit: returns
+    (messages, others, error code ``SCAN_*``, offset of the record at fault)."""
+    pos = 0
+    size = records.shape[0]
+    n = 0
+    k = 0
+    while pos < size:
+        if pos + 9 > size:
+            return n, k, SCAN_CUT_SHORT, pos
+        op = records[pos]
+        length = np.uint64(0)
+        for b in range(8):
+            length |= np.uint64(records[pos + 1 + b]) << np.uint64(8 * b)
+        body = pos + 9
+        if length > np.uint64(size - body):
+            return n, k, SCAN_PAST_END, pos
+        end = body + np.int64(length)
+        if op == OP_MESSAGE:
+            if end - body < MESSAGE_HEAD - 9:
+                return n, k, SCAN_SHORT_MESSAGE, pos
+            channel = np.int64(records[body]) | (np.int64(records[body + 1]) << 8)
+            if wanted[channel]:
+                log = np.uint64(0)
+                pub = np.uint64(0)
+                for b in range(8):
+                    log |= np.uint64(records[body + 6 + b]) << np.uint64(8 * b)
+                    pub |= np.uint64(records[body + 14 + b]) << np.uint64(8 * b)
+                chans[n], logs[n], pubs[n], starts[n], ends[n] = channel, log, pub, body + 22, end
+                n += 1
+        elif op == 3 or op == 4:
+            others[k, 0], others[k, 1], others[k, 2] = op, body, end
+            k += 1
+        elif op < 1 or op > 15:
+            return n, k, SCAN_UNKNOWN, pos
+        pos = end
+    return n, k, SCAN_OK, pos
+
+
 # -- protobuf wire format ---------------------------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
 def _varint(out, p, v):  # pragma: no cover - compiled

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from drivers import registry
 from drivers.j1939 import Decoder as J1939Decoder
-from tools.capture import CAN_DEVICE, drive
+from tools.capture import CAN_DEVICE, drive, raw_topic
 from tools.capture.atomic import check_output
 from tools.capture.codecs import LOG_LEVELS
 from tools.capture.dumps import InputError
@@ -252,6 +252,10 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
     shift = (c.origin_ns - job.origin_ns) / 1e9
     frames = 0
     stats = {}
+    topics = c.topics()
+    # every raw channel and solution read below, in one pass over the chunks
+    c.prefetch([raw_topic(d) for d in c.raw_devices()]
+               + [t for p in ("/truth", "/nav") if f"{p}/fix" in topics for t in (f"{p}/fix", f"{p}/pose")])
     for device in c.raw_devices():
         if device == CAN_DEVICE:
             dec: Any = J1939Decoder()
@@ -273,7 +277,6 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
         stats[device] = dec.stats.as_dict()
         frames += stats[device]["frames"]
         w.log(shift, "info", json.dumps(stats[device]), name=f"decoder/{device}")
-    topics = c.topics()
     for kind, prefix in (("truth", "/truth"), ("nav", "/nav")):
         if f"{prefix}/fix" in topics:
             rows = c.solutions(kind)

@@ -19,14 +19,17 @@ import itertools
 import mmap
 import struct
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 import lz4.frame
+import numpy as np
 import zstandard
 from mcap.reader import make_reader
+
+from tools.capture import _kernels
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 1, 2, 3, 4, 5, 6, 7
@@ -173,9 +176,9 @@ def _header(buf: Any, pos: int, size: int) -> tuple[int, int] | None:
 def chunk_records(buf: Any, pos: int, end: int, wanted: frozenset[int] | None = None
                   ) -> tuple[int, int, list[Any]]:
     """Open the chunk record whose body is ``buf[pos:end]``: (start ns, end ns, its records in order:
-    Schema, Channel and Message tuples; with ``wanted``, only the messages of those channels, each as
-    (log time, publish time, data), the rest checked alike). BadRecord when it does not decompress, fails
-    its CRC or holds something that is not a record."""
+    Schema, Channel and Message tuples; with ``wanted``, only the messages of those channels, as the
+    columns of a ``Picked``, the rest checked alike). BadRecord when it does not
+    decompress, fails its CRC or holds something that is not a record."""
     c = _Cursor(buf, pos, end)
     start_ns, end_ns, size, crc = _CHUNK.unpack_from(buf, c._take(_CHUNK.size))
     compression = c.text()
@@ -203,36 +206,46 @@ def chunk_records(buf: Any, pos: int, end: int, wanted: frozenset[int] | None = 
     return start_ns, end_ns, (_inner(records) if wanted is None else _inner_wanted(records, wanted))
 
 
-def _inner_wanted(records: bytes, wanted: frozenset[int]) -> list[tuple[int, int, bytes]]:
+class Picked(NamedTuple):
+    """The messages of the wanted channels of one chunk, as columns: channel ids, log and publish times,
+    and where each one's data starts and ends in ``records`` (the chunk's decompressed records)."""
+
+    chans: np.ndarray
+    logs: np.ndarray
+    pubs: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    records: bytes
+
+
+_SCAN_ERRORS = {_kernels.SCAN_CUT_SHORT: "a record inside the chunk is cut short",
+                _kernels.SCAN_PAST_END: "a record inside the chunk runs past its end",
+                _kernels.SCAN_SHORT_MESSAGE: "a message record is too short"}
+_masks: dict[frozenset[int], np.ndarray] = {}
+
+
+def _inner_wanted(records: bytes, wanted: frozenset[int]) -> Picked:
     """``_inner``'s checks of every record, keeping of the messages only those of ``wanted`` channels,
-    as (log time, publish time, data), without a Message each."""
-    out: list[tuple[int, int, bytes]] = []
-    pos, size = 0, len(records)
-    unpack_record = _RECORD.unpack_from
-    unpack_message = _MESSAGE.unpack_from
-    head = _MESSAGE.size
-    append = out.append
-    while pos < size:
-        if pos + 9 > size:
-            raise BadRecord("a record inside the chunk is cut short")
-        op, length = unpack_record(records, pos)
-        body, end = pos + 9, pos + 9 + length
-        if end > size:
-            raise BadRecord("a record inside the chunk runs past its end")
-        if op == OP_MESSAGE:
-            if length < head:
-                raise BadRecord("a message record is too short")
-            channel, _, log_time, publish_time = unpack_message(records, body)
-            if channel in wanted:
-                append((log_time, publish_time, records[body + head:end]))
-        elif op == OP_SCHEMA:
-            _schema(_Cursor(records, body, end))
-        elif op == OP_CHANNEL:
-            _channel(_Cursor(records, body, end))
-        elif op not in KNOWN_OPS:
-            raise BadRecord(f"holds a record of unknown kind {op:#x}")
-        pos = end
-    return out
+    without a Message each: the records walked by a kernel, the schema and channel records among them
+    parsed here, in order, as ``_inner`` parses them."""
+    mask = _masks.get(wanted)
+    if mask is None:
+        if len(_masks) > 64:
+            _masks.clear()
+        mask = _masks[wanted] = np.zeros(1 << 16, np.bool_)
+        mask[[c for c in wanted if 0 <= c < 1 << 16]] = True
+    size = len(records)
+    cap = size // _kernels.MESSAGE_HEAD + 1
+    chans, starts, ends = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64)
+    logs, pubs = np.empty(cap, np.uint64), np.empty(cap, np.uint64)
+    others = np.empty((size // 9 + 1, 3), np.int64)
+    n, k, error, at = _kernels.chunk_messages(np.frombuffer(records, np.uint8), mask, chans, logs, pubs,
+                                              starts, ends, others)
+    for op, body, end in others[:k].tolist():
+        (_schema if op == OP_SCHEMA else _channel)(_Cursor(records, body, end))
+    if error:
+        raise BadRecord(_SCAN_ERRORS.get(error) or f"holds a record of unknown kind {records[at]:#x}")
+    return Picked(chans[:n], logs[:n], pubs[:n], starts[:n], ends[:n], records)
 
 
 def _inner(records: bytes) -> list[Any]:
@@ -502,39 +515,81 @@ class McapFile:
         """The messages ``messages`` gives for ``topics``, in its order, as log times, publish times and
         data, without a Message object each or the merge; None when a chunk holds a message older than
         the start its index gives (the merge's order is then not a plain sort: use ``messages``)."""
-        wanted = set(topics)
-        ids = frozenset(cid for cid, ch in self.channels.items() if ch.topic in wanted)
+        return self.message_columns_each([topics])[0]
+
+    def message_columns_each(self, groups: Sequence[Iterable[str]]
+                             ) -> list[tuple[list[int], list[int], list[bytes]] | None]:
+        """``message_columns`` of each group of topics, every chunk that holds any of them opened once."""
+        by_topic: dict[str, set[int]] = {}
+        for cid, ch in self.channels.items():
+            by_topic.setdefault(ch.topic, set()).add(cid)
+        group_ids = [frozenset(c for t in set(g) for c in by_topic.get(t, ())) for g in groups]
+        ids = frozenset().union(*group_ids)
         refs = sorted((r for r in self.chunks if not r.channels or r.channels & ids),
                       key=lambda r: (r.start_ns, r.offset))
-        logs: list[int] = []
-        pubs: list[int] = []
-        datas: list[bytes] = []
-        offsets: list[int] = []  # each message's chunk offset: the merge's tie-break
-        ordered = True  # concatenated in the merge's order already: no sort needed
-        last, last_offset = -1, -1
+        columns = [_Columns() for _ in groups]
         for ref in refs:
             got = self.chunk(ref, ids)
-            if not got:
+            if not got or not len(got.chans):
                 continue
-            lt = [g[0] for g in got]
-            if min(lt) < ref.start_ns:
-                return None
-            if ordered and (lt[0] < last or (lt[0] == last and ref.offset < last_offset)
-                            or any(b < a for a, b in itertools.pairwise(lt))):
-                ordered = False
-            last, last_offset = lt[-1], ref.offset
-            logs += lt
-            pubs += [g[1] for g in got]
-            datas += [g[2] for g in got]
-            offsets += [ref.offset] * len(got)
-        if not ordered:  # by (log time, chunk offset, place in the chunk), as the merge's heap
-            order = sorted(range(len(logs)), key=lambda i: (logs[i], offsets[i], i))
-            logs = [logs[i] for i in order]
-            pubs = [pubs[i] for i in order]
-            datas = [datas[i] for i in order]
-        return logs, pubs, datas
+            for gids, col in zip(group_ids, columns, strict=True):
+                if not gids:
+                    continue
+                if len(gids) == len(ids):
+                    rows = None  # every message the chunk gave
+                elif len(gids) == 1:
+                    rows = np.flatnonzero(got.chans == next(iter(gids)))
+                else:
+                    rows = np.flatnonzero(np.isin(got.chans, list(gids)))
+                col.add(ref, got, rows)
+        return [col.result() for col in columns]
 
     def close(self) -> None:
         if isinstance(self.buf, mmap.mmap):
             self.buf.close()
         self._file.close()
+
+
+class _Columns:
+    """One group's messages as ``McapFile.message_columns`` gathers them, chunk by chunk in the order of
+    their (start, offset)."""
+
+    def __init__(self) -> None:
+        self.logs: list[int] = []
+        self.pubs: list[int] = []
+        self.datas: list[bytes] = []
+        self.offsets: list[int] = []  # each message's chunk offset: the merge's tie-break
+        self.ordered = True  # concatenated in the merge's order already: no sort needed
+        self.failed = False  # a message older than its chunk's start: the merge's order is no plain sort
+        self.last, self.last_offset = -1, -1
+
+    def add(self, ref: ChunkRef, got: Picked, rows: np.ndarray | None) -> None:
+        """The messages ``rows`` (None: all) of one chunk's ``got``."""
+        if self.failed or (rows is not None and not len(rows)):
+            return
+        pick = (lambda a: a) if rows is None else (lambda a: a[rows])
+        lt = pick(got.logs).tolist()
+        if min(lt) < ref.start_ns:
+            self.failed = True
+            return
+        if self.ordered and (lt[0] < self.last or (lt[0] == self.last and ref.offset < self.last_offset)
+                             or any(b < a for a, b in itertools.pairwise(lt))):
+            self.ordered = False
+        self.last, self.last_offset = lt[-1], ref.offset
+        self.logs += lt
+        self.pubs += pick(got.pubs).tolist()
+        records = got.records
+        self.datas += [records[a:b] for a, b in zip(pick(got.starts).tolist(), pick(got.ends).tolist(),
+                                                    strict=True)]
+        self.offsets += [ref.offset] * len(lt)
+
+    def result(self) -> tuple[list[int], list[int], list[bytes]] | None:
+        if self.failed:
+            return None
+        logs, pubs, datas, offsets = self.logs, self.pubs, self.datas, self.offsets
+        if not self.ordered:  # by (log time, chunk offset, place in the chunk), as the merge's heap
+            order = sorted(range(len(logs)), key=lambda i: (logs[i], offsets[i], i))
+            logs = [logs[i] for i in order]
+            pubs = [pubs[i] for i in order]
+            datas = [datas[i] for i in order]
+        return logs, pubs, datas

@@ -47,6 +47,7 @@ class Capture:
         self.path = Path(path)
         self._warn = warn
         self._told: set[tuple[int, int]] = set()
+        self._prefetched: dict[str, tuple[list[int], list[int], list[bytes]] | None] = {}
         self.parts: list[Path] = drive.parts(path)  # one file, or the parts of a split drive in order
         self._files: list[McapFile] = []
         metas: list[dict[str, Any]] = []
@@ -171,12 +172,26 @@ class Capture:
 
     def _columns(self, topic: str) -> tuple[list[int], list[int], list[bytes]] | None:
         """One topic's messages of a one-file capture as ``McapFile.message_columns`` gives them (damage
-        told), or None: read them through ``_messages``."""
+        told), or None: read them through ``_messages``. A topic that ``prefetch`` read is taken from
+        there, once."""
         if len(self._files) != 1:
             return None
+        if topic in self._prefetched:
+            return self._prefetched.pop(topic)
         columns = self._mcap.message_columns([topic])
         self._tell()
         return columns
+
+    def prefetch(self, topics: Iterable[str]) -> None:
+        """Read the messages of ``topics`` (of a one-file capture) in one pass over its chunks, each
+        opened once, for the next ``raw``, ``reads`` or ``solutions`` of each to take: the same messages
+        those read one topic at a time."""
+        if len(self._files) != 1:
+            return
+        names = [t for t in dict.fromkeys(topics) if t not in self._prefetched]
+        for t, columns in zip(names, self._mcap.message_columns_each([[t] for t in names]), strict=True):
+            self._prefetched[t] = columns
+        self._tell()
 
     def raw_devices(self) -> list[str]:
         return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))
