@@ -8,6 +8,8 @@ an origin (the capture's first solution), the body x forward, y left, z up.
 
 from __future__ import annotations
 
+import json
+import json.encoder
 import math
 from collections.abc import Collection, Iterable, Mapping
 from typing import Any
@@ -20,7 +22,16 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
 from drivers import attitude
-from drivers.frames import NO_FIX, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
+from drivers.frames import (
+    NO_FIX,
+    Frame,
+    GpsFrame,
+    HeadingFrame,
+    ImuFrame,
+    MessageFrame,
+    SolutionFrame,
+    frame_to_dict,
+)
 from fusion.earth import E2 as _E2
 from fusion.earth import A as _A
 from fusion.earth import llh_to_ecef
@@ -430,6 +441,61 @@ def _enu_frame(origin: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarr
         lat0, lon0, h0 = origin
         frame = _enu_frames[origin] = (llh_to_ecef(lat0, lon0, h0), ecef_to_enu_matrix(lat0, lon0).T)
     return frame
+
+
+class _NotPlain(Exception):
+    """A value that ``message_json`` leaves to ``frame_to_dict`` and ``json.dumps``."""
+
+
+_json_string = json.encoder.encode_basestring_ascii  # json.dumps' own, ensure_ascii as there
+
+
+def _json_value(v: Any) -> str:
+    """A str, int, float, bool or None as ``json.dumps`` writes it after ``frame_to_dict`` (NaN as
+    null); anything else raises ``_NotPlain``."""
+    t = type(v)
+    if t is float:
+        if v != v:
+            return "null"
+        if v in (math.inf, -math.inf):
+            return "Infinity" if v > 0 else "-Infinity"
+        return float.__repr__(v)
+    if t is str:
+        return _json_string(v)
+    if v is None:
+        return "null"
+    if t is bool:
+        return "true" if v else "false"
+    if t is int:
+        return int.__repr__(v)
+    raise _NotPlain
+
+
+_message_heads: dict[tuple[str, str], str] = {}
+
+
+def frame_json(frame: Frame) -> bytes:
+    """``json.dumps(frame_to_dict(frame)).encode()``, the same bytes: a ``MessageFrame`` whose fields
+    are plain values (str keys; str, int, float, bool or None values) written straight from its fields,
+    without the dict and the encoder's walk; any other frame through them."""
+    if type(frame) is MessageFrame:
+        try:
+            head = _message_heads.get((frame.device, frame.kind))
+            if head is None:
+                if type(frame.device) is not str or type(frame.kind) is not str:
+                    raise _NotPlain
+                head = _message_heads[(frame.device, frame.kind)] = (
+                    f'{{"type": "MessageFrame", "device": {_json_string(frame.device)}, '
+                    f'"kind": {_json_string(frame.kind)}, "t": ')
+            fields = []
+            for k, v in frame.fields.items():
+                if type(k) is not str:
+                    raise _NotPlain
+                fields.append(f"{_json_string(k)}: {_json_value(v)}")
+            return f'{head}{_json_value(frame.t)}, "fields": {{{", ".join(fields)}}}}}'.encode()
+        except _NotPlain:
+            pass
+    return json.dumps(frame_to_dict(frame)).encode()
 
 
 def can_text(msg: can.Message) -> bytes:

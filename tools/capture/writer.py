@@ -30,13 +30,14 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message_factory import GetMessageClass
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame, frame_to_dict
+from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools import __version__
 from tools.capture import CAN_DEVICE, RAW_ENCODING, CaptureError, raw_topic
 from tools.capture.atomic import commit, lock, part_path, temporary
 from tools.capture.codecs import (
     LOG_LEVELS,
     can_text,
+    frame_json,
     gps_column_payloads,
     gps_message,
     gps_payloads,
@@ -296,7 +297,7 @@ class CaptureWriter:
         else:  # no-fix epochs, replies, status: logged as they came, in JSON
             channel = self._channel(f"/{frame.device.split(':')[0]}/messages", "json",
                                     self._json_schema())
-            self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
+            self._add(channel, t_ns, frame_json(frame))
 
     def _imu_channel(self) -> int:
         channel = self._channels.get("/imu")  # the live path asks for it with every sample
