@@ -102,3 +102,41 @@ def test_timed_dump_whose_head_ends_inside_a_line(tmp_path: Path) -> None:
     assert run.returncode == 0, run.stderr
     with Capture(out) as c:
         assert c.topics()["/imu"][1] == 3000
+
+
+def _columns_written(path: Path, device: str, reads: list[tuple[float, float | None, bytes]]) -> bytes:
+    import numpy as np
+
+    dev = registry.get(device)
+    with CaptureWriter(path, {"devices": {device: {"baud": dev.baud}}}) as w:
+        w.raw_columns_through(device, dev.batch_decoder(), np.array([r[0] for r in reads]),
+                              np.array([np.nan if r[1] is None else r[1] for r in reads]),
+                              [r[2] for r in reads])
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("at_once", [None, 997, 1])
+def test_reads_as_columns_write_the_same_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, device: str,
+                                              at_once: int | None) -> None:
+    """``raw_columns_through`` (a capture's reads as columns, as convert reads them) writes the live
+    path's file, in one group or in groups that end anywhere."""
+    from tools.capture import writer
+
+    reads = messy_reads(device, 4) + messy_reads(device, 5)
+    live = written(tmp_path / "live.mcap", device, reads, batch=False)
+    if at_once is not None:
+        monkeypatch.setattr(writer, "READS_AT_ONCE", at_once)
+    assert _columns_written(tmp_path / "columns.mcap", device, reads) == live
+
+
+def test_read_columns_are_the_reads_shifted(tmp_path: Path) -> None:
+    reads = messy_reads("kvh", 6)
+    written(tmp_path / "c.mcap", "kvh", reads, batch=False)
+    with Capture(tmp_path / "c.mcap") as c:
+        want = [(t + 2.5, None if tr is None else tr + 2.5, d) for t, tr, d in c.reads("kvh")]
+    with Capture(tmp_path / "c.mcap") as c:
+        t, t_read, datas = c.read_columns("kvh", 2.5)
+    got = [(a, None if b != b else b, d) for a, b, d in zip(t.tolist(), t_read.tolist(), datas, strict=True)]
+    assert got == want
+    assert any(r[1] is None for r in want) and any(r[1] is not None for r in want)

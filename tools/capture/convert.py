@@ -273,7 +273,11 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
                 for t, t_read, data in reads:
                     w.raw(device, t, data, t_read)
                 continue
-            w.raw_through(device, dec, reads)
+            columns = c.read_columns(device, shift) if hasattr(dec, "feed_reads") else None
+            if columns is not None:
+                w.raw_columns_through(device, dec, *columns)
+            else:
+                w.raw_through(device, dec, reads)
         stats[device] = dec.stats.as_dict()
         frames += stats[device]["frames"]
         w.log(shift, "info", json.dumps(stats[device]), name=f"decoder/{device}")

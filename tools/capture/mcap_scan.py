@@ -532,15 +532,20 @@ class McapFile:
             got = self.chunk(ref, ids)
             if not got or not len(got.chans):
                 continue
+            chans = got.chans
+            if chans[0] == chans[-1] and (chans == chans[0]).all():  # a chunk of one channel (most)
+                present = frozenset((int(chans[0]),))
+            else:
+                present = frozenset(np.unique(chans).tolist())
             for gids, col in zip(group_ids, columns, strict=True):
-                if not gids:
+                if not gids & present:
                     continue
-                if len(gids) == len(ids):
+                if present <= gids:
                     rows = None  # every message the chunk gave
                 elif len(gids) == 1:
-                    rows = np.flatnonzero(got.chans == next(iter(gids)))
+                    rows = np.flatnonzero(chans == next(iter(gids)))
                 else:
-                    rows = np.flatnonzero(np.isin(got.chans, list(gids)))
+                    rows = np.flatnonzero(np.isin(chans, list(gids)))
                 col.add(ref, got, rows)
         return [col.result() for col in columns]
 

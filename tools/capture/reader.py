@@ -170,6 +170,26 @@ class Capture:
             t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
             yield self.t(m.log_time), t_read, m.data
 
+    def read_columns(self, device: str, shift: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray, list[bytes]] | None:
+        """``reads`` of a one-file capture as columns, each time plus ``shift`` (s): first-byte times,
+        delivery times (NaN where ``reads`` gives None), the bytes of each read; None where ``reads``
+        must be used (a split drive, or an order that is no plain sort)."""
+        columns = self._columns(raw_topic(device))
+        if columns is None:
+            return None
+        origin = self.origin_ns
+        logs, pubs, datas = columns
+        try:
+            lt = np.array(logs, np.int64) if logs else np.zeros(0, np.int64)
+            pt = np.array(pubs, np.int64) if pubs else np.zeros(0, np.int64)
+        except OverflowError:  # a time past int64 (a damaged writer's): Python's integers, read by read
+            self._prefetched[raw_topic(device)] = columns
+            return None
+        t = (lt - origin) / 1e9 + shift
+        t_read = np.where(pt == lt, np.nan, (pt - origin) / 1e9 + shift)
+        return t, t_read, datas
+
     def _columns(self, topic: str) -> tuple[list[int], list[int], list[bytes]] | None:
         """One topic's messages of a one-file capture as ``McapFile.message_columns`` gives them (damage
         told), or None: read them through ``_messages``. A topic that ``prefetch`` read is taken from

@@ -542,23 +542,46 @@ class CaptureWriter:
         self.finish_decoder(decoder)
         return t
 
+    def raw_columns_through(self, device: str, decoder: Any, t: np.ndarray, t_read: np.ndarray,
+                            datas: list[bytes]) -> float | None:
+        """``raw_through`` of reads given as columns (first-byte times, delivery times with NaN where
+        there is none, the bytes of each), through a batch decoder (``feed_reads``): the same messages,
+        in the same groups, without a tuple per read."""
+        k = len(datas)
+        sizes = np.fromiter(map(len, datas), np.int64, k)
+        total = np.cumsum(sizes)
+        a = 0
+        while a < k:  # the groups of _read_groups: each ends with the read that takes it to READS_AT_ONCE
+            before = int(total[a - 1]) if a else 0
+            b = min(int(np.searchsorted(total, before + READS_AT_ONCE, side="left")), k - 1) + 1
+            self._feed_columns(device, decoder, b"".join(datas[a:b]), total[a:b] - before, t[a:b],
+                               t_read[a:b])
+            a = b
+        self.finish_decoder(decoder)
+        return float(t[-1]) if k else None
+
     def _reads_columns(self, device: str, decoder: Any, reads: list[tuple[float, float | None, bytes]]
                        ) -> float:
         """``read`` of each of ``reads`` in turn (the same messages), through ``decoder.feed_reads``
         and ``decoded_columns``."""
-        from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
-
         blobs = [d for _, _, d in reads]
-        data = b"".join(blobs)
         ends = np.cumsum(np.fromiter(map(len, blobs), np.int64, len(blobs)))
         t = np.array([r[0] for r in reads], np.float64)
         t_read = np.array([math.nan if r[1] is None else r[1] for r in reads], np.float64)
+        self._feed_columns(device, decoder, b"".join(blobs), ends, t, t_read)
+        return float(t[-1])
+
+    def _feed_columns(self, device: str, decoder: Any, data: bytes, ends: np.ndarray, t: np.ndarray,
+                      t_read: np.ndarray) -> None:
+        """Reads (all their bytes, the end of each, first-byte and delivery times) through
+        ``decoder.feed_reads`` and ``decoded_columns``."""
+        from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
+
         cols, done = decoder.feed_reads(data, ends, t, t_read)
         f0 = np.concatenate([np.zeros(1, np.int64), done[:-1]])
         placed = Placed(np.frombuffer(data, np.uint8), 0, ends - np.diff(ends, prepend=0), ends, t, f0,
                         cols.objects_except(WRITTEN_IN_BULK), cols.t, len(cols), t_read)
         self.decoded_columns(device, placed)
-        return float(t[-1])
 
     def solution(self, s: SolutionFrame) -> None:
         """``/truth/fix`` + ``/truth/pose`` for simulation truth, ``/nav/fix`` + ``/nav/pose`` otherwise.
