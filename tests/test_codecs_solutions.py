@@ -67,10 +67,11 @@ def _std_column(rows: list[dict[str, Any]]) -> np.ndarray | None:
 def _one_by_one(batches: list[tuple[str, str, list[dict[str, Any]]]], origin: Any) -> list[tuple[Any, ...]]:
     tap = Tap()
     w = FeedWriter(tap, origin_ns=1_700_000_000 * 10**9, enu_origin=origin)
-    for device, kind, rows in batches:
-        for s in _frames(rows, device, kind):
-            w.solution(s)
-            w.transform(s)
+    with np.errstate(all="ignore"):  # numpy's warnings of NaN and infinite positions, one by one
+        for device, kind, rows in batches:
+            for s in _frames(rows, device, kind):
+                w.solution(s)
+                w.transform(s)
     return tap.seen
 
 
