@@ -23,9 +23,8 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from tqdm import tqdm
 
 from drivers import registry
-from drivers.frames import SolutionFrame
 from drivers.j1939 import Decoder as J1939Decoder
-from tools.capture import CAN_DEVICE, drive
+from tools.capture import CAN_DEVICE, drive, raw_topic
 from tools.capture.atomic import check_output
 from tools.capture.codecs import LOG_LEVELS
 from tools.capture.dumps import InputError
@@ -253,6 +252,10 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
     shift = (c.origin_ns - job.origin_ns) / 1e9
     frames = 0
     stats = {}
+    topics = c.topics()
+    # every raw channel and solution read below, in one pass over the chunks
+    c.prefetch([raw_topic(d) for d in c.raw_devices()]
+               + [t for p in ("/truth", "/nav") if f"{p}/fix" in topics for t in (f"{p}/fix", f"{p}/pose")])
     for device in c.raw_devices():
         if device == CAN_DEVICE:
             dec: Any = J1939Decoder()
@@ -270,20 +273,20 @@ def _capture(job: _Job, s: Source) -> dict[str, Any]:
                 for t, t_read, data in reads:
                     w.raw(device, t, data, t_read)
                 continue
-            w.raw_through(device, dec, reads)
+            columns = c.read_columns(device, shift) if hasattr(dec, "feed_reads") else None
+            if columns is not None:
+                w.raw_columns_through(device, dec, *columns)
+            else:
+                w.raw_through(device, dec, reads)
         stats[device] = dec.stats.as_dict()
         frames += stats[device]["frames"]
         w.log(shift, "info", json.dumps(stats[device]), name=f"decoder/{device}")
-    topics = c.topics()
     for kind, prefix in (("truth", "/truth"), ("nav", "/nav")):
         if f"{prefix}/fix" in topics:
-            for row in c.solutions(kind):
-                sol = SolutionFrame(kind if kind == "truth" else "navhil", kind, float(row["t"]) + shift,
-                                    float(row["lat"]), float(row["lon"]), float(row["height"]),
-                                    tuple(map(float, row["vel_enu"])), float(row["roll"]),
-                                    float(row["pitch"]), float(row["heading"]))
-                w.solution(sol)
-                w.transform(sol)
+            rows = c.solutions(kind)
+            w.solution_columns(kind if kind == "truth" else "navhil", kind, rows["t"] + shift, rows["lat"],
+                               rows["lon"], rows["height"], rows["vel_enu"], rows["roll"], rows["pitch"],
+                               rows["heading"])
     if "/diagnostics" in topics:
         for t, log in c.decoded("/diagnostics"):
             w.log(t + shift, LEVEL_NAMES.get(log.level, "info"), log.message, name=log.name or "navhil")

@@ -47,6 +47,7 @@ class Capture:
         self.path = Path(path)
         self._warn = warn
         self._told: set[tuple[int, int]] = set()
+        self._prefetched: dict[str, tuple[list[int], list[int], list[bytes]] | None] = {}
         self.parts: list[Path] = drive.parts(path)  # one file, or the parts of a split drive in order
         self._files: list[McapFile] = []
         metas: list[dict[str, Any]] = []
@@ -169,14 +170,48 @@ class Capture:
             t_read = self.t(m.publish_time) if m.publish_time != m.log_time else None
             yield self.t(m.log_time), t_read, m.data
 
+    def read_columns(self, device: str, shift: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray, list[bytes]] | None:
+        """``reads`` of a one-file capture as columns, each time plus ``shift`` (s): first-byte times,
+        delivery times (NaN where ``reads`` gives None), the bytes of each read; None where ``reads``
+        must be used (a split drive, or an order that is no plain sort)."""
+        columns = self._columns(raw_topic(device))
+        if columns is None:
+            return None
+        origin = self.origin_ns
+        logs, pubs, datas = columns
+        try:
+            lt = np.array(logs, np.int64) if logs else np.zeros(0, np.int64)
+            pt = np.array(pubs, np.int64) if pubs else np.zeros(0, np.int64)
+        except OverflowError:  # a time past int64 (a damaged writer's): Python's integers, read by read
+            self._prefetched[raw_topic(device)] = columns
+            return None
+        t = (lt - origin) / 1e9 + shift
+        t_read = np.where(pt == lt, np.nan, (pt - origin) / 1e9 + shift)
+        return t, t_read, datas
+
     def _columns(self, topic: str) -> tuple[list[int], list[int], list[bytes]] | None:
         """One topic's messages of a one-file capture as ``McapFile.message_columns`` gives them (damage
-        told), or None: read them through ``_messages``."""
+        told), or None: read them through ``_messages``. A topic that ``prefetch`` read is taken from
+        there, once."""
         if len(self._files) != 1:
             return None
+        if topic in self._prefetched:
+            return self._prefetched.pop(topic)
         columns = self._mcap.message_columns([topic])
         self._tell()
         return columns
+
+    def prefetch(self, topics: Iterable[str]) -> None:
+        """Read the messages of ``topics`` (of a one-file capture) in one pass over its chunks, each
+        opened once, for the next ``raw``, ``reads`` or ``solutions`` of each to take: the same messages
+        those read one topic at a time."""
+        if len(self._files) != 1:
+            return
+        names = [t for t in dict.fromkeys(topics) if t not in self._prefetched]
+        for t, columns in zip(names, self._mcap.message_columns_each([[t] for t in names]), strict=True):
+            self._prefetched[t] = columns
+        self._tell()
 
     def raw_devices(self) -> list[str]:
         return sorted(t.split("/")[1] for t in self.topics() if t.endswith("/raw"))

@@ -26,16 +26,18 @@ import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message_factory import GetMessageClass
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame, frame_to_dict
+from drivers.frames import NO_FIX, Frame, GpsFrame, HeadingFrame, ImuFrame, SolutionFrame
 from tools import __version__
 from tools.capture import CAN_DEVICE, RAW_ENCODING, CaptureError, raw_topic
 from tools.capture.atomic import commit, lock, part_path, temporary
 from tools.capture.codecs import (
     LOG_LEVELS,
     can_text,
+    frame_json,
     gps_column_payloads,
     gps_message,
     gps_payloads,
@@ -44,6 +46,7 @@ from tools.capture.codecs import (
     imu_bytes,
     imu_payloads,
     solution_fix,
+    solution_payloads,
     solution_pose,
     stamp,
 )
@@ -294,7 +297,7 @@ class CaptureWriter:
         else:  # no-fix epochs, replies, status: logged as they came, in JSON
             channel = self._channel(f"/{frame.device.split(':')[0]}/messages", "json",
                                     self._json_schema())
-            self._add(channel, t_ns, json.dumps(frame_to_dict(frame)).encode())
+            self._add(channel, t_ns, frame_json(frame))
 
     def _imu_channel(self) -> int:
         channel = self._channels.get("/imu")  # the live path asks for it with every sample
@@ -539,23 +542,46 @@ class CaptureWriter:
         self.finish_decoder(decoder)
         return t
 
+    def raw_columns_through(self, device: str, decoder: Any, t: np.ndarray, t_read: np.ndarray,
+                            datas: list[bytes]) -> float | None:
+        """``raw_through`` of reads given as columns (first-byte times, delivery times with NaN where
+        there is none, the bytes of each), through a batch decoder (``feed_reads``): the same messages,
+        in the same groups, without a tuple per read."""
+        k = len(datas)
+        sizes = np.fromiter(map(len, datas), np.int64, k)
+        total = np.cumsum(sizes)
+        a = 0
+        while a < k:  # the groups of _read_groups: each ends with the read that takes it to READS_AT_ONCE
+            before = int(total[a - 1]) if a else 0
+            b = min(int(np.searchsorted(total, before + READS_AT_ONCE, side="left")), k - 1) + 1
+            self._feed_columns(device, decoder, b"".join(datas[a:b]), total[a:b] - before, t[a:b],
+                               t_read[a:b])
+            a = b
+        self.finish_decoder(decoder)
+        return float(t[-1]) if k else None
+
     def _reads_columns(self, device: str, decoder: Any, reads: list[tuple[float, float | None, bytes]]
                        ) -> float:
         """``read`` of each of ``reads`` in turn (the same messages), through ``decoder.feed_reads``
         and ``decoded_columns``."""
-        from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
-
         blobs = [d for _, _, d in reads]
-        data = b"".join(blobs)
         ends = np.cumsum(np.fromiter(map(len, blobs), np.int64, len(blobs)))
         t = np.array([r[0] for r in reads], np.float64)
         t_read = np.array([math.nan if r[1] is None else r[1] for r in reads], np.float64)
+        self._feed_columns(device, decoder, b"".join(blobs), ends, t, t_read)
+        return float(t[-1])
+
+    def _feed_columns(self, device: str, decoder: Any, data: bytes, ends: np.ndarray, t: np.ndarray,
+                      t_read: np.ndarray) -> None:
+        """Reads (all their bytes, the end of each, first-byte and delivery times) through
+        ``decoder.feed_reads`` and ``decoded_columns``."""
+        from tools.capture.dumps.raw import WRITTEN_IN_BULK, Placed
+
         cols, done = decoder.feed_reads(data, ends, t, t_read)
         f0 = np.concatenate([np.zeros(1, np.int64), done[:-1]])
         placed = Placed(np.frombuffer(data, np.uint8), 0, ends - np.diff(ends, prepend=0), ends, t, f0,
                         cols.objects_except(WRITTEN_IN_BULK), cols.t, len(cols), t_read)
         self.decoded_columns(device, placed)
-        return float(t[-1])
 
     def solution(self, s: SolutionFrame) -> None:
         """``/truth/fix`` + ``/truth/pose`` for simulation truth, ``/nav/fix`` + ``/nav/pose`` otherwise.
@@ -573,6 +599,43 @@ class CaptureWriter:
         pose = solution_pose(s, t_ns, self._origin_llh)
         self._last_pose = (s, self._origin_llh, pose)  # a transform of the same solution takes it again
         self._proto(f"{prefix}/pose", pose, t_ns, origin)
+
+    def solution_columns(self, device: str, kind: str, t: np.ndarray, lat: np.ndarray, lon: np.ndarray,
+                         height: np.ndarray, vel_enu: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
+                         heading: np.ndarray, aiding: Any = None, pos_std_enu: np.ndarray | None = None
+                         ) -> None:
+        """``solution`` then ``transform`` of each of many solutions of one producer (``device``) and
+        method (``kind``), given as columns (``SolutionFrame``'s fields; ``vel_enu`` and ``pos_std_enu``
+        ``(n, 3)``, NaN where a deviation is unknown; ``aiding`` a sequence of names or None for
+        ``none``): the same messages, built in bulk (``codecs.solution_payloads``)."""
+        n = len(t)
+        if not n:
+            return
+        prefix = "/truth" if device == "truth" else "/nav"
+        t_ns = self._ns_array(np.asarray(t, np.float64))
+        if self._origin_llh is None:
+            self._origin_llh = (float(lat[0]), float(lon[0]), float(height[0]))
+        blob, ends = solution_payloads(t_ns, kind, prefix[1:], lat, lon, height, vel_enu, roll, pitch,
+                                       heading, self._origin_llh, aiding, pos_std_enu)
+        self._last_pose = None
+
+        def pose_channel() -> int:
+            origin = None
+            if f"{prefix}/pose" not in self._channels:  # the metadata only goes with the channel's record
+                lat0, lon0, h0 = self._origin_llh
+                origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
+                          "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
+            return self._channel(f"{prefix}/pose", "protobuf", self._schema(PoseInFrame.DESCRIPTOR), origin)
+
+        keys: list[Any] = [
+            lambda: self._channel(f"{prefix}/fix", "protobuf", self._schema(LocationFix.DESCRIPTOR),
+                                  {"method": kind}),
+            pose_channel,
+            lambda: self._channel(f"{prefix}/tf", "protobuf", self._schema(FrameTransform.DESCRIPTOR),
+                                  {"method": kind})]
+        flat = ends.reshape(-1)
+        starts = np.concatenate([np.zeros(1, np.int64), flat[:-1]])
+        self._write_columns(keys, np.tile(np.arange(3), n), np.repeat(t_ns, 3), blob, starts, flat, {})
 
     def transform(self, s: SolutionFrame) -> None:
         """``/truth/tf`` or ``/nav/tf``: a ``foxglove.FrameTransform`` from ``enu`` (origin: the first
