@@ -145,20 +145,38 @@ class Schedule:
 
 
 class TrainingSet:
-    """The NARX training rows of the ``keep`` most recent windows: g(t) (n, d) and delta P_E (n, 3)."""
+    """The NARX training rows of the ``keep`` most recent windows: g(t) (n, d) and delta P_E (n, 3).
+
+    It also keeps what ``select`` made of sets of these windows (``fitted``): their rows as the learner
+    takes them and the candidates fitted on them. When a window ends, the set held out for it at the
+    next retrain (the other windows) is the set a candidate was fitted on for the oldest window at the
+    last retrain, and those fits are the same numbers made again."""
 
     def __init__(self, keep: int = KEEP) -> None:
         if keep < 1:
             raise ValueError(f"keep at least one window, got {keep}")
         self.windows: deque[tuple[Array, Array]] = deque(maxlen=keep)
+        self.ids: deque[int] = deque(maxlen=keep)  # each window's number in the order added
         self.added = 0  # windows ever added
+        self._fitted: dict[tuple[int, ...], _Fitted] = {}
 
     def add(self, x: Array, y: Array) -> None:
         """Add one window's rows (the oldest window drops out when ``keep`` are held)."""
         if x.ndim != 2 or y.shape != (x.shape[0], 3) or x.shape[0] == 0:
             raise ValueError(f"expected rows (n, d) and targets (n, 3); got {x.shape}, {y.shape}")
         self.windows.append((x, y))
+        self.ids.append(self.added)
         self.added += 1
+        held = set(self.ids)  # what was made of a window that dropped out is never asked for again
+        self._fitted = {k: v for k, v in self._fitted.items() if held.issuperset(k)}
+
+    def fitted(self, learner: str, ids: tuple[int, ...]) -> _Fitted:
+        """What is made of the windows numbered ``ids`` (held, in order) for ``learner``: made once."""
+        got = self._fitted.get(ids)
+        if got is None or got.learner != learner:
+            pos = [self.ids.index(i) for i in ids]
+            got = self._fitted[ids] = _Fitted(learner, _rows(learner, [self.windows[k] for k in pos]))
+        return got
 
     @property
     def rows(self) -> int:
@@ -258,6 +276,24 @@ def _bounded_fit(learner: str, opts: dict[str, Any], rows: tuple[Any, Array, Arr
     return Bounded(regressor(learner, **opts).fit(x, y), bound)
 
 
+class _Fitted:
+    """A set of training windows as ``select`` uses it: its rows for ``learner`` (``_rows``) and the
+    candidates fitted on them, each made when first asked for (``model``). A fit is deterministic (the
+    RBF network's k-means has a fixed seed), so a model kept is the model a new fit would give."""
+
+    def __init__(self, learner: str, rows: tuple[Any, Array, Array]) -> None:
+        self.learner = learner
+        self.rows = rows
+        self._models: dict[tuple[tuple[str, Any], ...], Bounded] = {}
+
+    def model(self, opts: dict[str, Any]) -> Bounded:
+        key = tuple(sorted(opts.items()))
+        m = self._models.get(key)
+        if m is None:
+            m = self._models[key] = _bounded_fit(self.learner, opts, self.rows)
+        return m
+
+
 def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
            guard: float | None = GUARD) -> tuple[Bounded | None, dict[str, Any] | None]:
     """The model to predict with: the candidate whose recursive prediction of each held-out window
@@ -280,13 +316,12 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
         return None, None  # a guard of 0 or less passes no model: no squared error is under it
     best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
-    held_out: dict[int, tuple[Any, Array, Array]] = {}  # the other windows' rows, made when first needed
+    ids = tuple(training.ids)
     for opts in candidates:
         sse = 0.0
         for i, (xw, yw) in enumerate(windows):
-            if i not in held_out:
-                held_out[i] = _rows(learner, windows[:i] + windows[i + 1 :])
-            m = _bounded_fit(learner, opts, held_out[i])
+            # the other windows' rows and fits, made when first needed, or kept from the last retrain
+            m = training.fitted(learner, ids[:i] + ids[i + 1 :]).model(opts)
             sse += float(np.sum((m.free_run(xw, q) - yw)[:, :2] ** 2))
             if sse >= best:
                 break
@@ -294,7 +329,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
             best, best_opts = sse, opts
     if best_opts is None:
         return None, None
-    return _bounded_fit(learner, best_opts, _rows(learner, windows)), best_opts
+    return training.fitted(learner, ids).model(best_opts), best_opts
 
 
 def delta_p_e(view: EpochView) -> Array:
