@@ -56,7 +56,6 @@ from fusion import earth, lssvm
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
-from fusion.kf import metres_to_state
 from fusion.lssvm import Prepared
 from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
@@ -124,9 +123,12 @@ class Schedule:
         self.outage = False
         self.next_k = 0
         self._calm_since = -math.inf  # when the filter last began converging
+        self._due = -math.inf  # s: from this epoch time on the next tick is due (the loop's own test)
 
     def epoch(self, t: float, start: float, outage: bool) -> list[Event]:
         """Events at epoch time ``t`` (s) with the window that began at ``start`` (s) running."""
+        if t < self._due and start == self.start and outage == self.outage:
+            return []  # most epochs: the same window, no tick due
         events: list[Event] = []
         if start != self.start or outage != self.outage:
             if self.start is None:
@@ -141,6 +143,7 @@ class Schedule:
         while t >= self.start + self.next_k * self.dt - TOL:
             events.append(Tick(self.next_k, self.next_k * self.dt))
             self.next_k += 1
+        self._due = self.start + self.next_k * self.dt - TOL
         return events
 
 
@@ -397,6 +400,7 @@ class Hybrid:
         self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window
         self._trusted = False
         self._heading = 0.0  # rad: the vehicle's heading at the window's start (``HybridConfig.frame``)
+        self._sin_cos = 0.0, 1.0  # its sine and cosine
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
         self.constraints: tuple[Constraints, Constraints] | None = None  # for KF1 and KF2
         self.odometer: WheelSpeedAid | None = None
@@ -426,6 +430,7 @@ class Hybrid:
                 self._pred.clear()
                 self._trusted = ev.trusted
                 self._heading = attitude(window.ains.nav)[2]
+                self._sin_cos = math.sin(self._heading), math.cos(self._heading)
             elif not ev.outage:
                 self._commit(view.last_gps)
         if not view.outage or not self._pred:
@@ -491,15 +496,23 @@ class Hybrid:
     def _corrected(self, view: EpochView) -> tuple[float, float, float]:
         assert view.window.ains is not None and view.window.start is not None, _STARTED
         tau = view.t - view.window.start
+        # in floats, each the operation numpy did on the arrays (``from_window``, ``metres_to_state``):
+        # the same bits at a fraction of the cost, every epoch of an outage
         tau1, y1 = self._pred[-1]
+        e, n, u = y1.tolist()
         if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch
             tau0, y0 = self._pred[0]
-            y1 = y1 + (y1 - y0) * (tau - tau1) / (tau1 - tau0)
-        y = from_window(y1, self._heading) if self.config.frame == "window" else y1
-        nav = view.window.ains.nav
-        dpc = view.window.delta_p_c
-        s = metres_to_state(nav[0], nav[2])
-        return (nav[0] - dpc[0] - y[1] * s[0], nav[1] - dpc[1] - y[0] * s[1], nav[2] - dpc[2] - y[2])
+            e0, n0, u0 = y0.tolist()
+            ahead, step = tau - tau1, tau1 - tau0
+            e, n, u = e + (e - e0) * ahead / step, n + (n - n0) * ahead / step, u + (u - u0) * ahead / step
+        if self.config.frame == "window":
+            sin, cos = self._sin_cos
+            e, n = e * sin - n * cos, e * cos + n * sin
+        lat, lon, h = view.window.ains.nav[0:3].tolist()
+        dpc = view.window.delta_p_c.tolist()
+        rm, rn = earth.radii(lat)
+        return (lat - dpc[0] - n * (1.0 / (rm + h)), lon - dpc[1] - e * (1.0 / ((rn + h) * math.cos(lat))),
+                h - dpc[2] - u)
 
 
 def method_parts(method: Method | str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:

@@ -178,6 +178,7 @@ class NarxTDL:
         self._imu: deque[NDArray[np.float64]] = deque(maxlen=self.layout.p + 1)
         self._dpe: deque[NDArray[np.float64]] = deque(maxlen=max(self.layout.q, 1))
         self._waiting = False
+        self._lags = np.arange(self.layout.p + 1) * self.layout.dt  # k dt of lag k (s)
         self.start()
 
     def start(self) -> None:
@@ -195,12 +196,17 @@ class NarxTDL:
         self._imu.append(row)
         lay = self.layout
         g = np.empty(lay.width)
-        for k in range(1, lay.q + 1):
-            g[lay.inner(k, 0) : lay.inner(k, 0) + N_OUT] = self._dpe[-k]
-        for k in range(lay.p + 1):
-            col = lay.exogenous(k, 0)
-            g[col : col + N_IMU] = self._imu[max(len(self._imu) - 1 - k, 0)]
-            g[col + N_IMU] = tau - k * lay.dt
+        inner = N_OUT * lay.q
+        if inner:
+            lines = list(self._dpe)
+            lines.reverse()  # lag 1 first: ``NarxLayout.inner``
+            g[:inner] = np.concatenate(lines)
+        exo = g[inner:].reshape(lay.p + 1, N_U)  # row k: u(t - k), ``NarxLayout.exogenous``
+        held = list(self._imu)
+        held.reverse()  # newest first; lags older than any row seen hold the oldest
+        exo[: len(held), :N_IMU] = held
+        exo[len(held) :, :N_IMU] = held[-1]
+        exo[:, N_IMU] = tau - self._lags
         self._waiting = True
         return g
 
@@ -232,16 +238,16 @@ def second_means(samples: ArrayLike, rate: int) -> NDArray[np.float64]:
 class SecondMean:
     """Live twin of ``second_means``: ``add`` each IMU sample, ``take`` the mean since the last take.
 
-    Samples wait in a list and are summed at ``take``, strictly in their order from zero as adding them
-    one by one would (``accumulate`` adds left to right; a ``sum`` would pair them up): the same bits,
-    one numpy call a second instead of one per epoch.
+    Samples are copied into one buffer as they come and summed at ``take``, strictly in their order from
+    zero as adding them one by one would (``accumulate`` adds left to right; a ``sum`` would pair them up):
+    the same bits, one numpy call a second instead of one per epoch.
 
     ``mount`` (C_s^b, 3 x 3): the samples come in sensor axes (accel, gyro) and are turned into body axes
     at ``take``, all of the second's in one product, each sample's values those of turning it alone."""
 
     def __init__(self, channels: int = N_IMU, mount: ArrayLike | None = None) -> None:
         self._zero = np.zeros((1, channels))
-        self._rows: list[NDArray[np.float64]] = []  # blocks of samples since the last take
+        self._buf = np.empty((128, channels))  # the samples since the last take: rows 0 .. count - 1
         self._count = 0
         self._mount_t = None if mount is None else np.asarray(mount, dtype=np.float64).T
         if self._mount_t is not None and (self._mount_t.shape != (3, 3) or channels != N_IMU):
@@ -250,23 +256,28 @@ class SecondMean:
 
     def add(self, sample: ArrayLike) -> None:
         """One sample (accel m/s^2, gyro rad/s, concatenated)."""
-        self._rows.append(np.array(sample, dtype=np.float64).reshape(1, -1))  # a copy: kept until take
-        self._count += 1
+        self.add_rows(np.asarray(sample, dtype=np.float64).reshape(1, -1))
 
     def add_rows(self, samples: NDArray[np.float64]) -> None:
-        """Several samples (rows) at once."""
-        self._rows.append(np.array(samples, dtype=np.float64))  # a copy: kept until take
-        self._count += len(samples)
+        """Several samples (rows) at once (copied: the caller may change them afterwards)."""
+        n, k = self._count, len(samples)
+        if n + k > len(self._buf):
+            grown = np.empty((2 * (n + k), self._buf.shape[1]))
+            grown[:n] = self._buf[:n]
+            self._buf = grown
+        self._buf[n : n + k] = samples
+        self._count = n + k
 
     def take(self) -> NDArray[np.float64]:
         """Mean of the samples added since the last take; raises RuntimeError if there were none."""
         if self._count == 0:
             raise RuntimeError("no IMU samples in this second")
-        rows = np.concatenate(self._rows)
+        rows = self._buf[: self._count]
         if self._mount_t is not None:
-            rows = (rows.reshape(-1, 2, 3) @ self._mount_t).reshape(-1, N_IMU)
+            # every triad (each sample's accel, gyro) a row of one product: each row's values those of
+            # turning its sample alone (tests/test_second_mean.py), in one BLAS call, not one per sample
+            rows = (rows.reshape(-1, 3) @ self._mount_t).reshape(-1, N_IMU)
         total = np.add.accumulate(np.concatenate((self._zero, rows)), axis=0)[-1]
         mean = total / self._count
-        self._rows = []
         self._count = 0
         return mean
