@@ -37,7 +37,8 @@ from typing import NamedTuple, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve, eigh
+from scipy.linalg import LinAlgError, eigh
+from scipy.linalg import lapack as _lapack
 
 from fusion import _lssvm_kernels as _k
 
@@ -110,9 +111,17 @@ def shaped(out: NDArray[np.float64], single: bool, one_output: bool) -> NDArray[
 
 def lssvm_solve(k: NDArray[np.float64], y: NDArray[np.float64], r: float) -> tuple[NDArray, NDArray]:
     """b (m,) and alpha (N, m) of eq. (29) for kernel matrix ``k`` (N x N), targets ``y`` (N x m), r > 0."""
-    h = k + np.eye(k.shape[0]) / r
-    factor = cho_factor(h, lower=True, check_finite=False)
-    sol = cho_solve(factor, np.column_stack([np.ones(k.shape[0]), y]), check_finite=False)
+    n = k.shape[0]
+    h = k.copy()
+    h.flat[:: n + 1] += 1.0 / r  # K + I / r: K's entries are exp(...) >= 0, so adding the zeros changed none
+    # LAPACK's potrf and potrs as scipy's cho_factor and cho_solve call them, without their checks and
+    # wrappers: a retrain makes a few dozen of these small solves
+    c, info = _lapack.dpotrf(h, lower=1, clean=0)
+    if info > 0:
+        raise LinAlgError(f"{info}-th leading minor of the array is not positive definite")
+    sol, info = _lapack.dpotrs(c, np.column_stack([np.ones(n), y]), lower=1)
+    if info != 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal potrs")
     eta, nu = sol[:, 0], sol[:, 1:]
     b = nu.sum(axis=0) / eta.sum()
     return b, nu - np.outer(eta, b)
