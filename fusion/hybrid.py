@@ -56,7 +56,6 @@ from fusion import earth, lssvm
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
-from fusion.kf import metres_to_state
 from fusion.lssvm import Prepared
 from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
@@ -124,9 +123,12 @@ class Schedule:
         self.outage = False
         self.next_k = 0
         self._calm_since = -math.inf  # when the filter last began converging
+        self._due = -math.inf  # s: from this epoch time on the next tick is due (the loop's own test)
 
     def epoch(self, t: float, start: float, outage: bool) -> list[Event]:
         """Events at epoch time ``t`` (s) with the window that began at ``start`` (s) running."""
+        if t < self._due and start == self.start and outage == self.outage:
+            return []  # most epochs: the same window, no tick due
         events: list[Event] = []
         if start != self.start or outage != self.outage:
             if self.start is None:
@@ -141,24 +143,43 @@ class Schedule:
         while t >= self.start + self.next_k * self.dt - TOL:
             events.append(Tick(self.next_k, self.next_k * self.dt))
             self.next_k += 1
+        self._due = self.start + self.next_k * self.dt - TOL
         return events
 
 
 class TrainingSet:
-    """The NARX training rows of the ``keep`` most recent windows: g(t) (n, d) and delta P_E (n, 3)."""
+    """The NARX training rows of the ``keep`` most recent windows: g(t) (n, d) and delta P_E (n, 3).
+
+    It also keeps what ``select`` made of sets of these windows (``fitted``): their rows as the learner
+    takes them and the candidates fitted on them. When a window ends, the set held out for it at the
+    next retrain (the other windows) is the set a candidate was fitted on for the oldest window at the
+    last retrain, and those fits are the same numbers made again."""
 
     def __init__(self, keep: int = KEEP) -> None:
         if keep < 1:
             raise ValueError(f"keep at least one window, got {keep}")
         self.windows: deque[tuple[Array, Array]] = deque(maxlen=keep)
+        self.ids: deque[int] = deque(maxlen=keep)  # each window's number in the order added
         self.added = 0  # windows ever added
+        self._fitted: dict[tuple[int, ...], _Fitted] = {}
 
     def add(self, x: Array, y: Array) -> None:
         """Add one window's rows (the oldest window drops out when ``keep`` are held)."""
         if x.ndim != 2 or y.shape != (x.shape[0], 3) or x.shape[0] == 0:
             raise ValueError(f"expected rows (n, d) and targets (n, 3); got {x.shape}, {y.shape}")
         self.windows.append((x, y))
+        self.ids.append(self.added)
         self.added += 1
+        held = set(self.ids)  # what was made of a window that dropped out is never asked for again
+        self._fitted = {k: v for k, v in self._fitted.items() if held.issuperset(k)}
+
+    def fitted(self, learner: str, ids: tuple[int, ...]) -> _Fitted:
+        """What is made of the windows numbered ``ids`` (held, in order) for ``learner``: made once."""
+        got = self._fitted.get(ids)
+        if got is None or got.learner != learner:
+            pos = [self.ids.index(i) for i in ids]
+            got = self._fitted[ids] = _Fitted(learner, _rows(learner, [self.windows[k] for k in pos]))
+        return got
 
     @property
     def rows(self) -> int:
@@ -258,6 +279,24 @@ def _bounded_fit(learner: str, opts: dict[str, Any], rows: tuple[Any, Array, Arr
     return Bounded(regressor(learner, **opts).fit(x, y), bound)
 
 
+class _Fitted:
+    """A set of training windows as ``select`` uses it: its rows for ``learner`` (``_rows``) and the
+    candidates fitted on them, each made when first asked for (``model``). A fit is deterministic (the
+    RBF network's k-means has a fixed seed), so a model kept is the model a new fit would give."""
+
+    def __init__(self, learner: str, rows: tuple[Any, Array, Array]) -> None:
+        self.learner = learner
+        self.rows = rows
+        self._models: dict[tuple[tuple[str, Any], ...], Bounded] = {}
+
+    def model(self, opts: dict[str, Any]) -> Bounded:
+        key = tuple(sorted(opts.items()))
+        m = self._models.get(key)
+        if m is None:
+            m = self._models[key] = _bounded_fit(self.learner, opts, self.rows)
+        return m
+
+
 def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any], ...], q: int,
            guard: float | None = GUARD) -> tuple[Bounded | None, dict[str, Any] | None]:
     """The model to predict with: the candidate whose recursive prediction of each held-out window
@@ -280,13 +319,12 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
         return None, None  # a guard of 0 or less passes no model: no squared error is under it
     best = math.inf if guard is None else guard * sum(float(np.sum(y[:, :2] ** 2)) for _, y in windows)
     best_opts = None
-    held_out: dict[int, tuple[Any, Array, Array]] = {}  # the other windows' rows, made when first needed
+    ids = tuple(training.ids)
     for opts in candidates:
         sse = 0.0
         for i, (xw, yw) in enumerate(windows):
-            if i not in held_out:
-                held_out[i] = _rows(learner, windows[:i] + windows[i + 1 :])
-            m = _bounded_fit(learner, opts, held_out[i])
+            # the other windows' rows and fits, made when first needed, or kept from the last retrain
+            m = training.fitted(learner, ids[:i] + ids[i + 1 :]).model(opts)
             sse += float(np.sum((m.free_run(xw, q) - yw)[:, :2] ** 2))
             if sse >= best:
                 break
@@ -294,7 +332,7 @@ def select(training: TrainingSet, learner: str, candidates: tuple[dict[str, Any]
             best, best_opts = sse, opts
     if best_opts is None:
         return None, None
-    return _bounded_fit(learner, best_opts, _rows(learner, windows)), best_opts
+    return training.fitted(learner, ids).model(best_opts), best_opts
 
 
 def delta_p_e(view: EpochView) -> Array:
@@ -362,6 +400,7 @@ class Hybrid:
         self._rows: list[tuple[float, Array, Array]] = []  # (tick time, g, delta P_E) of this window
         self._trusted = False
         self._heading = 0.0  # rad: the vehicle's heading at the window's start (``HybridConfig.frame``)
+        self._sin_cos = 0.0, 1.0  # its sine and cosine
         self._pred: deque[tuple[float, Array]] = deque(maxlen=2)  # (tau, predicted delta P_E)
         self.constraints: tuple[Constraints, Constraints] | None = None  # for KF1 and KF2
         self.odometer: WheelSpeedAid | None = None
@@ -391,6 +430,7 @@ class Hybrid:
                 self._pred.clear()
                 self._trusted = ev.trusted
                 self._heading = attitude(window.ains.nav)[2]
+                self._sin_cos = math.sin(self._heading), math.cos(self._heading)
             elif not ev.outage:
                 self._commit(view.last_gps)
         if not view.outage or not self._pred:
@@ -456,15 +496,23 @@ class Hybrid:
     def _corrected(self, view: EpochView) -> tuple[float, float, float]:
         assert view.window.ains is not None and view.window.start is not None, _STARTED
         tau = view.t - view.window.start
+        # in floats, each the operation numpy did on the arrays (``from_window``, ``metres_to_state``):
+        # the same bits at a fraction of the cost, every epoch of an outage
         tau1, y1 = self._pred[-1]
+        e, n, u = y1.tolist()
         if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch
             tau0, y0 = self._pred[0]
-            y1 = y1 + (y1 - y0) * (tau - tau1) / (tau1 - tau0)
-        y = from_window(y1, self._heading) if self.config.frame == "window" else y1
-        nav = view.window.ains.nav
-        dpc = view.window.delta_p_c
-        s = metres_to_state(nav[0], nav[2])
-        return (nav[0] - dpc[0] - y[1] * s[0], nav[1] - dpc[1] - y[0] * s[1], nav[2] - dpc[2] - y[2])
+            e0, n0, u0 = y0.tolist()
+            ahead, step = tau - tau1, tau1 - tau0
+            e, n, u = e + (e - e0) * ahead / step, n + (n - n0) * ahead / step, u + (u - u0) * ahead / step
+        if self.config.frame == "window":
+            sin, cos = self._sin_cos
+            e, n = e * sin - n * cos, e * cos + n * sin
+        lat, lon, h = view.window.ains.nav[0:3].tolist()
+        dpc = view.window.delta_p_c.tolist()
+        rm, rn = earth.radii(lat)
+        return (lat - dpc[0] - n * (1.0 / (rm + h)), lon - dpc[1] - e * (1.0 / ((rn + h) * math.cos(lat))),
+                h - dpc[2] - u)
 
 
 def method_parts(method: Method | str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:
