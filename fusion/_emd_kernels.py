@@ -321,23 +321,36 @@ def _evaluate(tk, yk, m, h, mm, out):
             out[j] = _cubic(c, j)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _coefficients_into(yk, h, mm, m, c0, c1):
+    """``_coefficients``' c0 and c1 of every segment, in one loop: there the four divisions of a segment
+    run four segments at a time (one segment at a time they are most of a short segment's cost)."""
+    for seg in range(m - 1):
+        hs = h[seg]
+        c0[seg] = yk[seg] / hs - mm[seg] * hs / 6.0
+        c1[seg] = yk[seg + 1] / hs - mm[seg + 1] * hs / 6.0
+
+
 @njit(cache=True, error_model="numpy")
-def _evaluate_blocks(tk, yk, m, h, mm, out, n):
+def _evaluate_blocks(tk, yk, m, h, mm, out, n, c0, c1):
     """``_evaluate`` on the grid 0 .. n - 1, each segment in whole blocks of four samples; ``out`` needs
-    n + 3 entries.
+    n + 3 entries, ``c0`` and ``c1`` the segments' ``_coefficients_into``.
 
     A segment spans a few samples only (about three in the first IMF), too few for the compiler's
     vector loop, which then runs one sample at a time. Rounded up to four, the loop is all vector
     blocks (same operations per sample, so the same bits). The samples a segment writes past its end
     belong to the segments after it, which are written later and overwrite them (the last one's go to
     the three spare entries). The loop index counts from 0 on a view so that the compiler knows it is
-    not negative: with numba's wraparound for negative indices, it would scatter the stores."""
+    not negative: with numba's wraparound for negative indices, it would scatter the stores.
+    A segment's end is the next one's first sample (the knots ascend), so each knot is rounded once."""
+    first = 0
     for seg in range(m - 1):
-        first, end = _segment(tk, m, seg, n)
-        c = _coefficients(tk, yk, h, mm, seg)
+        end = n if seg == m - 2 else min(max(int(np.floor(tk[seg + 1])) + 1, first), n)
+        c = (tk[seg], tk[seg + 1], 6.0 * h[seg], mm[seg], mm[seg + 1], c0[seg], c1[seg])
         block = out[first:]
         for k in range((end - first + 3) & -4):
             block[k] = _cubic(c, first + k)
+        first = end
 
 
 @njit(cache=True, error_model="numpy")
@@ -372,9 +385,11 @@ def sift_pass(h, nmax, nmin, imax, imin, nbsym, ends, tmax, vmax, tmin, vmin, wm
             _substitute(hb, db, rb, mmb, mb - 4 - j, sb)
     _end_curvatures(ha, mma, ma)
     _end_curvatures(hb, mmb, mb)
-    _evaluate_blocks(tmax, vmax, ma, ha, mma, upper, n)
+    _coefficients_into(vmax, ha, mma, ma, da, ra)  # the solve's rows are free again
+    _coefficients_into(vmin, hb, mmb, mb, db, rb)
+    _evaluate_blocks(tmax, vmax, ma, ha, mma, upper, n, da, ra)
     lower = slb[:n + 3]  # the slopes are free again
-    _evaluate_blocks(tmin, vmin, mb, hb, mmb, lower, n)
+    _evaluate_blocks(tmin, vmin, mb, hb, mmb, lower, n, db, rb)
     num = 0.0
     den = 0.0
     for j in range(n):

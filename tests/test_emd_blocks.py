@@ -36,6 +36,15 @@ def _solved(tk, yk):
     return work[0], work[4]
 
 
+def _coefficients(yk, h, mm):
+    """The segments' coefficients as ``sift_pass`` hands them to ``_evaluate_blocks``."""
+    m = yk.shape[0]
+    c0 = np.empty(m)
+    c1 = np.empty(m)
+    _emd_kernels._coefficients_into(yk, h, mm, m, c0, c1)
+    return c0, c1
+
+
 @settings(max_examples=150, deadline=None)
 @given(knots())
 def test_blocks_of_four_give_the_per_sample_values_to_the_bit(case):
@@ -45,7 +54,7 @@ def test_blocks_of_four_give_the_per_sample_values_to_the_bit(case):
     expected = np.empty(n)
     _emd_kernels._evaluate(tk, yk, m, h, mm, expected)
     out = np.full(n + 3, np.nan)  # every sample must be written: NaN would show one that is not
-    _emd_kernels._evaluate_blocks(tk, yk, m, h, mm, out, n)
+    _emd_kernels._evaluate_blocks(tk, yk, m, h, mm, out, n, *_coefficients(yk, h, mm))
     np.testing.assert_array_equal(out[:n], expected)
 
 
@@ -60,5 +69,5 @@ def test_a_segment_of_one_sample_between_long_ones_keeps_its_own_value():
     expected = np.empty(n)
     _emd_kernels._evaluate(tk, yk, m, h, mm, expected)
     out = np.full(n + 3, np.nan)
-    _emd_kernels._evaluate_blocks(tk, yk, m, h, mm, out, n)
+    _emd_kernels._evaluate_blocks(tk, yk, m, h, mm, out, n, *_coefficients(yk, h, mm))
     np.testing.assert_array_equal(out[:n], expected)
