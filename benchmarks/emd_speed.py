@@ -9,7 +9,8 @@ the ratios (reference time / ours), and on how many windows the IMF counts agree
 one (on noise, PyEMD's rule of sifting on until at most two extrema are left usually adds an IMF or two).
 Beside ours, the EMD kernel of git revision ``--baseline`` (default: the last one before the kernel's
 work arrays, find_extrema and splines were reworked; '' for none), timed on the same windows in turn,
-and whether its IMFs are the same to the bit.
+and whether its IMFs are the same to the bit; the speed-up is ours against it both called as kernels
+(without ``fusion.emd.emd``'s input checks, which the references' ratios keep).
 Then the live path: the six-channel ``SlidingDenoiser`` (EITF, default geometry) fed the drive in 0.1 s
 blocks, in samples per second (one sample = all six channels) and as a multiple of real time at 100 Hz,
 beside the rate the EMD of its windows alone would allow (the rest is Hurst fit, thresholds, shrinking
@@ -95,6 +96,14 @@ def references() -> dict[str, Callable[[np.ndarray], np.ndarray]]:
     return refs
 
 
+def kernel_emd(kernels) -> Callable[[np.ndarray], np.ndarray]:
+    """``kernels.emd`` with ``fusion.emd``'s settings, called directly: ours and the baseline both timed
+    without ``fusion.emd.emd``'s input checks (a few microseconds a call, a tenth of a 256-sample EMD)."""
+    settings = (emd_module.SD_THRESH, emd_module.MAX_ITERS, emd_module.ENERGY_THRESH, emd_module.SIFT_THRESH,
+                emd_module.MIRRORED)
+    return lambda w: kernels.emd(w, 0, *settings)
+
+
 def baseline_emd(rev: str) -> Callable[[np.ndarray], np.ndarray] | None:
     """``emd`` with ``fusion/_emd_kernels.py`` as it was at git revision ``rev``, or None if git cannot
     show it. The file is compiled from a folder of its own (numba caches it there, per revision)."""
@@ -113,9 +122,7 @@ def baseline_emd(rev: str) -> Callable[[np.ndarray], np.ndarray] | None:
     kernels = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = kernels  # numba's cache finds the module by name
     spec.loader.exec_module(kernels)
-    settings = (emd_module.SD_THRESH, emd_module.MAX_ITERS, emd_module.ENERGY_THRESH, emd_module.SIFT_THRESH,
-                emd_module.MIRRORED)
-    return lambda w: kernels.emd(w, 0, *settings)
+    return kernel_emd(kernels)
 
 
 def cold_start() -> tuple[float, float]:
@@ -138,6 +145,7 @@ def main() -> None:
     source = "rtklibexplorer drive gyro" if DRIVE.exists() else "synthetic gyro"
     refs = references()
     base = baseline_emd(a.baseline) if a.baseline else None
+    ours = kernel_emd(emd_module._emd_kernels)
     emd(imu[:256, 3].copy())  # compile (or load the cache) outside the timing
     if base is not None:
         base(imu[:256, 3].copy())
@@ -154,9 +162,9 @@ def main() -> None:
         counts = [emd(w).shape[0] for w in data]
         line = f"{size:>5} {mine * 1e3:8.3f}"
         if base is not None:
-            mine, old = interleaved_times(emd, base, data, a.runs)
-            same = sum(np.array_equal(emd(w), base(w)) for w in data)
-            line = f"{size:>5} {mine * 1e3:8.3f} {old * 1e3:12.3f} {old / mine:7.2f}x"
+            kernel, old = interleaved_times(ours, base, data, a.runs)  # both as kernel calls
+            same = sum(np.array_equal(ours(w), base(w)) for w in data)
+            line = f"{size:>5} {mine * 1e3:8.3f} {old * 1e3:12.3f} {old / kernel:7.2f}x"
             line += f" {same:>3} of {len(data):<3}"
         for fn in refs.values():
             t = best_time(fn, data, max(1, a.runs - 1))
@@ -182,7 +190,7 @@ def main() -> None:
     cols = [np.ascontiguousarray(live[k : k + stream.window, c]) for k in starts for c in range(6)]
     t = time.perf_counter()
     for w in cols:
-        emd(w)
+        ours(w)
     emd_rate = len(starts) * stream.hop / (time.perf_counter() - t)
     print(f"  the EMD of the same windows alone: {emd_rate:,.0f} samples/s = {emd_rate / RATE:.0f}x real time"
           f" (EMD {rate / emd_rate:.0%} of the live path's time)")
