@@ -56,6 +56,7 @@ from fusion import earth, lssvm
 from fusion.constraints import ConstraintNoise, Constraints, MountEstimator, StopDetector
 from fusion.imu_stage import DenoisingStage, tilt_gyros
 from fusion.ins import attitude
+from fusion.kf import state_per_metre
 from fusion.lssvm import Prepared
 from fusion.methods import IMU_STAGES, Method, parse
 from fusion.narx import NarxLayout, NarxTDL, Predictor, Regressor, SecondMean, regressor
@@ -362,11 +363,15 @@ def to_window(y: Array, heading: float) -> Array:
 
 def from_window(y: Array, heading: float) -> Array:
     """``to_window``'s inverse: along, left, up of ``heading`` back to ENU metres."""
-    s, c = math.sin(heading), math.cos(heading)
     out = np.array(y, dtype=np.float64, copy=True)
-    out[..., 0] = y[..., 0] * s - y[..., 1] * c
-    out[..., 1] = y[..., 0] * c + y[..., 1] * s
+    out[..., 0], out[..., 1] = _turned_back(y[..., 0], y[..., 1], math.sin(heading), math.cos(heading))
     return out
+
+
+def _turned_back(along: Any, left: Any, sin: float, cos: float) -> tuple[Any, Any]:
+    """East and north of ``along`` and ``left`` (metres, numbers or arrays alike) of a heading with this
+    sine and cosine: ``from_window``'s turn."""
+    return along * sin - left * cos, along * cos + left * sin
 
 
 class Hybrid:
@@ -496,8 +501,8 @@ class Hybrid:
     def _corrected(self, view: EpochView) -> tuple[float, float, float]:
         assert view.window.ains is not None and view.window.start is not None, _STARTED
         tau = view.t - view.window.start
-        # in floats, each the operation numpy did on the arrays (``from_window``, ``metres_to_state``):
-        # the same bits at a fraction of the cost, every epoch of an outage
+        # in floats, by the formulas of ``from_window`` and ``metres_to_state``: the same bits at a
+        # fraction of the cost, every epoch of an outage
         tau1, y1 = self._pred[-1]
         e, n, u = y1.tolist()
         if len(self._pred) == 2:  # extrapolate the last two 1 Hz predictions to this epoch
@@ -506,13 +511,11 @@ class Hybrid:
             ahead, step = tau - tau1, tau1 - tau0
             e, n, u = e + (e - e0) * ahead / step, n + (n - n0) * ahead / step, u + (u - u0) * ahead / step
         if self.config.frame == "window":
-            sin, cos = self._sin_cos
-            e, n = e * sin - n * cos, e * cos + n * sin
+            e, n = _turned_back(e, n, *self._sin_cos)
         lat, lon, h = view.window.ains.nav[0:3].tolist()
         dpc = view.window.delta_p_c.tolist()
-        rm, rn = earth.radii(lat)
-        return (lat - dpc[0] - n * (1.0 / (rm + h)), lon - dpc[1] - e * (1.0 / ((rn + h) * math.cos(lat))),
-                h - dpc[2] - u)
+        per_north, per_east, _ = state_per_metre(lat, h)
+        return lat - dpc[0] - n * per_north, lon - dpc[1] - e * per_east, h - dpc[2] - u
 
 
 def method_parts(method: Method | str, config: NavConfig, hybrid: HybridConfig | None = None) -> MethodParts:

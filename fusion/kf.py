@@ -129,8 +129,14 @@ def initial_covariance(lat: float, height: float, pos_std: ArrayLike, vel_std: A
 
 def metres_to_state(lat: float, height: float) -> Array:
     """Scale from (east, north, up) metres to the state's (dL, dlambda, dh): diag entries (3,)."""
+    return np.array(state_per_metre(lat, height))
+
+
+def state_per_metre(lat: float, height: float) -> tuple[float, float, float]:
+    """``metres_to_state``'s entries as numbers: dL per north metre, dlambda per east metre, dh per up
+    metre (a caller working in floats, each epoch)."""
     rm, rn = earth.radii(lat)
-    return np.array([1.0 / (rm + height), 1.0 / ((rn + height) * math.cos(lat)), 1.0])
+    return float(1.0 / (rm + height)), float(1.0 / ((rn + height) * math.cos(lat))), 1.0
 
 
 def position_enu(x: Array, lat: float, height: float) -> Array:

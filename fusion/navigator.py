@@ -407,7 +407,6 @@ class Navigator:
             aiding = "predicted"
         self._rows.append(Row(t, lat, lon, h, *solution(nav, kf1.p, lat, h), aiding))
 
-
     def _restart(self, t: float) -> None:
         """A KF2 / A-INS window begins at ``t`` (s): from the INS and KF1 when a corrector reads it, else
         only its start (``MethodParts``)."""
