@@ -591,14 +591,18 @@ class CaptureWriter:
         if self._origin_llh is None:
             self._origin_llh = (s.lat, s.lon, s.height)
         self._proto(f"{prefix}/fix", solution_fix(s, t_ns), t_ns, {"method": s.kind})
-        origin = None
-        if f"{prefix}/pose" not in self._channels:  # the metadata only goes with the channel's record
-            lat0, lon0, h0 = self._origin_llh
-            origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
-                      "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
         pose = solution_pose(s, t_ns, self._origin_llh)
         self._last_pose = (s, self._origin_llh, pose)  # a transform of the same solution takes it again
-        self._proto(f"{prefix}/pose", pose, t_ns, origin)
+        self._proto(f"{prefix}/pose", pose, t_ns, self._pose_origin(prefix))
+
+    def _pose_origin(self, prefix: str) -> dict[str, str] | None:
+        """The ENU origin as ``{prefix}/pose``'s metadata, for its channel record (None once written)."""
+        if f"{prefix}/pose" in self._channels:
+            return None
+        assert self._origin_llh is not None, "the origin is the first solution"
+        lat0, lon0, h0 = self._origin_llh
+        return {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)), "lon0_deg": repr(math.degrees(lon0)),
+                "h0_m": repr(h0)}
 
     def solution_columns(self, device: str, kind: str, t: np.ndarray, lat: np.ndarray, lon: np.ndarray,
                          height: np.ndarray, vel_enu: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
@@ -620,12 +624,8 @@ class CaptureWriter:
         self._last_pose = None
 
         def pose_channel() -> int:
-            origin = None
-            if f"{prefix}/pose" not in self._channels:  # the metadata only goes with the channel's record
-                lat0, lon0, h0 = self._origin_llh
-                origin = {"frame": "enu", "lat0_deg": repr(math.degrees(lat0)),
-                          "lon0_deg": repr(math.degrees(lon0)), "h0_m": repr(h0)}
-            return self._channel(f"{prefix}/pose", "protobuf", self._schema(PoseInFrame.DESCRIPTOR), origin)
+            return self._channel(f"{prefix}/pose", "protobuf", self._schema(PoseInFrame.DESCRIPTOR),
+                                 self._pose_origin(prefix))
 
         keys: list[Any] = [
             lambda: self._channel(f"{prefix}/fix", "protobuf", self._schema(LocationFix.DESCRIPTOR),
